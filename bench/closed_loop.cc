@@ -4,6 +4,7 @@
 #include <cstdlib>
 
 #include "absl/strings/str_cat.h"
+
 #include "server/session/config_convert.h"
 #include "server/session/session.h"
 #include "sim/scenario.h"
@@ -29,8 +30,7 @@ absl::StatusOr<v1::Scenario> LoadEffectiveScenario(const std::string& path) {
 
 absl::StatusOr<v1::ControllerConfig> ControllerVariant(const v1::Scenario& effective,
                                                        v1::LinearizationMode mode, int horizon,
-                                                       int control_horizon,
-                                                       v1::SolverKind solver) {
+                                                       int control_horizon, v1::SolverKind solver) {
   v1::ControllerConfig c = effective.controller();
   c.mutable_mpc()->set_linearization(mode);
   c.mutable_mpc()->set_horizon(static_cast<uint32_t>(horizon));

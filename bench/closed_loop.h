@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+
 #include "server/control/controller.h"
 #include "server/control/mpc_controller.h"
 #include "server/control/reference.h"
@@ -37,9 +38,9 @@ absl::StatusOr<v1::ControllerConfig> ControllerVariant(const v1::Scenario& effec
 
 // One control cycle of a recorded closed loop.
 struct RecordedStep {
-  control::StepInput input;         // t_k, measured pose (no preview)
-  control::Vector2d applied;        // the controller's output at t_k
-  control::Vector6d truth;          // true plant state at t_k
+  control::StepInput input;   // t_k, measured pose (no preview)
+  control::Vector2d applied;  // the controller's output at t_k
+  control::Vector6d truth;    // true plant state at t_k
 };
 
 struct Recording {

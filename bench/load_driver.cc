@@ -2,16 +2,16 @@
 
 #include <algorithm>
 #include <chrono>
-#include <condition_variable>
 #include <cmath>
+#include <condition_variable>
 #include <mutex>
 #include <queue>
 #include <thread>
 #include <utility>
 
+#include "absl/strings/str_cat.h"
 #include <grpcpp/grpcpp.h>
 
-#include "absl/strings/str_cat.h"
 #include "server/session/config_convert.h"
 #include "sim/scenario.h"
 
@@ -20,12 +20,23 @@ namespace shipctl::bench {
 using Clock = std::chrono::steady_clock;
 
 std::string StatusCodeName(int code) {
-  static const char* const kNames[] = {
-      "OK",           "CANCELLED",         "UNKNOWN",           "INVALID_ARGUMENT",
-      "DEADLINE_EXCEEDED", "NOT_FOUND",    "ALREADY_EXISTS",    "PERMISSION_DENIED",
-      "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED",  "OUT_OF_RANGE",
-      "UNIMPLEMENTED", "INTERNAL",         "UNAVAILABLE",       "DATA_LOSS",
-      "UNAUTHENTICATED"};
+  static const char* const kNames[] = {"OK",
+                                       "CANCELLED",
+                                       "UNKNOWN",
+                                       "INVALID_ARGUMENT",
+                                       "DEADLINE_EXCEEDED",
+                                       "NOT_FOUND",
+                                       "ALREADY_EXISTS",
+                                       "PERMISSION_DENIED",
+                                       "RESOURCE_EXHAUSTED",
+                                       "FAILED_PRECONDITION",
+                                       "ABORTED",
+                                       "OUT_OF_RANGE",
+                                       "UNIMPLEMENTED",
+                                       "INTERNAL",
+                                       "UNAVAILABLE",
+                                       "DATA_LOSS",
+                                       "UNAUTHENTICATED"};
   if (code >= 0 && code < static_cast<int>(std::size(kNames))) return kNames[code];
   return absl::StrCat("CODE_", code);
 }
@@ -58,8 +69,8 @@ struct LoadDriver::Session {
   // Closed loop.
   uint64_t seq = 0;
   double t = 0;
-  bool in_flight = false;  // req built for (seq, t); its reply not received yet
-  bool due = false;        // the next step may be sent
+  bool in_flight = false;         // req built for (seq, t); its reply not received yet
+  bool due = false;               // the next step may be sent
   Clock::time_point next_due{};   // schedule of the next step (rate > 0)
   Clock::time_point scheduled{};  // schedule of the step in flight
   Clock::time_point sent{};
@@ -78,7 +89,7 @@ struct LoadDriver::Session {
   bool broken = false;     // the stream failed; finish it once no op is pending
   bool cancelled = false;  // cancelled by the end-of-run grace
   int consecutive_errors = 0;
-  bool give_up = false;    // too many errors in a row (or the plant failed): no more steps
+  bool give_up = false;  // too many errors in a row (or the plant failed): no more steps
   Tag tags[kOps];
 
   Session() {
@@ -104,10 +115,10 @@ class LoadDriver::Worker {
     stop_deadline_ = end_ + std::chrono::duration_cast<Clock::duration>(
                                 absl::ToChronoNanoseconds(options_.call_timeout));
     for (Session* s : sessions_) {
-      s->next_due = paced() ? start_ + Seconds(static_cast<double>(s->index) /
-                                               static_cast<double>(options_.sessions) /
-                                               options_.rate_hz)
-                            : start_;
+      s->next_due =
+          paced() ? start_ + Seconds(static_cast<double>(s->index) /
+                                     static_cast<double>(options_.sessions) / options_.rate_hz)
+                  : start_;
       heap_.push({s->next_due, s});
     }
     const double expected =
@@ -272,7 +283,8 @@ class LoadDriver::Worker {
     }
     if (paced()) {
       if (s->measured) {
-        send_lag_.push_back(std::chrono::duration<float, std::micro>(s->sent - s->scheduled).count());
+        send_lag_.push_back(
+            std::chrono::duration<float, std::micro>(s->sent - s->scheduled).count());
       }
       if (s->sent - s->scheduled > period_) ++late_sends_;
     }

@@ -31,6 +31,7 @@
 
 #include "absl/status/status.h"
 #include "absl/time/time.h"
+
 #include "client/ship_control_client.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
 #include "shipctl/v1/scenario.pb.h"
@@ -40,31 +41,31 @@ namespace shipctl::bench {
 enum class LoadMode { kStream, kUnary };
 
 struct LoadOptions {
-  std::string target;            // HOST:PORT (loopback)
+  std::string target;  // HOST:PORT (loopback)
   int sessions = 1;
-  double rate_hz = 10;           // per session; 0 = as fast as replies come
-  double duration_s = 10;        // stepping phase
-  double warmup_s = 0;           // first part of the stepping phase, not measured
+  double rate_hz = 10;     // per session; 0 = as fast as replies come
+  double duration_s = 10;  // stepping phase
+  double warmup_s = 0;     // first part of the stepping phase, not measured
   LoadMode mode = LoadMode::kStream;
-  int threads = 2;               // client worker threads
-  int channels = 0;              // gRPC channels (TCP connections); 0 = threads
-  v1::Scenario scenario;         // effective; controller + path + world per session
+  int threads = 2;        // client worker threads
+  int channels = 0;       // gRPC channels (TCP connections); 0 = threads
+  v1::Scenario scenario;  // effective; controller + path + world per session
   absl::Duration call_timeout = absl::Seconds(5);  // unary deadline, end-of-run grace
-  std::string token;             // bearer token, if the server wants one
-  bool idle = false;             // create sessions, never step
+  std::string token;                               // bearer token, if the server wants one
+  bool idle = false;                               // create sessions, never step
 };
 
 struct LoadResult {
   int sessions_created = 0;
-  int64_t steps_measured = 0;    // successful steps completed in the measured window
-  int64_t steps_total = 0;       // including the warm-up
-  double measured_s = 0;         // length of the measured window
-  std::vector<float> latency_us; // one per measured step (unsorted), from the schedule
-  std::vector<float> rtt_us;     // the same steps, from the send
-  std::vector<float> send_lag_us;  // paced: send time - scheduled time
+  int64_t steps_measured = 0;             // successful steps completed in the measured window
+  int64_t steps_total = 0;                // including the warm-up
+  double measured_s = 0;                  // length of the measured window
+  std::vector<float> latency_us;          // one per measured step (unsorted), from the schedule
+  std::vector<float> rtt_us;              // the same steps, from the send
+  std::vector<float> send_lag_us;         // paced: send time - scheduled time
   std::map<std::string, int64_t> errors;  // by gRPC status code name
   int64_t streams_opened = 0;
-  int64_t late_sends = 0;        // steps sent more than one period after they were due
+  int64_t late_sends = 0;  // steps sent more than one period after they were due
 };
 
 // Name of a gRPC status code ("OK", "UNAVAILABLE", ...).

@@ -1,8 +1,7 @@
 #include "bench/proc_stats.h"
 
-#include <unistd.h>
-
 #include <dirent.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>

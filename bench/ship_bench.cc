@@ -33,9 +33,9 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include <benchmark/benchmark.h>
 
-#include "absl/strings/str_cat.h"
 #include "bench/closed_loop.h"
 #include "server/control/direct_observer.h"
 #include "server/control/ekf_observer.h"
@@ -86,7 +86,7 @@ const char* ModeName(v1::LinearizationMode m) {
 // Recorded QPs and what the recording saw around them.
 struct QpSet {
   std::vector<control::QpProblem> qps;
-  std::vector<double> exact_objective;  // cold exact solve of each QP
+  std::vector<double> exact_objective;    // cold exact solve of each QP
   std::vector<Eigen::Vector2d> exact_x0;  // its first move (scaled inputs)
   control::QpSolverSettings qp_settings;
   control::GaSolverSettings ga_settings;
@@ -189,8 +189,8 @@ const Fixture* GetFixture(v1::LinearizationMode mode, int n, int nc, std::string
 class IterationTimes {
  public:
   explicit IterationTimes(const benchmark::State& state) {
-    samples_.reserve(static_cast<size_t>(
-        std::min<benchmark::IterationCount>(state.max_iterations, 20'000'000)));
+    samples_.reserve(
+        static_cast<size_t>(std::min<benchmark::IterationCount>(state.max_iterations, 20'000'000)));
   }
   void Add(Clock::time_point a, Clock::time_point b) {
     samples_.push_back(std::chrono::duration<float, std::micro>(b - a).count());
@@ -338,7 +338,8 @@ void BM_PredictionBuild(benchmark::State& state, v1::LinearizationMode mode) {
   const int n = static_cast<int>(state.range(0));
   // The states of the N = 20 closed loop: the prediction's cost does not
   // depend on where they come from.
-  const Fixture* f = GetFixture(v1::LINEARIZATION_MODE_LTV, 20, std::min(ScenarioNc(*s), 20), &error);
+  const Fixture* f =
+      GetFixture(v1::LINEARIZATION_MODE_LTV, 20, std::min(ScenarioNc(*s), 20), &error);
   if (f == nullptr) return state.SkipWithError(error.c_str());
   absl::StatusOr<control::ShipParams> ship = ToShipParams(f->recording.config.ship());
   if (!ship.ok()) return state.SkipWithError(ship.status().ToString().c_str());
@@ -348,7 +349,7 @@ void BM_PredictionBuild(benchmark::State& state, v1::LinearizationMode mode) {
   pc.horizon = n;
   pc.control_horizon = std::min(ScenarioNc(*s), n);
   pc.mode = mode == v1::LINEARIZATION_MODE_PAPER ? control::LinearizationMode::kPaper
-                                                  : control::LinearizationMode::kLtv;
+                                                 : control::LinearizationMode::kLtv;
   if (absl::Status st = pc.Validate(); !st.ok()) return state.SkipWithError(st.ToString().c_str());
   control::Predictor predictor(pc);
   const std::vector<RecordedStep>& steps = f->recording.steps;
@@ -412,7 +413,8 @@ void BM_QpSolve(benchmark::State& state, bool hot, const std::string& window, in
     non_optimal += sol.status == control::QpStatus::kOptimal ? 0 : 1;
     active += solver.working_set_size();
     const double ref = set->exact_objective[i];
-    max_rel_err = std::max(max_rel_err, std::abs(sol.objective - ref) / std::max(1.0, std::abs(ref)));
+    max_rel_err =
+        std::max(max_rel_err, std::abs(sol.objective - ref) / std::max(1.0, std::abs(ref)));
     ++i;
   }
   state.SetItemsProcessed(state.iterations());
@@ -462,7 +464,8 @@ void RunObserver(benchmark::State& state, Observer& observer) {
   std::string error;
   const v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
-  const Fixture* f = GetFixture(v1::LINEARIZATION_MODE_LTV, 20, std::min(ScenarioNc(*s), 20), &error);
+  const Fixture* f =
+      GetFixture(v1::LINEARIZATION_MODE_LTV, 20, std::min(ScenarioNc(*s), 20), &error);
   if (f == nullptr) return state.SkipWithError(error.c_str());
   const std::vector<RecordedStep>& steps = f->recording.steps;
   observer.Reset(steps[0].input.t, steps[0].input.pose);

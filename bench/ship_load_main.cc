@@ -41,6 +41,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+
 #include "bench/closed_loop.h"
 #include "bench/load_driver.h"
 #include "bench/proc_stats.h"
@@ -245,22 +246,24 @@ int main(int argc, char** argv) {
   sampler.Now();
   const double client_cpu_start = ClientCpuSeconds();
   const int64_t cs_start = server_pid > 0 ? shipctl::bench::ContextSwitches(server_pid) : -1;
-  // Context switches are counted per live thread, so the end count is taken
-  // just before the streams (and the server threads that serve them) end.
+  // The end of the stepping phase is sampled just before the streams (and the
+  // server threads that serve them) end: context switches are counted per
+  // live thread, and the RSS is that of the loaded server.
   int64_t cs_end = -1;
-  std::thread cs_probe;
+  ProcSample end;
+  std::thread end_probe;
   if (server_pid > 0) {
     const auto probe_at = std::chrono::steady_clock::now() +
                           std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                               std::chrono::duration<double>(std::max(0.0, o.duration_s - 0.05)));
-    cs_probe = std::thread([&cs_end, probe_at, server_pid] {
+    end_probe = std::thread([&cs_end, &end, &sampler, probe_at, server_pid] {
       std::this_thread::sleep_until(probe_at);
       cs_end = shipctl::bench::ContextSwitches(server_pid);
+      end = sampler.Now();
     });
   }
   driver.Run();
-  if (cs_probe.joinable()) cs_probe.join();
-  const ProcSample end = sampler.Now();
+  if (end_probe.joinable()) end_probe.join();
   const int64_t rss_max = sampler.max_rss_kib();
   // RSS once per second of the stepping phase, and at the end of the warm-up
   // (flatness: end against after-warm-up).
@@ -283,15 +286,17 @@ int main(int argc, char** argv) {
   const shipctl::bench::LoadResult r = driver.result();
   std::vector<float> lat = r.latency_us;
   std::sort(lat.begin(), lat.end());
-  const double steps_per_s = r.measured_s > 0 ? static_cast<double>(r.steps_measured) / r.measured_s : 0;
+  const double steps_per_s =
+      r.measured_s > 0 ? static_cast<double>(r.steps_measured) / r.measured_s : 0;
   const double p50 = Percentile(lat, 0.5), p99 = Percentile(lat, 0.99),
                p999 = Percentile(lat, 0.999), pmax = lat.empty() ? 0 : lat.back();
   std::vector<float> rtt = r.rtt_us, lag = r.send_lag_us;
   std::sort(rtt.begin(), rtt.end());
   std::sort(lag.begin(), lag.end());
   const auto dist_json = [](const std::vector<float>& v) {
-    return absl::StrCat("{\"p50\": ", Num(Percentile(v, 0.5)), ", \"p99\": ",
-                        Num(Percentile(v, 0.99)), ", \"p999\": ", Num(Percentile(v, 0.999)),
+    return absl::StrCat("{\"p50\": ", Num(Percentile(v, 0.5)),
+                        ", \"p99\": ", Num(Percentile(v, 0.99)),
+                        ", \"p999\": ", Num(Percentile(v, 0.999)),
                         ", \"max\": ", Num(v.empty() ? 0 : v.back()), "}");
   };
   const bool sampled = sampler.enabled();
@@ -312,63 +317,61 @@ int main(int argc, char** argv) {
   std::string json = absl::StrCat(
       "{\n  \"steps_per_s\": ", Num(steps_per_s), ",\n  \"latency_us\": {\"p50\": ", Num(p50),
       ", \"p99\": ", Num(p99), ", \"p999\": ", Num(p999), ", \"max\": ", Num(pmax),
-      "},\n  \"errors\": ", errors_json, ",\n  \"server_cpu_s\": ",
-      sampled ? Num(server_cpu_s) : "null", ",\n  \"server_rss_kib\": ",
+      "},\n  \"errors\": ", errors_json,
+      ",\n  \"server_cpu_s\": ", sampled ? Num(server_cpu_s) : "null", ",\n  \"server_rss_kib\": ",
       sampled ? absl::StrCat("{\"start\": ", start.rss_kib, ", \"end\": ", end.rss_kib,
                              ", \"max\": ", rss_max, "}")
               : "null",
-      ",\n  \"run\": {\"target\": \"", o.target, "\", \"mode\": \"", mode, "\", \"sessions\": ",
-      o.sessions, ", \"sessions_created\": ", r.sessions_created, ", \"rate_hz\": ", Num(o.rate_hz),
-      ", \"duration_s\": ", Num(o.duration_s), ", \"warmup_s\": ", Num(o.warmup_s),
-      ", \"idle\": ", o.idle ? "true" : "false", ", \"threads\": ", o.threads,
-      ", \"channels\": ", o.channels > 0 ? o.channels : o.threads,
-      ", \"latency_origin\": \"", o.rate_hz > 0 ? "scheduled" : "sent",
-      "\", \"scenario\": \"", scenario_path, "\", \"steps_measured\": ", r.steps_measured,
+      ",\n  \"run\": {\"target\": \"", o.target, "\", \"mode\": \"", mode,
+      "\", \"sessions\": ", o.sessions, ", \"sessions_created\": ", r.sessions_created,
+      ", \"rate_hz\": ", Num(o.rate_hz), ", \"duration_s\": ", Num(o.duration_s),
+      ", \"warmup_s\": ", Num(o.warmup_s), ", \"idle\": ", o.idle ? "true" : "false",
+      ", \"threads\": ", o.threads, ", \"channels\": ", o.channels > 0 ? o.channels : o.threads,
+      ", \"latency_origin\": \"", o.rate_hz > 0 ? "scheduled" : "sent", "\", \"scenario\": \"",
+      scenario_path, "\", \"steps_measured\": ", r.steps_measured,
       ", \"steps_total\": ", r.steps_total, ", \"measured_s\": ", Num(r.measured_s),
       ", \"target_steps_per_s\": ", Num(o.idle ? 0.0 : o.rate_hz * o.sessions),
       ", \"late_sends\": ", r.late_sends, ", \"rtt_us\": ", dist_json(rtt),
       ", \"send_lag_us\": ", dist_json(lag), ", \"streams_opened\": ", r.streams_opened,
       ", \"error_total\": ", error_total, ", \"create_s\": ", Num(create_s),
-      ", \"client_cpu_s\": ", Num(client_cpu_s),
-      ", \"server_cpu_us_per_step\": ",
+      ", \"client_cpu_s\": ", Num(client_cpu_s), ", \"server_cpu_us_per_step\": ",
       sampled && r.steps_total > 0 ? Num(1e6 * server_cpu_s / static_cast<double>(r.steps_total))
                                    : "null",
       ", \"server_user_s\": ", sampled ? Num(end.user_s - start.user_s) : "null",
       ", \"server_sys_s\": ", sampled ? Num(end.sys_s - start.sys_s) : "null",
-      ", \"server_threads_end\": ", end.threads,
-      ", \"server_ctx_switches_per_step\": ",
+      ", \"server_threads_end\": ", end.threads, ", \"server_ctx_switches_per_step\": ",
       cs_start >= 0 && cs_end >= 0 && r.steps_total > 0
           ? Num(static_cast<double>(cs_end - cs_start) / static_cast<double>(r.steps_total))
           : "null",
-      ", \"rss_after_warmup_kib\": ", rss_after_warmup,
-      ", \"rss_series_kib_1hz\": ", rss_series,
+      ", \"rss_after_warmup_kib\": ", rss_after_warmup, ", \"rss_series_kib_1hz\": ", rss_series,
       ", \"rss_before_create_kib\": ", before_create.rss_kib,
-      ", \"rss_after_create_kib\": ", start.rss_kib, ", \"rss_after_close_kib\": ",
-      after_close.rss_kib, ", \"rss_per_session_kib\": ", sampled ? Num(per_session) : "null",
-      "}\n}\n");
+      ", \"rss_after_create_kib\": ", start.rss_kib,
+      ", \"rss_after_close_kib\": ", after_close.rss_kib,
+      ", \"rss_per_session_kib\": ", sampled ? Num(per_session) : "null", "}\n}\n");
 
   std::printf("ship_load: %s, %d sessions (%d created) x %g Hz, %g s (%g s measured), %s\n",
               mode.c_str(), o.sessions, r.sessions_created, o.rate_hz, o.duration_s, r.measured_s,
               o.idle ? "idle" : "stepping");
   std::printf("  steps_per_s   %.1f  (target %.1f; %lld measured steps)\n", steps_per_s,
               o.idle ? 0.0 : o.rate_hz * o.sessions, static_cast<long long>(r.steps_measured));
-  std::printf("  latency_us    p50 %.1f  p99 %.1f  p999 %.1f  max %.1f  (from %s time)\n", p50,
-              p99, p999, pmax, o.rate_hz > 0 ? "scheduled" : "send");
-  std::printf("  rtt_us        p50 %.1f  p99 %.1f  p999 %.1f  (from send; send lag p50 %.1f  p99 %.1f)\n",
-              Percentile(rtt, 0.5), Percentile(rtt, 0.99), Percentile(rtt, 0.999),
-              Percentile(lag, 0.5), Percentile(lag, 0.99));
+  std::printf("  latency_us    p50 %.1f  p99 %.1f  p999 %.1f  max %.1f  (from %s time)\n", p50, p99,
+              p999, pmax, o.rate_hz > 0 ? "scheduled" : "send");
+  std::printf(
+      "  rtt_us        p50 %.1f  p99 %.1f  p999 %.1f  (from send; send lag p50 %.1f  p99 %.1f)\n",
+      Percentile(rtt, 0.5), Percentile(rtt, 0.99), Percentile(rtt, 0.999), Percentile(lag, 0.5),
+      Percentile(lag, 0.99));
   std::printf("  errors        %s\n", errors_json.c_str());
   if (sampled) {
-    std::printf("  server_cpu_s  %.3f  (%.1f us/step; user %.3f, sys %.3f; %lld threads)\n",
-                server_cpu_s,
-                r.steps_total > 0 ? 1e6 * server_cpu_s / static_cast<double>(r.steps_total) : 0.0,
-                end.user_s - start.user_s, end.sys_s - start.sys_s,
-                static_cast<long long>(end.threads));
-    std::printf("  server_rss    start %lld  end %lld  max %lld KiB  (before create %lld; "
-                "%.1f KiB/session)\n",
-                static_cast<long long>(start.rss_kib), static_cast<long long>(end.rss_kib),
-                static_cast<long long>(rss_max), static_cast<long long>(before_create.rss_kib),
-                per_session);
+    std::printf(
+        "  server_cpu_s  %.3f  (%.1f us/step; user %.3f, sys %.3f; %lld threads)\n", server_cpu_s,
+        r.steps_total > 0 ? 1e6 * server_cpu_s / static_cast<double>(r.steps_total) : 0.0,
+        end.user_s - start.user_s, end.sys_s - start.sys_s, static_cast<long long>(end.threads));
+    std::printf(
+        "  server_rss    start %lld  end %lld  max %lld KiB  (before create %lld; "
+        "%.1f KiB/session)\n",
+        static_cast<long long>(start.rss_kib), static_cast<long long>(end.rss_kib),
+        static_cast<long long>(rss_max), static_cast<long long>(before_create.rss_kib),
+        per_session);
   }
   std::printf("  client_cpu_s  %.3f\n", client_cpu_s);
   if (const std::string path = absl::GetFlag(FLAGS_report_json); !path.empty()) {

@@ -35,10 +35,11 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
-#include "client/ship_control_client.h"
 #include "google/protobuf/io/tokenizer.h"
 #include "google/protobuf/message.h"
 #include "google/protobuf/text_format.h"
+
+#include "client/ship_control_client.h"
 #include "shipctl/v1/scenario.pb.h"
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "ship_server address, HOST:PORT");
@@ -79,8 +80,9 @@ constexpr char kUsage[] =
 
 const std::vector<std::string>& FlagNames() {
   static const auto* names = new std::vector<std::string>{
-      "server", "token", "tls_ca", "timeout_s", "service", "scenario", "label", "start_time_s",
-      "session", "seq", "t", "x", "y", "psi", "missing", "prediction", "update"};
+      "server", "token",        "tls_ca",  "timeout_s",  "service", "scenario",
+      "label",  "start_time_s", "session", "seq",        "t",       "x",
+      "y",      "psi",          "missing", "prediction", "update"};
   return *names;
 }
 
@@ -151,8 +153,7 @@ absl::Status Require(const CommandLine& cl, const std::string& command,
     if (!cl.present.count(f)) missing.push_back("--" + f);
   }
   if (missing.empty()) return absl::OkStatus();
-  return absl::InvalidArgumentError(
-      absl::StrCat(command, " needs ", absl::StrJoin(missing, ", ")));
+  return absl::InvalidArgumentError(absl::StrCat(command, " needs ", absl::StrJoin(missing, ", ")));
 }
 
 // Reads a text-format proto; the error names the file and the parse error.
@@ -173,9 +174,8 @@ absl::Status ReadTextProto(const std::string& path, google::protobuf::Message* m
   google::protobuf::TextFormat::Parser parser;
   parser.RecordErrorsTo(&collector);
   if (!parser.ParseFromString(text.str(), message)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "' is not a ", message->GetTypeName(), " textproto: ",
-                     collector.first));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "' is not a ", message->GetTypeName(),
+                                                   " textproto: ", collector.first));
   }
   return absl::OkStatus();
 }
@@ -205,16 +205,15 @@ int Run(int argc, char** argv) {
     std::cout << kUsage << "flags:\n";
     for (const std::string& name : FlagNames()) {
       const absl::CommandLineFlag* flag = absl::FindCommandLineFlag(name);
-      std::cout << "  --" << name << " (default '" << flag->DefaultValue() << "'): "
-                << flag->Help() << "\n";
+      std::cout << "  --" << name << " (default '" << flag->DefaultValue() << "'): " << flag->Help()
+                << "\n";
     }
     return 0;
   }
   if (cl.positional.size() != 1) {
-    return UsageError(cl.positional.empty()
-                          ? "no command given"
-                          : absl::StrCat("expected one command, got ",
-                                         absl::StrJoin(cl.positional, " ")));
+    return UsageError(cl.positional.empty() ? "no command given"
+                                            : absl::StrCat("expected one command, got ",
+                                                           absl::StrJoin(cl.positional, " ")));
   }
   const std::string& command = cl.positional[0];
   static const std::set<std::string> kCommands = {"health", "create", "list", "get",

@@ -188,8 +188,8 @@ absl::StatusOr<std::unique_ptr<ShipControlClient>> ShipControlClient::Connect(
   std::shared_ptr<grpc::Channel> channel =
       grpc::CreateCustomChannel(options.target, credentials, args);
   if (channel == nullptr) {
-    return absl::InvalidArgumentError(absl::StrCat("cannot create a channel to '", options.target,
-                                                   "'"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("cannot create a channel to '", options.target, "'"));
   }
   return std::unique_ptr<ShipControlClient>(new ShipControlClient(options, std::move(channel)));
 }
@@ -201,12 +201,11 @@ ShipControlClient::ShipControlClient(ClientOptions options, std::shared_ptr<grpc
 
 absl::Status ShipControlClient::WaitForConnected(absl::Duration timeout) {
   if (channel_->WaitForConnected(ToChrono(absl::Now() + timeout))) return absl::OkStatus();
-  return absl::DeadlineExceededError(absl::StrCat("not connected to ", options_.target,
-                                                  " within ", absl::FormatDuration(timeout)));
+  return absl::DeadlineExceededError(absl::StrCat("not connected to ", options_.target, " within ",
+                                                  absl::FormatDuration(timeout)));
 }
 
-void ShipControlClient::PrepareContext(grpc::ClientContext* context,
-                                       absl::Duration timeout) const {
+void ShipControlClient::PrepareContext(grpc::ClientContext* context, absl::Duration timeout) const {
   if (timeout != absl::InfiniteDuration()) context->set_deadline(ToChrono(absl::Now() + timeout));
   if (!options_.token.empty()) {
     context->AddMetadata("authorization", absl::StrCat("Bearer ", options_.token));
@@ -398,8 +397,7 @@ void ControlStream::Abandon() {
   call_.reset();
 }
 
-absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& request,
-                                                     bool* broken) {
+absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& request, bool* broken) {
   using Result = Call::Result;
   *broken = false;
   const absl::Duration timeout = client_->options_.call_timeout;

@@ -13,6 +13,7 @@
 #include "absl/time/time.h"
 #include "grpcpp/channel.h"
 #include "grpcpp/support/status.h"
+
 #include "shipctl/v1/control_service.grpc.pb.h"
 #include "shipctl/v1/control_service.pb.h"
 

@@ -11,7 +11,8 @@
 #   BENCH_REPETITIONS  repetitions of the core micro-benchmarks (default 5; medians)
 #   BENCH_MIN_TIME     --benchmark_min_time per run, s (default 0.5)
 #   LOAD_DURATION_S    length of the 1,000-session run, s (default 60)
-#   LONG_DURATION_S    > 0: also a flat-RSS run of this length, s (e.g. 600)
+#   LONG_DURATION_S    > 0: also a flat-RSS run of this length, s (e.g. 600), of 1,000
+#                      stream sessions at LONG_RATE_HZ each (default 1: 1,000 steps/s)
 #   SHORT_DURATION_S   length of the other ship_load runs, s (default 10; sweeps 2x)
 #
 # Every server is started by ship_load (--spawn_server) or by this script on
@@ -25,6 +26,7 @@ REPS=${BENCH_REPETITIONS:-5}
 MIN_TIME=${BENCH_MIN_TIME:-0.5}
 LOAD_S=${LOAD_DURATION_S:-60}
 LONG_S=${LONG_DURATION_S:-0}
+LONG_RATE=${LONG_RATE_HZ:-1}
 SHORT_S=${SHORT_DURATION_S:-10}
 SWEEP_S=$((2 * SHORT_S))
 SECTION=${1:-all}
@@ -42,10 +44,18 @@ esac
 
 mkdir -p "$OUT"
 
-if [[ ! -x $BENCH || ! -x $LOAD || ! -x $SERVER || ! -x $SIM ]]; then
-  echo "== building ship_bench ship_load ship_server ship_sim in $BUILD (Release)"
-  cmake -S "$ROOT" -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
-  ninja -C "$BUILD" -j2 ship_bench ship_load ship_server ship_sim
+if [[ $SECTION != summary ]]; then
+  # Bring the binaries up to date (a no-op when they are); configure first if needed.
+  if [[ ! -f $BUILD/build.ninja ]]; then
+    cmake -S "$ROOT" -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+  fi
+  if ! ninja -C "$BUILD" -j2 ship_bench ship_load ship_server ship_sim >"$OUT/build.log" 2>&1; then
+    echo "!! build failed (see $OUT/build.log)" >&2
+    for b in "$BENCH" "$LOAD" "$SERVER" "$SIM"; do
+      [[ -x $b ]] || { echo "!! $b missing" >&2; exit 1; }
+    done
+    echo "!! continuing with the existing binaries" >&2
+  fi
 fi
 
 load_avg() { cut -d' ' -f1-3 /proc/loadavg; }
@@ -95,24 +105,29 @@ load() {
   echo "== ship_load"
   local short=(--duration_s="$SHORT_S" --warmup_s=1)
   local sweep=(--duration_s="$SWEEP_S" --warmup_s=2)
-  run rtt_stream_r0 --sessions=1 --rate_hz=0 "${short[@]}" --mode=stream
-  run rtt_unary_r0 --sessions=1 --rate_hz=0 "${short[@]}" --mode=unary
-  run rtt_stream_100hz --sessions=1 --rate_hz=100 "${short[@]}" --mode=stream
-  run rtt_unary_100hz --sessions=1 --rate_hz=100 "${short[@]}" --mode=unary
+  # One session: one client thread (a second, idle, CompletionQueue thread
+  # takes part in gRPC's polling and adds a cross-thread hand-off per reply).
+  run rtt_stream_r0 --sessions=1 --rate_hz=0 "${short[@]}" --mode=stream --threads=1
+  run rtt_unary_r0 --sessions=1 --rate_hz=0 "${short[@]}" --mode=unary --threads=1
+  run rtt_stream_100hz --sessions=1 --rate_hz=100 "${short[@]}" --mode=stream --threads=1
+  run rtt_unary_100hz --sessions=1 --rate_hz=100 "${short[@]}" --mode=unary --threads=1
   for s in 10 100 300; do
     run "sessions_${s}x10_stream" --sessions=$s --rate_hz=10 "${sweep[@]}" --mode=stream
   done
   run sessions_1000x10_stream --sessions=1000 --rate_hz=10 --duration_s="$LOAD_S" --warmup_s=5 \
     --mode=stream
+  run sessions_1000x10_stream_t1 --sessions=1000 --rate_hz=10 --duration_s="$LOAD_S" --warmup_s=5 \
+    --mode=stream --threads=1
   run sessions_1000x10_unary --sessions=1000 --rate_hz=10 "${sweep[@]}" --mode=unary
   for s in 1 4 16 64; do
     run "max_stream_${s}" --sessions=$s --rate_hz=0 "${short[@]}" --mode=stream
   done
+  run max_stream_16_t1 --sessions=16 --rate_hz=0 "${short[@]}" --mode=stream --threads=1
   run max_unary_16 --sessions=16 --rate_hz=0 "${short[@]}" --mode=unary
   run idle_1000 --sessions=1000 --idle --duration_s="$SHORT_S"
   if [[ $LONG_S != 0 ]]; then
-    run "long_1000x10_stream" --sessions=1000 --rate_hz=10 --duration_s="$LONG_S" --warmup_s=5 \
-      --mode=stream
+    run "long_1000_stream" --sessions=1000 --rate_hz="$LONG_RATE" --duration_s="$LONG_S" \
+      --warmup_s=10 --mode=stream
   fi
 }
 
@@ -247,6 +262,16 @@ if loads:
                      f"{run.get('server_cpu_us_per_step')} | {run.get('server_ctx_switches_per_step')} | "
                      f"{rss.get('start')} / {run.get('rss_after_warmup_kib')} / {rss.get('end')} / {rss.get('max')} |")
     lines.append("")
+    for name, r in loads.items():
+        series = r["run"].get("rss_series_kib_1hz") or []
+        warm = int(math.ceil(r["run"].get("warmup_s", 0)))
+        tail = series[warm:]
+        if len(tail) >= 20 and not r["run"].get("idle"):
+            slope = np.polyfit(np.arange(len(tail)), np.asarray(tail, float), 1)[0] * 60
+            lines.append(f"RSS flatness, {name}: {tail[0]} KiB after the warm-up, {tail[-1]} KiB at the end "
+                         f"({len(tail)} s): {100 * (tail[-1] - tail[0]) / tail[0]:+.1f} %, trend {slope:+.0f} KiB/min")
+            summary.setdefault("rss_flatness", {})[name] = {"after_warmup_kib": tail[0], "end_kib": tail[-1],
+                                                           "trend_kib_per_min": slope, "seconds": len(tail)}
     if "idle_1000" in loads:
         run = loads["idle_1000"]["run"]
         lines.append(f"Idle sessions: RSS {run['rss_before_create_kib']} -> {run['rss_after_create_kib']} KiB for "

@@ -9,6 +9,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+
 #include "shipctl/v1/control_service.pb.h"
 
 namespace shipctl::sim {

@@ -12,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "google/protobuf/util/json_util.h"
+
 #include "server/control/angles.h"
 #include "server/session/config_convert.h"
 #include "sim/scenario.h"
@@ -107,8 +108,8 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
     absl::StatusOr<v1::StepReply> reply = link.Step(req);
     const double rtt_us = std::chrono::duration<double, std::micro>(Clock::now() - sent).count();
     if (!reply.ok()) {
-      return absl::Status(reply.status().code(),
-                          absl::StrCat("step ", k, " at t = ", t, " s: ", reply.status().message()));
+      return absl::Status(reply.status().code(), absl::StrCat("step ", k, " at t = ", t,
+                                                              " s: ", reply.status().message()));
     }
 
     // Score against the truth at t_k.
@@ -117,7 +118,8 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
     const double psi_err = control::WrapToPi(x[2] - rs.pose[2]);
     const Vector2d d_true = world->disturbance->Force(t);
     const Vector2d d_hat = ToVector(reply->d_hat());
-    const Vector3d nu_hat(reply->nu_hat().u_mps(), reply->nu_hat().v_mps(), reply->nu_hat().r_radps());
+    const Vector3d nu_hat(reply->nu_hat().u_mps(), reply->nu_hat().v_mps(),
+                          reply->nu_hat().r_radps());
     const Vector3d nu_err = nu_hat - x.tail<3>();
     const Vector2d applied = ToVector(reply->applied());
     const bool violation = !applied.allFinite() || !bounds->Contains(applied, tol.maxCoeff());
@@ -137,7 +139,8 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
           bounds->max[0], bounds->min[1], bounds->max[1], pos_err, psi_err);
     }
 
-    absl::StatusOr<Vector2d> held = world->plant->Advance(applied, ta, substeps, *world->disturbance, t);
+    absl::StatusOr<Vector2d> held =
+        world->plant->Advance(applied, ta, substeps, *world->disturbance, t);
     if (!held.ok()) return held.status();
 
     if (tty && Clock::now() - last_progress > std::chrono::milliseconds(250)) {
@@ -167,17 +170,21 @@ void AppendWindow(const TrackingMetrics& m, const std::string& suffix, bool remo
                   std::string* out) {
   absl::StrAppend(out, "  \"position_rms_m", suffix, "\": ", Num(m.position_error_m.rms()), ",\n");
   absl::StrAppend(out, "  \"position_max_m", suffix, "\": ", Num(m.position_error_m.max()), ",\n");
-  absl::StrAppend(out, "  \"heading_rms_deg", suffix, "\": ", Num(m.heading_error_deg.rms()), ",\n");
-  absl::StrAppend(out, "  \"heading_max_deg", suffix, "\": ", Num(m.heading_error_deg.max()), ",\n");
+  absl::StrAppend(out, "  \"heading_rms_deg", suffix, "\": ", Num(m.heading_error_deg.rms()),
+                  ",\n");
+  absl::StrAppend(out, "  \"heading_max_deg", suffix, "\": ", Num(m.heading_error_deg.max()),
+                  ",\n");
   absl::StrAppend(out, "  \"bound_violations", suffix, "\": ", m.bound_violations, ",\n");
   absl::StrAppend(out, "  \"fallbacks", suffix, "\": ", m.fallbacks, ",\n");
-  absl::StrAppend(out, "  \"disturbance_rms_error", suffix, "\": {\"surge_n\": ",
-                  Num(m.disturbance_error[0].rms()), ", \"yaw_nm\": ", Num(m.disturbance_error[1].rms()),
-                  "},\n");
-  absl::StrAppend(out, "  \"disturbance_rms", suffix, "\": {\"surge_n\": ", Num(m.disturbance[0].rms()),
+  absl::StrAppend(out, "  \"disturbance_rms_error", suffix,
+                  "\": {\"surge_n\": ", Num(m.disturbance_error[0].rms()),
+                  ", \"yaw_nm\": ", Num(m.disturbance_error[1].rms()), "},\n");
+  absl::StrAppend(out, "  \"disturbance_rms", suffix,
+                  "\": {\"surge_n\": ", Num(m.disturbance[0].rms()),
                   ", \"yaw_nm\": ", Num(m.disturbance[1].rms()), "},\n");
-  absl::StrAppend(out, "  \"velocity_rms_error", suffix, "\": {\"u_mps\": ",
-                  Num(m.velocity_error[0].rms()), ", \"v_mps\": ", Num(m.velocity_error[1].rms()),
+  absl::StrAppend(out, "  \"velocity_rms_error", suffix,
+                  "\": {\"u_mps\": ", Num(m.velocity_error[0].rms()),
+                  ", \"v_mps\": ", Num(m.velocity_error[1].rms()),
                   ", \"r_radps\": ", Num(m.velocity_error[2].rms()), "},\n");
   absl::StrAppend(out, "  \"steps", suffix, "\": ", m.steps, ",\n");
   absl::StrAppend(out, "  \"step_time_us", suffix, "\": ", PercentilesJson(m.step_time_us), ",\n");
@@ -247,7 +254,8 @@ std::string MetricsTable(const RunResult& r) {
   row("u_hat RMS err (m/s)", w.velocity_error[0].rms(), a.velocity_error[0].rms());
   row("v_hat RMS err (m/s)", w.velocity_error[1].rms(), a.velocity_error[1].rms());
   row("r_hat RMS err (rad/s)", w.velocity_error[2].rms(), a.velocity_error[2].rms());
-  row("bound violations", static_cast<double>(w.bound_violations), static_cast<double>(a.bound_violations));
+  row("bound violations", static_cast<double>(w.bound_violations),
+      static_cast<double>(a.bound_violations));
   row("solver fallbacks", static_cast<double>(w.fallbacks), static_cast<double>(a.fallbacks));
   row("steps", static_cast<double>(w.steps), static_cast<double>(a.steps));
   row("step time p50 (us)", w.step_time_us.Compute().p50, a.step_time_us.Compute().p50);

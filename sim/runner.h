@@ -12,6 +12,7 @@
 #include <string>
 
 #include "absl/status/statusor.h"
+
 #include "shipctl/v1/scenario.pb.h"
 #include "sim/control_link.h"
 #include "sim/metrics.h"
@@ -19,13 +20,13 @@
 namespace shipctl::sim {
 
 struct RunOptions {
-  std::string csv_path;         // empty: no CSV
-  double realtime_factor = 0;   // > 0 paces the run at that multiple of real time
-  bool progress = false;        // a progress line on stderr
+  std::string csv_path;        // empty: no CSV
+  double realtime_factor = 0;  // > 0 paces the run at that multiple of real time
+  bool progress = false;       // a progress line on stderr
 };
 
 struct RunResult {
-  v1::Scenario scenario;                // effective
+  v1::Scenario scenario;                  // effective
   v1::ControllerConfig effective_config;  // as returned by CreateSession
   std::string session_id;
   bool remote = false;

@@ -7,6 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "google/protobuf/io/tokenizer.h"
 #include "google/protobuf/text_format.h"
+
 #include "server/session/config_convert.h"
 #include "server/session/session.h"
 
@@ -53,7 +54,8 @@ absl::StatusOr<v1::Scenario> LoadScenarioFile(const std::string& path) {
 absl::StatusOr<v1::Scenario> EffectiveScenario(const v1::Scenario& scenario) {
   v1::Scenario s = scenario;
   absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(s.controller());
-  if (!config.ok()) return absl::InvalidArgumentError(absl::StrCat("controller: ", config.status().message()));
+  if (!config.ok())
+    return absl::InvalidArgumentError(absl::StrCat("controller: ", config.status().message()));
   *s.mutable_controller() = *config;
   if (!std::isfinite(s.duration_s()) || s.duration_s() <= 0 || s.duration_s() > 1e6) {
     return absl::InvalidArgumentError("duration_s must be in (0, 1e6] s");
@@ -113,17 +115,21 @@ absl::StatusOr<World> BuildWorld(const v1::Scenario& s) {
         break;
       }
       case v1::Disturbance::kCurrent: {
-        OceanCurrentParams p{d.current().speed_mps(), d.current().direction_rad(),
-                             d.current().speed_time_constant_s(), d.current().speed_sigma_mps(),
-                             d.current().direction_time_constant_s(), d.current().direction_sigma_rad()};
+        OceanCurrentParams p{d.current().speed_mps(),
+                             d.current().direction_rad(),
+                             d.current().speed_time_constant_s(),
+                             d.current().speed_sigma_mps(),
+                             d.current().direction_time_constant_s(),
+                             d.current().direction_sigma_rad()};
         auto c = OceanCurrent::Create(p, ta, seed);
         if (!c.ok()) return c.status();
         w.disturbance->Add(*std::move(c));
         break;
       }
       case v1::Disturbance::kWaveDrift: {
-        WaveDriftParams p{d.wave_drift().time_constant_s(),
-                          control::Vector2d(d.wave_drift().sigma().surge_n(), d.wave_drift().sigma().yaw_nm())};
+        WaveDriftParams p{
+            d.wave_drift().time_constant_s(),
+            control::Vector2d(d.wave_drift().sigma().surge_n(), d.wave_drift().sigma().yaw_nm())};
         auto c = WaveDrift::Create(p, ta, seed);
         if (!c.ok()) return c.status();
         w.disturbance->Add(*std::move(c));
@@ -141,9 +147,10 @@ absl::StatusOr<World> BuildWorld(const v1::Scenario& s) {
     }
   }
   const v1::SensorConfig& sc = s.sensors();
-  PoseSensorParams sp{sc.gnss_sigma_m(), sc.compass_sigma_deg(), sc.gnss_bias_sigma_m(),
-                      sc.gnss_bias_time_constant_s(), sc.compass_bias_sigma_deg(),
-                      sc.compass_bias_time_constant_s(), sc.dropout_probability()};
+  PoseSensorParams sp{sc.gnss_sigma_m(),           sc.compass_sigma_deg(),
+                      sc.gnss_bias_sigma_m(),      sc.gnss_bias_time_constant_s(),
+                      sc.compass_bias_sigma_deg(), sc.compass_bias_time_constant_s(),
+                      sc.dropout_probability()};
   absl::StatusOr<PoseSensor> sensor = PoseSensor::Create(sp, DeriveSeed(s.seed(), 0));
   if (!sensor.ok()) return sensor.status();
   w.sensor = std::make_unique<PoseSensor>(*std::move(sensor));

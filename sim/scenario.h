@@ -8,6 +8,7 @@
 #include <string>
 
 #include "absl/status/statusor.h"
+
 #include "shipctl/v1/scenario.pb.h"
 #include "sim/disturbances.h"
 #include "sim/plant.h"

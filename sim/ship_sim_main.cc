@@ -2,7 +2,7 @@
 // (--server=HOST:PORT, over a Control stream) or in-process (--in_process,
 // the same Session code linked directly), and reports tracking metrics.
 //
-//   ship_sim --scenario=sim/scenarios/paper.textproto --in_process \
+//   ship_sim --scenario=sim/scenarios/paper.textproto --in_process
 //            --report_json=out/r.json --csv=out/r.csv --plot_dir=out/plots
 #include <unistd.h>
 
@@ -16,6 +16,7 @@
 #include "absl/flags/usage.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
+
 #include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
@@ -32,7 +33,8 @@ ABSL_FLAG(int64_t, seed, -1, "Override the scenario seed (-1: the scenario's).")
 ABSL_FLAG(std::string, report_json, "", "Write the report (JSON) here.");
 ABSL_FLAG(std::string, csv, "", "Write the per-sample log (CSV) here.");
 ABSL_FLAG(std::string, plot_dir, "", "Write PNG plots here (needs /usr/bin/python3 + matplotlib).");
-ABSL_FLAG(std::string, plot_script, "", "Plot script (default: sim/plot_run.py of the source tree).");
+ABSL_FLAG(std::string, plot_script, "",
+          "Plot script (default: sim/plot_run.py of the source tree).");
 ABSL_FLAG(double, realtime_factor, 0, "Pace the run at this multiple of real time (0: flat out).");
 ABSL_FLAG(double, reconnect_s, 30, "With --server: how long to retry a lost connection.");
 ABSL_FLAG(std::string, token, "", "With --server: bearer token.");
@@ -77,7 +79,8 @@ int main(int argc, char** argv) {
   if (file.empty()) return Fail("--scenario=FILE is required");
   const bool in_process = absl::GetFlag(FLAGS_in_process);
   const std::string server = absl::GetFlag(FLAGS_server);
-  if (in_process == !server.empty()) return Fail("give exactly one of --server=HOST:PORT or --in_process");
+  if (in_process == !server.empty())
+    return Fail("give exactly one of --server=HOST:PORT or --in_process");
 
   absl::StatusOr<Scenario> loaded = shipctl::sim::LoadScenarioFile(file);
   if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
@@ -86,8 +89,9 @@ int main(int argc, char** argv) {
   const std::string controller = absl::GetFlag(FLAGS_controller);
   if (controller == "ltv" || controller == "paper") {
     c->set_kind(shipctl::v1::CONTROLLER_KIND_MPC);
-    c->mutable_mpc()->set_linearization(controller == "ltv" ? shipctl::v1::LINEARIZATION_MODE_LTV
-                                                            : shipctl::v1::LINEARIZATION_MODE_PAPER);
+    c->mutable_mpc()->set_linearization(controller == "ltv"
+                                            ? shipctl::v1::LINEARIZATION_MODE_LTV
+                                            : shipctl::v1::LINEARIZATION_MODE_PAPER);
   } else if (controller == "los_pid") {
     c->set_kind(shipctl::v1::CONTROLLER_KIND_LOS_PID);
   } else if (!controller.empty()) {
@@ -149,7 +153,8 @@ int main(int argc, char** argv) {
   }
   ro.realtime_factor = absl::GetFlag(FLAGS_realtime_factor);
   ro.progress = true;
-  absl::StatusOr<shipctl::sim::RunResult> result = shipctl::sim::RunClosedLoop(*effective, *link, ro);
+  absl::StatusOr<shipctl::sim::RunResult> result =
+      shipctl::sim::RunClosedLoop(*effective, *link, ro);
   if (!result.ok()) {
     return Fail(absl::StrCat(absl::StatusCodeToString(result.status().code()), ": ",
                              result.status().message()),
@@ -166,9 +171,9 @@ int main(int argc, char** argv) {
     std::string script = absl::GetFlag(FLAGS_plot_script);
     if (script.empty()) script = DefaultPlotScript();
     if (script.empty()) return Fail("plot script not found (give --plot_script)", 1);
-    const std::string cmd = absl::StrCat("/usr/bin/python3 ", ShellQuote(script), " --csv ",
-                                         ShellQuote(ro.csv_path), " --out_dir ", ShellQuote(plot_dir),
-                                         " --title ", ShellQuote(effective->name()));
+    const std::string cmd = absl::StrCat(
+        "/usr/bin/python3 ", ShellQuote(script), " --csv ", ShellQuote(ro.csv_path), " --out_dir ",
+        ShellQuote(plot_dir), " --title ", ShellQuote(effective->name()));
     if (std::system(cmd.c_str()) != 0) return Fail("plotting failed", 1);
   }
   return 0;

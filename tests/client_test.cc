@@ -20,12 +20,13 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
-#include "client/ship_control_client.h"
 #include "google/protobuf/text_format.h"
 #include "google/protobuf/util/message_differencer.h"
 #include "grpcpp/grpcpp.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "gtest/gtest.h"
+
+#include "client/ship_control_client.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
 #include "shipctl/v1/scenario.pb.h"
 
@@ -375,8 +376,7 @@ TEST(UnaryTest, StepGivesUpAfterMaxRetries) {
 
   auto reply = client->Step(MakeStep(1));
   EXPECT_EQ(reply.status().code(), absl::StatusCode::kUnavailable);
-  EXPECT_NE(reply.status().message().find("injected outage"), std::string::npos)
-      << reply.status();
+  EXPECT_NE(reply.status().message().find("injected outage"), std::string::npos) << reply.status();
   EXPECT_EQ(service.step_calls(), 3);
 }
 
@@ -390,8 +390,8 @@ TEST(UnaryTest, GetListAndHealthAreRetriedToo) {
   ClientOptions options = FastOptions(target);
   options.max_retries = 1;
   auto dead = MustConnect(options);
-  for (absl::Status s : {dead->GetSession("fake-session").status(),
-                         dead->ListSessions().status(), dead->HealthCheck().status()}) {
+  for (absl::Status s : {dead->GetSession("fake-session").status(), dead->ListSessions().status(),
+                         dead->HealthCheck().status()}) {
     EXPECT_EQ(s.code(), absl::StatusCode::kUnavailable) << s;
     EXPECT_NE(s.message().find("gave up after 2 attempts"), std::string::npos) << s;
   }
@@ -754,11 +754,9 @@ TEST_F(RealServerTest, ServerErrorsKeepTheirCodes) {
   ASSERT_TRUE(client_->Step(RealStep(id, 2)).ok());
 
   // An older seq: FAILED_PRECONDITION, unary and on a stream (not re-sent).
-  EXPECT_EQ(client_->Step(RealStep(id, 1)).status().code(),
-            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(client_->Step(RealStep(id, 1)).status().code(), absl::StatusCode::kFailedPrecondition);
   auto stream = client_->OpenStream();
-  EXPECT_EQ(stream->Step(RealStep(id, 1)).status().code(),
-            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(stream->Step(RealStep(id, 1)).status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(stream->streams_opened(), 1);
 
   // A NaN pose: INVALID_ARGUMENT; the session is unchanged and usable from
@@ -803,8 +801,8 @@ CliResult RunCli(const std::string& args) {
   const std::string tag = std::to_string(::getpid());
   const std::string out = dir + "/ship_client_out." + tag + ".txt";
   const std::string err = dir + "/ship_client_err." + tag + ".txt";
-  const std::string cmd = absl::StrCat(SHIPCTL_BINARY_DIR, "/client/ship_client ", args, " >", out,
-                                       " 2>", err);
+  const std::string cmd =
+      absl::StrCat(SHIPCTL_BINARY_DIR, "/client/ship_client ", args, " >", out, " 2>", err);
   CliResult result;
   const int status = std::system(cmd.c_str());
   result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
@@ -868,7 +866,8 @@ TEST(ShipClientCliTest, CreateSendsTheScenarioControllerPathAndInitialPose) {
   FakeShipControl service;
   FakeServer server(&service);
   ASSERT_TRUE(server.ok());
-  const std::string path = ::testing::TempDir() + "/cli_scenario." + std::to_string(::getpid()) + ".textproto";
+  const std::string path =
+      ::testing::TempDir() + "/cli_scenario." + std::to_string(::getpid()) + ".textproto";
   {
     std::ofstream out(path);
     out << R"pb(
@@ -881,14 +880,16 @@ TEST(ShipClientCliTest, CreateSendsTheScenarioControllerPathAndInitialPose) {
         segments { arc { radius_m: 200 turn_angle_rad: 6.283185307179586 speed_mps: 3.8666 } }
       }
       disturbances { paper { scale: 1 } }
-      controller { sample_time_s: 0.5 mpc { horizon: 25 } }
+      controller {
+        sample_time_s: 0.5
+        mpc { horizon: 25 }
+      }
     )pb";
   }
   v1::Scenario scenario;
   ASSERT_TRUE(google::protobuf::TextFormat::ParseFromString(ReadAll(path), &scenario));
 
-  CliResult r =
-      RunCli(absl::StrCat("--server=", server.target(), " create --scenario=", path));
+  CliResult r = RunCli(absl::StrCat("--server=", server.target(), " create --scenario=", path));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   v1::CreateSessionResponse response;
   ASSERT_TRUE(google::protobuf::TextFormat::ParseFromString(r.out, &response)) << r.out;
@@ -902,7 +903,8 @@ TEST(ShipClientCliTest, CreateSendsTheScenarioControllerPathAndInitialPose) {
   EXPECT_EQ(sent.label(), "cli-test");
 
   // A file that is not a Scenario: exit 2 naming the file.
-  const std::string bad = ::testing::TempDir() + "/cli_bad." + std::to_string(::getpid()) + ".textproto";
+  const std::string bad =
+      ::testing::TempDir() + "/cli_bad." + std::to_string(::getpid()) + ".textproto";
   std::ofstream(bad) << "no_such_field: 1\n";
   r = RunCli(absl::StrCat("--server=", server.target(), " create --scenario=", bad));
   EXPECT_EQ(r.exit_code, 2);

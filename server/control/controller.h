@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
+
 #include "server/control/qp.h"
 #include "server/control/state_codec.h"
 #include "server/control/types.h"
@@ -13,8 +14,8 @@
 namespace shipctl::control {
 
 struct StepInput {
-  double t = 0.0;            // sample time t_k, strictly increasing
-  bool pose_valid = true;    // false: the sensor sample is missing
+  double t = 0.0;          // sample time t_k, strictly increasing
+  bool pose_valid = true;  // false: the sensor sample is missing
   Vector3d pose = Vector3d::Zero();
   // Optional reference poses at t + i*Ta, i = 1..N; when non-null it must
   // hold exactly N entries and overrides the controller's reference.

@@ -77,7 +77,8 @@ absl::StatusOr<Vector2d> DelayCompensatedEstimator::Update(const Vector3d& nu_ob
     // Model velocity at t_k - lag from nu(t_{k-1} - lag): the previous input
     // for `lag` seconds, then the current one for dt - lag.
     auto model = [&](const Vector2d& d) {
-      return Propagate(p, Propagate(p, nu_lagged_prev_, applied_prev_, d, lag), applied, d, dt - lag);
+      return Propagate(p, Propagate(p, nu_lagged_prev_, applied_prev_, d, lag), applied, d,
+                       dt - lag);
     };
     Vector2d d = d_fit_;  // linearise around the last fit
     for (int iter = 0; iter < 2; ++iter) {

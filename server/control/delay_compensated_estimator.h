@@ -32,6 +32,7 @@
 #define SHIPCTL_SERVER_CONTROL_DELAY_COMPENSATED_ESTIMATOR_H_
 
 #include "absl/status/statusor.h"
+
 #include "server/control/state_codec.h"
 #include "server/control/types.h"
 
@@ -72,7 +73,7 @@ class DelayCompensatedEstimator {
 
  private:
   DelayCompensatedEstimatorConfig config_;
-  bool has_prev_ = false;            // a valid sample at t_{k-1}
+  bool has_prev_ = false;  // a valid sample at t_{k-1}
   Vector3d nu_lagged_prev_ = Vector3d::Zero();
   Vector2d applied_prev_ = Vector2d::Zero();  // input over [t_{k-2}, t_{k-1})
   bool applied_prev_known_ = false;

@@ -6,6 +6,7 @@
 #include <limits>
 
 #include "absl/strings/str_cat.h"
+
 #include "server/control/angles.h"
 
 namespace shipctl::control {
@@ -17,7 +18,8 @@ bool AllFinite(const Vector3d& v) { return v.allFinite(); }
 
 absl::Status MpcTuning::Validate() const {
   if (!q.allFinite() || (q.array() < 0).any() || q.maxCoeff() <= 0 || q.maxCoeff() > 1e8) {
-    return absl::InvalidArgumentError("output weights Q must be finite, >= 0, not all zero, <= 1e8");
+    return absl::InvalidArgumentError(
+        "output weights Q must be finite, >= 0, not all zero, <= 1e8");
   }
   if (!r.allFinite() || (r.array() <= 0).any() || r.maxCoeff() > 1e8) {
     return absl::InvalidArgumentError("input weights R must be finite, > 0 and <= 1e8");
@@ -45,9 +47,8 @@ absl::StatusOr<std::unique_ptr<MpcController>> MpcController::Create(
     std::unique_ptr<DelayCompensatedEstimator> delayed) {
   if (absl::Status s = config.Validate(); !s.ok()) return s;
   if (observer == nullptr) return absl::InvalidArgumentError("MPC needs an observer");
-  return std::unique_ptr<MpcController>(new MpcController(config, std::move(observer),
-                                                          std::move(estimator),
-                                                          std::move(reference), std::move(delayed)));
+  return std::unique_ptr<MpcController>(new MpcController(
+      config, std::move(observer), std::move(estimator), std::move(reference), std::move(delayed)));
 }
 
 MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObserver> observer,
@@ -119,14 +120,15 @@ absl::Status MpcController::ValidateInput(const StepInput& in) const {
   if (in.preview != nullptr) {
     const int n = config_.prediction.horizon;
     if (static_cast<int>(in.preview->size()) != n) {
-      return absl::InvalidArgumentError(absl::StrCat("reference preview must hold N = ", n,
-                                                     " poses, got ", in.preview->size()));
+      return absl::InvalidArgumentError(
+          absl::StrCat("reference preview must hold N = ", n, " poses, got ", in.preview->size()));
     }
     for (const Vector3d& p : *in.preview) {
       if (!AllFinite(p)) return absl::InvalidArgumentError("reference preview is not finite");
     }
   } else if (reference_ == nullptr) {
-    return absl::InvalidArgumentError("no reference: the session has no path and the step no preview");
+    return absl::InvalidArgumentError(
+        "no reference: the session has no path and the step no preview");
   }
   if (!initialized_ && !in.pose_valid) {
     return absl::FailedPreconditionError("the first sample of a session must carry a pose");
@@ -135,7 +137,7 @@ absl::Status MpcController::ValidateInput(const StepInput& in) const {
 }
 
 void MpcController::BuildQp(const Vector2d& d_comp) {
-  const int n = config_.prediction.horizon, nc = config_.prediction.control_horizon;
+  const int nc = config_.prediction.control_horizon;
   const MpcTuning& t = config_.tuning;
   const double s = kInputScale;
   hs_.noalias() = predictor_.H() * s;
@@ -207,7 +209,8 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
     d_hat = *d;
     x_hat.tail<3>() = delayed_->velocity();
   } else if (estimator_ != nullptr && !first) {
-    absl::StatusOr<Vector2d> d = estimator_->Update(nu_prev_, nu_observed, applied_prev_, in.t - t_prev_);
+    absl::StatusOr<Vector2d> d =
+        estimator_->Update(nu_prev_, nu_observed, applied_prev_, in.t - t_prev_);
     if (!d.ok()) return d.status();
     d_hat = *d;
   }
@@ -227,7 +230,8 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   ref_now[2] += psi_shift;
   const Vector3d shaping = config_.tuning.reference_gain * error_prev_;
   for (int i = 0; i < n; ++i) {
-    Vector3d r = in.preview != nullptr ? (*in.preview)[i] : reference_->Sample(in.t + (i + 1) * ta).pose;
+    Vector3d r =
+        in.preview != nullptr ? (*in.preview)[i] : reference_->Sample(in.t + (i + 1) * ta).pose;
     if (in.preview != nullptr) {
       r[2] = UnwrapNear(r[2], i == 0 ? ref_now[2] : ref_[3 * (i - 1) + 2]);
     } else {
@@ -278,7 +282,8 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   Vector2d u = u_prev_;
   if (ok) {
     u = sol->x.head<2>() * kInputScale;
-    for (int i = 0; i < n; ++i) u_plan_[i] = sol->x.segment<2>(2 * std::min(i, nc - 1)) * kInputScale;
+    for (int i = 0; i < n; ++i)
+      u_plan_[i] = sol->x.segment<2>(2 * std::min(i, nc - 1)) * kInputScale;
   } else {
     for (int i = 0; i < n; ++i) u_plan_[i] = u_nominal_[i];
   }

@@ -32,6 +32,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+
 #include "server/control/controller.h"
 #include "server/control/delay_compensated_estimator.h"
 #include "server/control/disturbance_estimator.h"
@@ -48,12 +49,12 @@ enum class SolverKind { kQp, kGa };
 
 // Weights and bounds that may change during a session (UpdateSession).
 struct MpcTuning {
-  Vector3d q{1.0, 1.0, 100.0};      // Q diagonal per stage: x, y (1/m^2), psi (1/rad^2)
-  Vector2d r{0.1, 0.1};             // R diagonal per stage on du, per (1e5 N)^2, (1e5 N m)^2
-  double terminal_weight = 1.0;     // multiplier on Q at stage N
-  double reference_gain = 0.0;      // K' of section 3.5, in [0, 1)
+  Vector3d q{1.0, 1.0, 100.0};           // Q diagonal per stage: x, y (1/m^2), psi (1/rad^2)
+  Vector2d r{0.1, 0.1};                  // R diagonal per stage on du, per (1e5 N)^2, (1e5 N m)^2
+  double terminal_weight = 1.0;          // multiplier on Q at stage N
+  double reference_gain = 0.0;           // K' of section 3.5, in [0, 1)
   Vector2d rate_max = Vector2d::Zero();  // |du| bound per step (N, N m); 0 = none
-  InputBounds bounds;               // bounds on the applied input
+  InputBounds bounds;                    // bounds on the applied input
 
   absl::Status Validate() const;
 };
@@ -64,7 +65,7 @@ struct MpcConfig {
   SolverKind solver = SolverKind::kQp;
   QpSolverSettings qp;
   GaSolverSettings ga;
-  bool compensate = true;       // step 7: apply u - d_hat
+  bool compensate = true;  // step 7: apply u - d_hat
 
   absl::Status Validate() const;
 };
@@ -78,8 +79,7 @@ class MpcController : public Controller {
   // `reference` may be null if every step carries a preview.
   static absl::StatusOr<std::unique_ptr<MpcController>> Create(
       const MpcConfig& config, std::unique_ptr<StateObserver> observer,
-      std::unique_ptr<DisturbanceEstimator> estimator,
-      std::shared_ptr<const Reference> reference,
+      std::unique_ptr<DisturbanceEstimator> estimator, std::shared_ptr<const Reference> reference,
       std::unique_ptr<DelayCompensatedEstimator> delayed = nullptr);
 
   absl::Status Step(const StepInput& in, StepResult* out) override;
@@ -88,7 +88,9 @@ class MpcController : public Controller {
 
   // Replaces weights and bounds from the next step on (validated first).
   absl::Status SetTuning(const MpcTuning& tuning);
-  void SetReference(std::shared_ptr<const Reference> reference) { reference_ = std::move(reference); }
+  void SetReference(std::shared_ptr<const Reference> reference) {
+    reference_ = std::move(reference);
+  }
 
   const MpcConfig& config() const { return config_; }
   // The QP of the last step (scaled inputs), e.g. for benchmarks.
@@ -118,7 +120,7 @@ class MpcController : public Controller {
   Vector2d applied_prev_ = Vector2d::Zero();  // the input applied over [t_{k-1}, t_k)
   Vector2d d_hat_prev_ = Vector2d::Zero();    // d_hat_{k-1}
   Vector3d nu_prev_ = Vector3d::Zero();
-  Vector3d error_prev_ = Vector3d::Zero();    // e_k for reference shaping
+  Vector3d error_prev_ = Vector3d::Zero();  // e_k for reference shaping
 
   // Buffers (sized once).
   std::vector<Vector2d> u_plan_;     // N inputs of the last solution (SI)

@@ -4,6 +4,7 @@
 #define SHIPCTL_SERVER_CONTROL_OBSERVER_H_
 
 #include "absl/status/status.h"
+
 #include "server/control/state_codec.h"
 #include "server/control/types.h"
 

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+
 #include "server/control/discretization.h"
 #include "server/control/ship_model.h"
 
@@ -66,7 +67,7 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
   x_nom_[0] = x0;
   DiscreteStep step;
   for (int i = 0; i < n; ++i) {
-    const int j = std::min(i, nc - 1);  // block of v that drives u_{k+i}
+    const int j = std::min(i, nc - 1);         // block of v that drives u_{k+i}
     const int live = 2 * std::min(i + 1, nc);  // columns of S that can be non-zero
     const Matrix6d* a;
     const Matrix62d* b;

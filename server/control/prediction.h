@@ -21,9 +21,9 @@
 
 #include <vector>
 
+#include "absl/status/statusor.h"
 #include <Eigen/Core>
 
-#include "absl/status/statusor.h"
 #include "server/control/types.h"
 
 namespace shipctl::control {
@@ -36,7 +36,7 @@ struct PredictionConfig {
   int horizon = 20;            // N
   int control_horizon = 20;    // Nc, 1..N
   LinearizationMode mode = LinearizationMode::kLtv;
-  int rk4_substeps = 1;        // per sample, kLtv only
+  int rk4_substeps = 1;  // per sample, kLtv only
 
   absl::Status Validate() const;
 };
@@ -75,7 +75,7 @@ class Predictor {
   PredictionConfig config_;
   Eigen::MatrixXd h_;
   Eigen::VectorXd b_;
-  Eigen::Matrix<double, 6, Eigen::Dynamic> s_;   // S_i = d x_i / d v
+  Eigen::Matrix<double, 6, Eigen::Dynamic> s_;  // S_i = d x_i / d v
   Eigen::Matrix<double, 6, Eigen::Dynamic> tmp_;
   std::vector<Vector6d> x_nom_;
 };

@@ -9,9 +9,8 @@
 #ifndef SHIPCTL_SERVER_CONTROL_QP_H_
 #define SHIPCTL_SERVER_CONTROL_QP_H_
 
-#include <Eigen/Core>
-
 #include "absl/status/status.h"
+#include <Eigen/Core>
 
 namespace shipctl::control {
 

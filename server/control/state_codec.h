@@ -11,10 +11,9 @@
 #include <cstddef>
 #include <vector>
 
-#include <Eigen/Core>
-
 #include "absl/status/status.h"
 #include "absl/types/span.h"
+#include <Eigen/Core>
 
 namespace shipctl::control {
 

@@ -7,9 +7,8 @@
 #ifndef SHIPCTL_SERVER_CONTROL_TYPES_H_
 #define SHIPCTL_SERVER_CONTROL_TYPES_H_
 
-#include <Eigen/Core>
-
 #include "absl/status/status.h"
+#include <Eigen/Core>
 
 namespace shipctl::control {
 
@@ -30,12 +29,12 @@ inline constexpr double kInputScale = 1e5;
 
 // Parameters of the 3-DOF model, eq. 1-3, defaulting to Table 1.
 struct ShipParams {
-  double m11 = 120e3;   // kg
-  double m22 = 177.9e3; // kg
-  double m33 = 636e5;   // kg m^2
-  double d11 = 215e2;   // kg/s
-  double d22 = 177e3;   // kg/s
-  double d33 = 802e4;   // kg m^2/s
+  double m11 = 120e3;    // kg
+  double m22 = 177.9e3;  // kg
+  double m33 = 636e5;    // kg m^2
+  double d11 = 215e2;    // kg/s
+  double d22 = 177e3;    // kg/s
+  double d33 = 802e4;    // kg m^2/s
 
   // OK when every parameter is finite and > 0.
   absl::Status Validate() const;

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+
 #include "server/control/direct_observer.h"
 #include "server/control/disturbance_estimator.h"
 #include "server/control/ekf_observer.h"
@@ -25,17 +26,19 @@ using control::Vector3d;
 
 // `value` if non-zero, else `def`; InvalidArgument for NaN/Inf or negatives.
 absl::StatusOr<double> OrDefault(double value, double def, const char* name) {
-  if (!std::isfinite(value)) return absl::InvalidArgumentError(absl::StrCat(name, " is not finite"));
-  if (value < 0) return absl::InvalidArgumentError(absl::StrCat(name, " must be >= 0, got ", value));
+  if (!std::isfinite(value))
+    return absl::InvalidArgumentError(absl::StrCat(name, " is not finite"));
+  if (value < 0)
+    return absl::InvalidArgumentError(absl::StrCat(name, " must be >= 0, got ", value));
   return value == 0 ? def : value;
 }
 
 // Fills a double field of a proto message in place: field = OrDefault(field).
-#define SHIPCTL_DEFAULT(msg, field, def, name)                     \
-  do {                                                             \
+#define SHIPCTL_DEFAULT(msg, field, def, name)                       \
+  do {                                                               \
     absl::StatusOr<double> _v = OrDefault((msg).field(), def, name); \
-    if (!_v.ok()) return _v.status();                              \
-    (msg).set_##field(*_v);                                        \
+    if (!_v.ok()) return _v.status();                                \
+    (msg).set_##field(*_v);                                          \
   } while (0)
 
 absl::Status CheckFinite(double v, const char* name) {
@@ -72,7 +75,7 @@ absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& in) {
   SHIPCTL_DEFAULT(p, d11_kgps, d.d11, "ship.d11_kgps");
   SHIPCTL_DEFAULT(p, d22_kgps, d.d22, "ship.d22_kgps");
   SHIPCTL_DEFAULT(p, d33_kgm2ps, d.d33, "ship.d33_kgm2ps");
-  control::ShipParams out{p.m11_kg(), p.m22_kg(), p.m33_kgm2(),
+  control::ShipParams out{p.m11_kg(),   p.m22_kg(),   p.m33_kgm2(),
                           p.d11_kgps(), p.d22_kgps(), p.d33_kgm2ps()};
   SHIPCTL_RETURN_IF_ERROR(out.Validate());
   return out;
@@ -119,7 +122,8 @@ absl::StatusOr<std::shared_ptr<const control::Reference>> ToReference(const v1::
           return absl::InvalidArgumentError("path: a segment is neither a line nor an arc");
       }
     }
-    auto p = control::SegmentPath::Create(ToVector(path.start()), path.start_time_s(), std::move(segs));
+    auto p =
+        control::SegmentPath::Create(ToVector(path.start()), path.start_time_s(), std::move(segs));
     if (!p.ok()) return absl::InvalidArgumentError(absl::StrCat("path: ", p.status().message()));
     return std::shared_ptr<const control::Reference>(std::move(*p));
   }
@@ -180,7 +184,8 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   SHIPCTL_RETURN_IF_ERROR(CheckFinite(m.rate_max().surge_n(), "mpc.rate_max.surge_n"));
   SHIPCTL_RETURN_IF_ERROR(CheckFinite(m.rate_max().yaw_nm(), "mpc.rate_max.yaw_nm"));
   if (!v1::LinearizationMode_IsValid(m.linearization())) {
-    return absl::InvalidArgumentError(absl::StrCat("unknown linearization mode ", m.linearization()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown linearization mode ", m.linearization()));
   }
   if (m.linearization() == v1::LINEARIZATION_MODE_UNSPECIFIED) {
     m.set_linearization(v1::LINEARIZATION_MODE_LTV);
@@ -199,7 +204,8 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   if (m.ga().generations() == 0) m.mutable_ga()->set_generations(gd.generations);
   if (m.ga().seed() == 0) m.mutable_ga()->set_seed(gd.seed);
   if (m.ga().population() < 4 || m.ga().population() > 10000 || m.ga().generations() > 100000) {
-    return absl::InvalidArgumentError("mpc.ga: population must be in 4..10000, generations <= 100000");
+    return absl::InvalidArgumentError(
+        "mpc.ga: population must be in 4..10000, generations <= 100000");
   }
 
   // Observers and estimator.
@@ -215,8 +221,10 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   v1::EkfConfig& e = *c.mutable_ekf();
   SHIPCTL_DEFAULT(e, position_sigma_m, ed.position_sigma_m, "ekf.position_sigma_m");
   SHIPCTL_DEFAULT(e, heading_sigma_deg, ed.heading_sigma_deg, "ekf.heading_sigma_deg");
-  SHIPCTL_DEFAULT(e, velocity_process_sigma, ed.velocity_process_sigma, "ekf.velocity_process_sigma");
-  SHIPCTL_DEFAULT(e, yaw_rate_process_sigma, ed.yaw_rate_process_sigma, "ekf.yaw_rate_process_sigma");
+  SHIPCTL_DEFAULT(e, velocity_process_sigma, ed.velocity_process_sigma,
+                  "ekf.velocity_process_sigma");
+  SHIPCTL_DEFAULT(e, yaw_rate_process_sigma, ed.yaw_rate_process_sigma,
+                  "ekf.yaw_rate_process_sigma");
   SHIPCTL_DEFAULT(e, disturbance_process_sigma, ed.disturbance_process_sigma,
                   "ekf.disturbance_process_sigma");
   SHIPCTL_DEFAULT(e, current_process_sigma, ed.current_process_sigma, "ekf.current_process_sigma");
@@ -323,8 +331,8 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
                           ? control::LinearizationMode::kPaper
                           : control::LinearizationMode::kLtv;
   m.tuning = ToMpcTuning(c);
-  m.solver = c.mpc().solver() == v1::SOLVER_KIND_GA ? control::SolverKind::kGa
-                                                    : control::SolverKind::kQp;
+  m.solver =
+      c.mpc().solver() == v1::SOLVER_KIND_GA ? control::SolverKind::kGa : control::SolverKind::kQp;
   m.qp.max_iterations = static_cast<int>(c.mpc().qp().max_iterations());
   m.ga.population = static_cast<int>(c.mpc().ga().population());
   m.ga.generations = static_cast<int>(c.mpc().ga().generations());

@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "absl/status/statusor.h"
+
 #include "server/control/controller.h"
 #include "server/control/mpc_controller.h"
 #include "server/control/reference.h"

@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+
 #include "server/control/los_pid_controller.h"
 #include "server/control/mpc_controller.h"
 #include "server/session/config_convert.h"
@@ -51,7 +52,8 @@ Session::~Session() = default;
 absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSessionRequest& request) {
   absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(request.config());
   if (!config.ok()) return config.status();
-  if (!Finite(request.initial_pose())) return absl::InvalidArgumentError("initial_pose is not finite");
+  if (!Finite(request.initial_pose()))
+    return absl::InvalidArgumentError("initial_pose is not finite");
   if (!std::isfinite(request.start_time_s())) {
     return absl::InvalidArgumentError("start_time_s is not finite");
   }
@@ -148,8 +150,8 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
   v1::ControllerConfig next = s.request.config();
   if (req.update_weights()) {
     const v1::MpcConfig& m = req.mpc();
-    if (m.horizon() != 0 || m.control_horizon() != 0 || m.linearization() != 0 ||
-        m.solver() != 0 || m.has_qp() || m.has_ga()) {
+    if (m.horizon() != 0 || m.control_horizon() != 0 || m.linearization() != 0 || m.solver() != 0 ||
+        m.has_qp() || m.has_ga()) {
       return absl::InvalidArgumentError(
           "update: only q, r, terminal_weight, reference_gain and rate_max may change; "
           "horizon, solver and linearisation need a new session");
@@ -210,8 +212,8 @@ v1::SessionSnapshot Session::Snapshot() const {
 
 absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnapshot& snap) {
   if (snap.format_version() != kSnapshotFormatVersion) {
-    return absl::InvalidArgumentError(absl::StrCat("snapshot format version ", snap.format_version(),
-                                                   " is not ", kSnapshotFormatVersion));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "snapshot format version ", snap.format_version(), " is not ", kSnapshotFormatVersion));
   }
   absl::StatusOr<std::unique_ptr<Session>> session = Create(snap.create_request());
   if (!session.ok()) return session.status();

@@ -9,6 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+
 #include "shipctl/v1/control_service.pb.h"
 #include "shipctl/v1/snapshot.pb.h"
 
