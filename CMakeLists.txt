@@ -9,14 +9,21 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
 endif()
 
-# SHIPCTL_SANITIZE: "" (off), "address" (ASan+UBSan) or "thread" (TSan).
-set(SHIPCTL_SANITIZE "" CACHE STRING "Sanitizer build: '', address or thread")
+# SHIPCTL_SANITIZE: "" (off), "address" (ASan+UBSan), "thread" (TSan) or "fuzzer" (tests/fuzz).
+set(SHIPCTL_SANITIZE "" CACHE STRING "Sanitizer build: '', address, thread or fuzzer")
 if(SHIPCTL_SANITIZE STREQUAL "address")
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 elseif(SHIPCTL_SANITIZE STREQUAL "thread")
   add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
   add_link_options(-fsanitize=thread)
+elseif(SHIPCTL_SANITIZE STREQUAL "fuzzer")
+  # libFuzzer builds (tests/fuzz, -DSHIPCTL_FUZZ=ON): coverage + ASan + UBSan, clang only.
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "SHIPCTL_SANITIZE=fuzzer needs clang (CXX=clang++), not ${CMAKE_CXX_COMPILER_ID}")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 

@@ -223,13 +223,16 @@ class LoadDriver::Worker {
 
   void Error(const std::string& code) { ++errors_[code]; }
 
-  std::unique_ptr<grpc::ClientContext> NewContext(bool deadline) {
+  // Per-session calls carry the routing header (kSessionHeader), as the
+  // client library's do.
+  std::unique_ptr<grpc::ClientContext> NewContext(bool deadline, const std::string& session_id) {
     auto ctx = std::make_unique<grpc::ClientContext>();
     if (deadline) {
       ctx->set_deadline(std::chrono::system_clock::now() +
                         absl::ToChronoNanoseconds(options_.call_timeout));
     }
     if (!options_.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options_.token);
+    if (!session_id.empty()) ctx->AddMetadata(kSessionHeader, session_id);
     return ctx;
   }
 
@@ -255,7 +258,7 @@ class LoadDriver::Worker {
     if (now < s->retry_after) return;  // a wake-up at retry_after is queued
     if (streaming()) {
       if (s->phase == Session::Phase::kNone) {
-        s->ctx = NewContext(false);
+        s->ctx = NewContext(false, s->id);
         s->stream = s->stub->PrepareAsyncControl(s->ctx.get(), &cq_);
         s->phase = Session::Phase::kStarting;
         s->broken = false;
@@ -273,7 +276,7 @@ class LoadDriver::Worker {
     } else {
       if (s->unary_pending) return;
       if (!s->in_flight) BuildRequest(s, now);
-      s->ctx = NewContext(true);
+      s->ctx = NewContext(true, s->id);
       s->unary = s->stub->PrepareAsyncStep(s->ctx.get(), s->req, &cq_);
       s->unary_pending = true;
       ++pending_;
@@ -469,6 +472,10 @@ absl::Status LoadDriver::Connect() {
     co.target = options_.target;
     co.call_timeout = options_.call_timeout;
     co.token = options_.token;
+    co.tls_ca_file = options_.tls_ca_file;
+    co.tls_cert_file = options_.tls_cert_file;
+    co.tls_key_file = options_.tls_key_file;
+    co.tls_server_name = options_.tls_server_name;
     absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(co);
     if (!client.ok()) return client.status();
     stubs_.push_back(v1::ShipControl::NewStub((*client)->channel()));

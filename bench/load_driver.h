@@ -53,6 +53,8 @@ struct LoadOptions {
   absl::Duration call_timeout = absl::Seconds(5);  // unary deadline, end-of-run grace
   std::string token;                               // bearer token, if the server wants one
   bool idle = false;                               // create sessions, never step
+  // TLS (ClientOptions): roots (empty: plaintext), mTLS cert/key, server name.
+  std::string tls_ca_file, tls_cert_file, tls_key_file, tls_server_name;
 };
 
 struct LoadResult {

@@ -60,6 +60,11 @@ ABSL_FLAG(std::string, scenario, "", "Scenario file (default: sim/scenarios/pape
 ABSL_FLAG(bool, idle, false, "Create the sessions, hold them for --duration_s, never step");
 ABSL_FLAG(double, timeout_s, 5, "Deadline of unary calls and end-of-run grace, s");
 ABSL_FLAG(std::string, token, "", "Bearer token, if the server requires one");
+ABSL_FLAG(std::string, tls_ca, "", "PEM root certificates: use TLS instead of plaintext");
+ABSL_FLAG(std::string, tls_cert, "", "mTLS: PEM client certificate chain (with --tls_key)");
+ABSL_FLAG(std::string, tls_key, "", "mTLS: PEM private key of --tls_cert");
+ABSL_FLAG(std::string, tls_server_name, "",
+          "Name expected in the server's certificate (default: the --server host)");
 ABSL_FLAG(std::string, spawn_server, "",
           "Start this ship_server binary on 127.0.0.1:0 for the run (overrides --server and "
           "--server_pid) and stop it (SIGTERM) at the end");
@@ -189,6 +194,10 @@ int main(int argc, char** argv) {
   o.channels = absl::GetFlag(FLAGS_channels);
   o.idle = absl::GetFlag(FLAGS_idle);
   o.token = absl::GetFlag(FLAGS_token);
+  o.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
+  o.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
+  o.tls_key_file = absl::GetFlag(FLAGS_tls_key);
+  o.tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
   const double timeout_s = absl::GetFlag(FLAGS_timeout_s);
   const std::string mode = absl::GetFlag(FLAGS_mode);
   if (mode == "stream") {

@@ -1,6 +1,8 @@
 // ship_client: operator CLI for a ship_server (grpcurl is not in Debian).
 //
 //   ship_client [--server=HOST:PORT] [--token=T] [--tls_ca=PEM] <command> [flags]
+//     mTLS: --tls_cert=PEM --tls_key=PEM; --tls_server_name=NAME overrides the
+//     name expected in the server's certificate.
 //
 // Commands:
 //   health [--service=NAME]        prints SERVING / NOT_SERVING / ...; exit 0 iff SERVING
@@ -14,6 +16,11 @@
 //   update --session=ID --update=FILE
 //                                  applies an UpdateSessionRequest textproto
 //   close --session=ID
+//   export --session=ID --out=FILE [--close_after_export]
+//                                  writes the session's SessionSnapshot (binary, the
+//                                  format of a --state_dir file) to FILE
+//   import --in=FILE               installs a snapshot (binary or text format) under its
+//                                  id; prints the SessionInfo
 //
 // Exit codes: 0 success, 1 RPC error ("ERROR <CODE>: message" on stderr),
 // 2 bad command line or unreadable input file (one line on stderr).
@@ -45,6 +52,10 @@
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "ship_server address, HOST:PORT");
 ABSL_FLAG(std::string, token, "", "bearer token sent as 'authorization' metadata");
 ABSL_FLAG(std::string, tls_ca, "", "PEM root certificates: use TLS instead of plaintext");
+ABSL_FLAG(std::string, tls_cert, "", "mTLS: PEM client certificate chain (with --tls_key)");
+ABSL_FLAG(std::string, tls_key, "", "mTLS: PEM private key of --tls_cert");
+ABSL_FLAG(std::string, tls_server_name, "",
+          "name expected in the server's certificate (default: the --server host)");
 ABSL_FLAG(double, timeout_s, 5.0, "deadline of each call, s");
 ABSL_FLAG(std::string, service, "", "health: service name ('' = the whole server)");
 ABSL_FLAG(std::string, scenario, "", "create: shipctl.v1.Scenario textproto file");
@@ -59,6 +70,9 @@ ABSL_FLAG(double, psi, 0.0, "step: measured heading, rad");
 ABSL_FLAG(bool, missing, false, "step: the pose sample is missing");
 ABSL_FLAG(bool, prediction, false, "step: ask for the predicted outputs");
 ABSL_FLAG(std::string, update, "", "update: shipctl.v1.UpdateSessionRequest textproto file");
+ABSL_FLAG(std::string, out, "", "export: write the SessionSnapshot (binary) here");
+ABSL_FLAG(bool, close_after_export, false, "export: close the session once exported");
+ABSL_FLAG(std::string, in, "", "import: SessionSnapshot file (binary or text format)");
 
 namespace {
 
@@ -68,6 +82,7 @@ constexpr int kExitUsage = 2;
 constexpr char kUsage[] =
     "usage: ship_client [--server=HOST:PORT] [--token=T] [--tls_ca=PEM] [--timeout_s=S] "
     "<command> [flags]\n"
+    "  mTLS: [--tls_cert=PEM --tls_key=PEM] [--tls_server_name=NAME]\n"
     "commands:\n"
     "  health [--service=NAME]\n"
     "  create --scenario=FILE [--label=L] [--start_time_s=T]\n"
@@ -76,13 +91,34 @@ constexpr char kUsage[] =
     "  step --session=ID --seq=N --t=T (--x=X --y=Y --psi=PSI | --missing) [--prediction]\n"
     "  update --session=ID --update=FILE\n"
     "  close --session=ID\n"
+    "  export --session=ID --out=FILE [--close_after_export]\n"
+    "  import --in=FILE\n"
     "exit codes: 0 ok, 1 RPC error, 2 bad usage or input file\n";
 
 const std::vector<std::string>& FlagNames() {
-  static const auto* names = new std::vector<std::string>{
-      "server", "token",        "tls_ca",  "timeout_s",  "service", "scenario",
-      "label",  "start_time_s", "session", "seq",        "t",       "x",
-      "y",      "psi",          "missing", "prediction", "update"};
+  static const auto* names = new std::vector<std::string>{"server",
+                                                          "token",
+                                                          "tls_ca",
+                                                          "tls_cert",
+                                                          "tls_key",
+                                                          "tls_server_name",
+                                                          "timeout_s",
+                                                          "service",
+                                                          "scenario",
+                                                          "label",
+                                                          "start_time_s",
+                                                          "session",
+                                                          "seq",
+                                                          "t",
+                                                          "x",
+                                                          "y",
+                                                          "psi",
+                                                          "missing",
+                                                          "prediction",
+                                                          "update",
+                                                          "out",
+                                                          "close_after_export",
+                                                          "in"};
   return *names;
 }
 
@@ -216,8 +252,8 @@ int Run(int argc, char** argv) {
                                                            absl::StrJoin(cl.positional, " ")));
   }
   const std::string& command = cl.positional[0];
-  static const std::set<std::string> kCommands = {"health", "create", "list", "get",
-                                                  "step",   "update", "close"};
+  static const std::set<std::string> kCommands = {"health", "create", "list",   "get",   "step",
+                                                  "update", "close",  "export", "import"};
   if (!kCommands.count(command)) return UsageError(absl::StrCat("unknown command '", command, "'"));
 
   // Per-command required flags, and inputs read before any RPC.
@@ -225,6 +261,8 @@ int Run(int argc, char** argv) {
   if (command == "create") required = Require(cl, command, {"scenario"});
   if (command == "get" || command == "close") required = Require(cl, command, {"session"});
   if (command == "update") required = Require(cl, command, {"session", "update"});
+  if (command == "export") required = Require(cl, command, {"session", "out"});
+  if (command == "import") required = Require(cl, command, {"in"});
   if (command == "step") {
     required = Require(cl, command, {"session", "seq", "t"});
     if (required.ok() && !absl::GetFlag(FLAGS_missing)) {
@@ -246,11 +284,27 @@ int Run(int argc, char** argv) {
     if (!read.ok()) return UsageError(read.message());
     update.set_session_id(absl::GetFlag(FLAGS_session));
   }
+  shipctl::v1::SessionSnapshot snapshot;
+  if (command == "import") {
+    const std::string in = absl::GetFlag(FLAGS_in);
+    std::ifstream file(in, std::ios::binary);
+    if (!file) return UsageError(absl::StrCat("cannot read '", in, "'"));
+    std::ostringstream bytes;
+    bytes << file.rdbuf();
+    // Binary as written by export or a --state_dir; text for a hand edit.
+    if (!snapshot.ParseFromString(bytes.str())) {
+      absl::Status read = ReadTextProto(in, &snapshot);
+      if (!read.ok()) return UsageError(read.message());
+    }
+  }
 
   shipctl::ClientOptions options;
   options.target = absl::GetFlag(FLAGS_server);
   options.token = absl::GetFlag(FLAGS_token);
   options.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
+  options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
+  options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
+  options.tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
   options.call_timeout = absl::Seconds(timeout_s);
   absl::StatusOr<std::unique_ptr<shipctl::ShipControlClient>> client =
       shipctl::ShipControlClient::Connect(options);
@@ -306,6 +360,28 @@ int Run(int argc, char** argv) {
   }
   if (command == "update") {
     absl::StatusOr<shipctl::v1::SessionInfo> info = c.UpdateSession(update);
+    if (!info.ok()) return RpcError(info.status());
+    PrintMessage(*info);
+    return 0;
+  }
+  if (command == "export") {
+    absl::StatusOr<shipctl::v1::SessionSnapshot> exported =
+        c.ExportSession(absl::GetFlag(FLAGS_session), absl::GetFlag(FLAGS_close_after_export));
+    if (!exported.ok()) return RpcError(exported.status());
+    const std::string out = absl::GetFlag(FLAGS_out);
+    std::ofstream file(out, std::ios::binary | std::ios::trunc);
+    file << exported->SerializeAsString();
+    file.close();
+    if (!file) {
+      std::cerr << "ship_client: cannot write '" << out << "'\n";
+      return kExitUsage;
+    }
+    std::cout << "exported " << exported->session_id() << " (seq " << exported->last_seq()
+              << ") to " << out << "\n";
+    return 0;
+  }
+  if (command == "import") {
+    absl::StatusOr<shipctl::v1::SessionInfo> info = c.ImportSession(snapshot);
     if (!info.ok()) return RpcError(info.status());
     PrintMessage(*info);
     return 0;

@@ -156,6 +156,16 @@ absl::StatusOr<std::unique_ptr<ShipControlClient>> ShipControlClient::Connect(
     }
   }
 
+  if (options.tls_cert_file.empty() != options.tls_key_file.empty()) {
+    return absl::InvalidArgumentError("tls_cert_file and tls_key_file go together");
+  }
+  if (options.tls_ca_file.empty() &&
+      (!options.tls_cert_file.empty() || !options.tls_server_name.empty())) {
+    return absl::InvalidArgumentError(
+        "a client certificate or tls_server_name needs tls_ca_file (TLS)");
+  }
+
+  grpc::ChannelArguments args;
   std::shared_ptr<grpc::ChannelCredentials> credentials;
   if (options.tls_ca_file.empty()) {
     credentials = grpc::InsecureChannelCredentials();
@@ -164,10 +174,20 @@ absl::StatusOr<std::unique_ptr<ShipControlClient>> ShipControlClient::Connect(
     if (!pem.ok()) return pem.status();
     grpc::SslCredentialsOptions ssl;
     ssl.pem_root_certs = *std::move(pem);
+    if (!options.tls_cert_file.empty()) {
+      absl::StatusOr<std::string> cert = ReadFile(options.tls_cert_file);
+      if (!cert.ok()) return cert.status();
+      absl::StatusOr<std::string> key = ReadFile(options.tls_key_file);
+      if (!key.ok()) return key.status();
+      ssl.pem_cert_chain = *std::move(cert);
+      ssl.pem_private_key = *std::move(key);
+    }
     credentials = grpc::SslCredentials(ssl);
+    if (!options.tls_server_name.empty()) {
+      args.SetSslTargetNameOverride(options.tls_server_name);
+    }
   }
 
-  grpc::ChannelArguments args;
   // Retries are ours (only for idempotent calls, with our back-off).
   args.SetInt(GRPC_ARG_ENABLE_RETRIES, 0);
   args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, ToMillis(options.keepalive_time));
@@ -205,11 +225,17 @@ absl::Status ShipControlClient::WaitForConnected(absl::Duration timeout) {
                                                   absl::FormatDuration(timeout)));
 }
 
-void ShipControlClient::PrepareContext(grpc::ClientContext* context, absl::Duration timeout) const {
+void ShipControlClient::PrepareContext(grpc::ClientContext* context, absl::Duration timeout,
+                                       const std::string& session_id) const {
   if (timeout != absl::InfiniteDuration()) context->set_deadline(ToChrono(absl::Now() + timeout));
   if (!options_.token.empty()) {
     context->AddMetadata("authorization", absl::StrCat("Bearer ", options_.token));
   }
+  // Ids are printable ASCII when valid; an invalid one is left out (the
+  // server answers NOT_FOUND for it anyway) rather than failing the call.
+  const bool printable = std::all_of(session_id.begin(), session_id.end(),
+                                     [](char c) { return c >= 0x20 && c <= 0x7e; });
+  if (!session_id.empty() && printable) context->AddMetadata(kSessionHeader, session_id);
 }
 
 absl::Duration ShipControlClient::Backoff(int attempt) const {
@@ -222,13 +248,13 @@ absl::Duration ShipControlClient::Backoff(int attempt) const {
 }
 
 template <typename Call>
-absl::Status ShipControlClient::Invoke(bool idempotent, Call call) {
+absl::Status ShipControlClient::Invoke(bool idempotent, const std::string& session_id, Call call) {
   const int attempts = idempotent ? options_.max_retries + 1 : 1;
   absl::Status status;
   for (int i = 0; i < attempts; ++i) {
     if (i > 0) absl::SleepFor(Backoff(i - 1));
     grpc::ClientContext context;
-    PrepareContext(&context, options_.call_timeout);
+    PrepareContext(&context, options_.call_timeout, session_id);
     status = GrpcToAbslStatus(call(&context));
     if (status.code() != absl::StatusCode::kUnavailable) return status;
   }
@@ -239,7 +265,7 @@ absl::Status ShipControlClient::Invoke(bool idempotent, Call call) {
 absl::StatusOr<v1::CreateSessionResponse> ShipControlClient::CreateSession(
     const v1::CreateSessionRequest& request) {
   v1::CreateSessionResponse response;
-  absl::Status status = Invoke(/*idempotent=*/false, [&](grpc::ClientContext* context) {
+  absl::Status status = Invoke(/*idempotent=*/false, "", [&](grpc::ClientContext* context) {
     return stub_->CreateSession(context, request, &response);
   });
   if (!status.ok()) return status;
@@ -248,10 +274,11 @@ absl::StatusOr<v1::CreateSessionResponse> ShipControlClient::CreateSession(
 
 absl::StatusOr<v1::StepReply> ShipControlClient::Step(const v1::StepRequest& request) {
   v1::StepReply reply;
-  absl::Status status = Invoke(/*idempotent=*/true, [&](grpc::ClientContext* context) {
-    reply.Clear();
-    return stub_->Step(context, request, &reply);
-  });
+  absl::Status status =
+      Invoke(/*idempotent=*/true, request.session_id(), [&](grpc::ClientContext* context) {
+        reply.Clear();
+        return stub_->Step(context, request, &reply);
+      });
   if (!status.ok()) return status;
   return reply;
 }
@@ -260,7 +287,7 @@ absl::StatusOr<v1::SessionInfo> ShipControlClient::GetSession(const std::string&
   v1::GetSessionRequest request;
   request.set_session_id(session_id);
   v1::SessionInfo info;
-  absl::Status status = Invoke(/*idempotent=*/true, [&](grpc::ClientContext* context) {
+  absl::Status status = Invoke(/*idempotent=*/true, session_id, [&](grpc::ClientContext* context) {
     info.Clear();
     return stub_->GetSession(context, request, &info);
   });
@@ -270,7 +297,7 @@ absl::StatusOr<v1::SessionInfo> ShipControlClient::GetSession(const std::string&
 
 absl::StatusOr<v1::ListSessionsResponse> ShipControlClient::ListSessions() {
   v1::ListSessionsResponse response;
-  absl::Status status = Invoke(/*idempotent=*/true, [&](grpc::ClientContext* context) {
+  absl::Status status = Invoke(/*idempotent=*/true, "", [&](grpc::ClientContext* context) {
     response.Clear();
     return stub_->ListSessions(context, v1::ListSessionsRequest(), &response);
   });
@@ -281,9 +308,9 @@ absl::StatusOr<v1::ListSessionsResponse> ShipControlClient::ListSessions() {
 absl::StatusOr<v1::SessionInfo> ShipControlClient::UpdateSession(
     const v1::UpdateSessionRequest& request) {
   v1::SessionInfo info;
-  absl::Status status = Invoke(/*idempotent=*/false, [&](grpc::ClientContext* context) {
-    return stub_->UpdateSession(context, request, &info);
-  });
+  absl::Status status = Invoke(
+      /*idempotent=*/false, request.session_id(),
+      [&](grpc::ClientContext* context) { return stub_->UpdateSession(context, request, &info); });
   if (!status.ok()) return status;
   return info;
 }
@@ -292,16 +319,44 @@ absl::Status ShipControlClient::CloseSession(const std::string& session_id) {
   v1::CloseSessionRequest request;
   request.set_session_id(session_id);
   v1::CloseSessionResponse response;
-  return Invoke(/*idempotent=*/false, [&](grpc::ClientContext* context) {
+  return Invoke(/*idempotent=*/false, session_id, [&](grpc::ClientContext* context) {
     return stub_->CloseSession(context, request, &response);
   });
+}
+
+absl::StatusOr<v1::SessionSnapshot> ShipControlClient::ExportSession(const std::string& session_id,
+                                                                     bool close_after_export) {
+  v1::ExportSessionRequest request;
+  request.set_session_id(session_id);
+  request.set_close_after_export(close_after_export);
+  v1::ExportSessionResponse response;
+  absl::Status status =
+      Invoke(/*idempotent=*/!close_after_export, session_id, [&](grpc::ClientContext* context) {
+        response.Clear();
+        return stub_->ExportSession(context, request, &response);
+      });
+  if (!status.ok()) return status;
+  return std::move(*response.mutable_snapshot());
+}
+
+absl::StatusOr<v1::SessionInfo> ShipControlClient::ImportSession(
+    const v1::SessionSnapshot& snapshot) {
+  v1::ImportSessionRequest request;
+  *request.mutable_snapshot() = snapshot;
+  v1::ImportSessionResponse response;
+  absl::Status status = Invoke(
+      /*idempotent=*/false, snapshot.session_id(), [&](grpc::ClientContext* context) {
+        return stub_->ImportSession(context, request, &response);
+      });
+  if (!status.ok()) return status;
+  return std::move(*response.mutable_session());
 }
 
 absl::StatusOr<std::string> ShipControlClient::HealthCheck(const std::string& service) {
   const std::string request_bytes = EncodeHealthCheckRequest(service);
   std::string response_bytes;
   grpc::GenericStub generic(channel_);
-  absl::Status status = Invoke(/*idempotent=*/true, [&](grpc::ClientContext* context) {
+  absl::Status status = Invoke(/*idempotent=*/true, "", [&](grpc::ClientContext* context) {
     grpc::Slice slice(request_bytes);
     grpc::ByteBuffer request(&slice, 1);
     grpc::ByteBuffer response;
@@ -407,8 +462,9 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
 
   if (call_ == nullptr) {
     call_ = std::make_unique<Call>();
-    // The stream itself has no deadline; each reply has one.
-    client_->PrepareContext(&call_->context, absl::InfiniteDuration());
+    // The stream itself has no deadline; each reply has one. Routed by the
+    // session of the request that opens it.
+    client_->PrepareContext(&call_->context, absl::InfiniteDuration(), request.session_id());
     call_->stream = client_->stub_->PrepareAsyncControl(&call_->context, &call_->cq);
     ++streams_opened_;
     call_->stream->StartCall(/*tag=*/call_.get());

@@ -42,8 +42,17 @@ struct ClientOptions {
   // If set, sent as "authorization: Bearer <token>" metadata on every call.
   std::string token;
   // If set, the channel uses TLS with this PEM file of root certificates;
-  // otherwise the channel is insecure (plaintext).
+  // otherwise the channel is insecure (plaintext). A token sent over a
+  // plaintext channel crosses the network in cleartext: use TLS off loopback.
   std::string tls_ca_file;
+  // mTLS: this client's PEM certificate chain and private key, presented to
+  // a server started with --tls_client_ca. Both or neither; need tls_ca_file.
+  std::string tls_cert_file;
+  std::string tls_key_file;
+  // Expect this name in the server's certificate instead of the target's
+  // host (e.g. "localhost" for a test certificate reached by IP). Needs
+  // tls_ca_file.
+  std::string tls_server_name;
   // HTTP/2 keepalive ping interval on the channel (the server's keepalive
   // policy must permit it); pings are only sent while calls are active.
   absl::Duration keepalive_time = absl::Seconds(60);
@@ -54,13 +63,22 @@ struct ClientOptions {
 
 class ControlStream;
 
+// Metadata header naming the session a call is about (a routing hint only;
+// the server goes by the request's session_id).
+inline constexpr char kSessionHeader[] = "x-shipctl-session";
+
 // Thread-safe: unary calls may be made concurrently from several threads, and
 // several ControlStreams may be open at once (each used by one thread).
+//
+// Every call about a session (Step, GetSession, UpdateSession, CloseSession,
+// and a Control stream, with the session of the request that opens it)
+// carries the metadata header kSessionHeader = the session id, so that a
+// proxy can route it by consistent hashing (deploy/README.md).
 class ShipControlClient {
  public:
   // Validates the options and creates the channel. Does not wait for the
   // server (the channel connects lazily; see WaitForConnected).
-  // InvalidArgument on bad options, NotFound if tls_ca_file is unreadable.
+  // InvalidArgument on bad options, NotFound if a TLS file is unreadable.
   static absl::StatusOr<std::unique_ptr<ShipControlClient>> Connect(const ClientOptions& options);
 
   // Blocks until the channel is connected or `timeout` elapses
@@ -80,6 +98,15 @@ class ShipControlClient {
   absl::StatusOr<v1::SessionInfo> UpdateSession(const v1::UpdateSessionRequest& request);
   // Not retried (a second close would be NOT_FOUND).
   absl::Status CloseSession(const std::string& session_id);
+  // The session's complete state (ExportSession). Retried on UNAVAILABLE
+  // unless close_after_export: a retry of an export that closed the session
+  // but lost its reply would find nothing (NOT_FOUND), so that one is tried
+  // once.
+  absl::StatusOr<v1::SessionSnapshot> ExportSession(const std::string& session_id,
+                                                    bool close_after_export = false);
+  // Installs a snapshot under its id (ImportSession); returns its info. Not
+  // retried (a second import would be ALREADY_EXISTS).
+  absl::StatusOr<v1::SessionInfo> ImportSession(const v1::SessionSnapshot& snapshot);
 
   // grpc.health.v1.Health/Check of `service` ("" = the whole server).
   // Returns "SERVING", "NOT_SERVING", "SERVICE_UNKNOWN" or "UNKNOWN"; RPC
@@ -99,15 +126,17 @@ class ShipControlClient {
 
   ShipControlClient(ClientOptions options, std::shared_ptr<grpc::Channel> channel);
 
-  // Deadline and metadata of one call.
-  void PrepareContext(grpc::ClientContext* context, absl::Duration timeout) const;
+  // Deadline and metadata of one call; `session_id` (if not empty) goes in
+  // kSessionHeader.
+  void PrepareContext(grpc::ClientContext* context, absl::Duration timeout,
+                      const std::string& session_id) const;
   // Back-off before attempt `attempt` + 1 (attempt 0 is the first retry).
   absl::Duration Backoff(int attempt) const;
 
   // Runs `call(context)` once, or up to max_retries + 1 times while it
-  // returns UNAVAILABLE if `idempotent`.
+  // returns UNAVAILABLE if `idempotent`. `session_id`: see PrepareContext.
   template <typename Call>
-  absl::Status Invoke(bool idempotent, Call call);
+  absl::Status Invoke(bool idempotent, const std::string& session_id, Call call);
 
   ClientOptions options_;
   std::shared_ptr<grpc::Channel> channel_;

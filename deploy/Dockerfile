@@ -3,9 +3,10 @@
 #   docker build -f deploy/Dockerfile -t shipctl:dev .        # context: the repository root
 #   docker run --rm -p 127.0.0.1:50051:50051 -p 127.0.0.1:9464:9464 shipctl:dev
 #
-# The server listens on 0.0.0.0 in plaintext (--allow_insecure_remote); TLS and tokens come with
-# issue 7: keep the port on a private network until then. scripts/image-test.sh checks the same
-# runtime package list and user without Docker.
+# The default command listens on 0.0.0.0 in plaintext (--allow_insecure_remote): keep the port on
+# a private network, or mount certificates and a tokens file and pass --tls_cert/--tls_key/
+# --tokens_file (docs/security.md; the HEALTHCHECK then needs ship_health_probe --tls_ca=...).
+# scripts/image-test.sh checks the same runtime package list and user without Docker.
 
 # ---- builder ------------------------------------------------------------------------------------
 FROM debian:bookworm AS builder

@@ -16,7 +16,7 @@ services:
     command:
       - /usr/local/bin/ship_server
       - --listen=0.0.0.0:50051
-      - --allow_insecure_remote  # plaintext on the compose network; TLS comes with issue 7
+      - --allow_insecure_remote  # plaintext on the compose network; for TLS see docs/security.md
       - --metrics_listen=0.0.0.0:9464
       - --drain_deadline_s=20
     ports:

@@ -16,7 +16,7 @@ build_pkgs=(
 test_pkgs=(
   clang libclang-rt-dev
   python3 python3-grpcio python3-protobuf python3-numpy python3-matplotlib
-  mmdebstrap tini
+  mmdebstrap tini openssl
 )
 
 pkgs=("${build_pkgs[@]}")

@@ -2,6 +2,8 @@
 # Runs every scenario with every controller in-process and prints the
 # tracking table of docs/tracking.md (markdown). Reports and plots go to
 # out/tracking/. Usage: scripts/tracking.sh [BUILD_DIR]
+# With DOCS_PLOTS=1 the paper scenario's plots of each controller are copied
+# to docs/img/paper/<run>/ (the figures docs/tracking.md shows).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD_DIR=${1:-build}
@@ -13,10 +15,11 @@ PY=/usr/bin/python3
 row() {  # name scenario args...
   local name=$1 scenario=$2
   shift 2
-  local json="$OUT/${name}.json"
+  local tag="${scenario}_${name}"  # runs of one name on several scenarios must not collide
+  local json="$OUT/${tag}.json"
   if ! "$SIM" --scenario="sim/scenarios/${scenario}.textproto" --in_process --quiet \
-      --report_json="$json" --plot_dir="$OUT/plots/${name}" "$@" >/dev/null 2>"$OUT/${name}.err"; then
-    echo "| $scenario | $name | failed: $(tail -1 "$OUT/${name}.err") |"
+      --report_json="$json" --plot_dir="$OUT/plots/${tag}" "$@" >/dev/null 2>"$OUT/${tag}.err"; then
+    echo "| $scenario | $name | failed: $(tail -1 "$OUT/${tag}.err") |"
     return
   fi
   "$PY" - "$json" "$scenario" "$name" "$*" <<'PY'
@@ -46,3 +49,10 @@ row los_pid paper_noisy --controller=los_pid
 row ltv_ekf current_mismatch
 row paper_qp current_mismatch --controller=paper --observer=direct
 row los_pid current_mismatch --controller=los_pid
+
+if [[ ${DOCS_PLOTS:-0} == 1 ]]; then
+  for run in ltv_direct ltv_ekf paper_qp paper_ga_nc1 los_pid; do
+    mkdir -p "docs/img/paper/$run"
+    cp "$OUT/plots/paper_$run/"*.png "docs/img/paper/$run/"
+  done
+fi

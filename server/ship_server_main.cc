@@ -2,6 +2,8 @@
 // with grpc.health.v1, server reflection and Prometheus metrics.
 //
 //   ship_server --listen=127.0.0.1:50051 --metrics_listen=127.0.0.1:9464
+//   ship_server --listen=0.0.0.0:50051 --tls_cert=server.pem --tls_key=server.key
+//       [--tls_client_ca=ca.pem] [--tokens_file=tokens.txt]     (docs/security.md)
 //
 // SIGTERM/SIGINT: health NOT_SERVING, open streams end with UNAVAILABLE,
 // in-flight calls drain for up to --drain_deadline_s, exit 0. A second signal
@@ -14,6 +16,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <thread>
 #include <vector>
@@ -25,6 +28,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
 
+#include "server/service/auth.h"
 #include "server/service/ship_server.h"
 
 ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
@@ -32,7 +36,15 @@ ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
 ABSL_FLAG(std::string, port_file, "",
           "If set, the bound HOST:PORT is written to this file once serving (removed on exit)");
 ABSL_FLAG(bool, allow_insecure_remote, false,
-          "Allow plaintext on a non-loopback address (no TLS, no auth; logs a warning)");
+          "Allow plaintext on a non-loopback address (no TLS; logs a warning)");
+ABSL_FLAG(std::string, tls_cert, "", "PEM certificate chain: serve TLS (needs --tls_key)");
+ABSL_FLAG(std::string, tls_key, "", "PEM private key of --tls_cert");
+ABSL_FLAG(std::string, tls_client_ca, "",
+          "PEM CA bundle: require and verify client certificates (mTLS); without "
+          "--tokens_file the client certificate's CN is the caller's principal");
+ABSL_FLAG(std::string, tokens_file, "",
+          "Bearer tokens, one 'TOKEN PRINCIPAL [admin]' a line ('#' comments): every "
+          "ShipControl call then needs 'authorization: Bearer TOKEN' (health stays open)");
 ABSL_FLAG(int, max_sessions, 1000, "Maximum live sessions; beyond it CreateSession fails");
 ABSL_FLAG(double, idle_timeout_s, 600,
           "Close sessions without a successful Step/Update for this long; <= 0: never");
@@ -45,6 +57,19 @@ ABSL_FLAG(double, keepalive_time_s, 30, "Ping idle connections this often");
 ABSL_FLAG(double, keepalive_timeout_s, 10, "Drop a connection whose ping is not acked in time");
 ABSL_FLAG(std::string, metrics_listen, "",
           "HOST:PORT for Prometheus /metrics over HTTP; empty: no metrics endpoint");
+ABSL_FLAG(int, max_streams, 2000,
+          "Max open Control streams; one more is refused at once with RESOURCE_EXHAUSTED. "
+          "With --threads keep it below --threads so unary calls still get a thread; 0: no cap");
+ABSL_FLAG(int, max_inflight_steps, 1024,
+          "Max steps (unary + stream) being computed at once (a step waiting for its session or "
+          "for a CPU counts); beyond it RESOURCE_EXHAUSTED at once instead of queueing; 0: no cap");
+ABSL_FLAG(std::string, state_dir, "",
+          "Persist sessions here, one <id>.snapshot file each (atomic write + fsync): loaded "
+          "at start, written every --snapshot_interval_s and after the drain on SIGTERM, "
+          "deleted on close; empty: sessions die with the process (docs/reliability.md)");
+ABSL_FLAG(double, snapshot_interval_s, 1,
+          "With --state_dir: write the sessions that changed this often (a kill -9 loses at "
+          "most about this much session state)");
 
 namespace {
 
@@ -79,7 +104,17 @@ int WaitForSignal(const sigset_t& signals) {
 int main(int argc, char** argv) {
   absl::SetProgramUsageMessage(
       "Hosts shipctl controller sessions over gRPC.\n"
-      "  ship_server --listen=127.0.0.1:50051 [--metrics_listen=127.0.0.1:9464]");
+      "  ship_server --listen=127.0.0.1:50051 [--metrics_listen=127.0.0.1:9464]\n"
+      "      [--state_dir=DIR [--snapshot_interval_s=1]]\n"
+      "      [--max_streams=2000] [--max_inflight_steps=1024] [--threads=0]\n"
+      "Overload: --threads caps the RPCs handled at once (gRPC refuses one more with\n"
+      "RESOURCE_EXHAUSTED; an open stream holds a thread for its life), --max_streams the open\n"
+      "Control streams and --max_inflight_steps the steps being computed, each refused at once\n"
+      "with RESOURCE_EXHAUSTED rather than queued; a request whose deadline has passed when\n"
+      "its handler runs is dropped unprocessed (DEADLINE_EXCEEDED). All are counted in\n"
+      "shipctl_requests_shed_total / shipctl_rpcs_total. Restarts: with --state_dir a graceful\n"
+      "restart (SIGTERM, then the same flags) is bumpless; after kill -9 each session resumes\n"
+      "from its last snapshot (docs/reliability.md).");
   absl::ParseCommandLine(argc, argv);
 
   // Block the shutdown signals before gRPC starts any thread (threads inherit
@@ -102,6 +137,51 @@ int main(int argc, char** argv) {
   options.keepalive_time = Seconds(absl::GetFlag(FLAGS_keepalive_time_s));
   options.keepalive_timeout = Seconds(absl::GetFlag(FLAGS_keepalive_timeout_s));
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  options.max_streams = absl::GetFlag(FLAGS_max_streams);
+  options.max_inflight_steps = absl::GetFlag(FLAGS_max_inflight_steps);
+  options.state_dir = absl::GetFlag(FLAGS_state_dir);
+  const double snapshot_interval_s = absl::GetFlag(FLAGS_snapshot_interval_s);
+  if (!(snapshot_interval_s > 0) || snapshot_interval_s > 86400) {
+    std::fprintf(stderr, "ship_server: --snapshot_interval_s must be in (0, 86400]\n");
+    return 2;
+  }
+  options.snapshot_interval = Seconds(snapshot_interval_s);
+
+  const std::string tls_cert = absl::GetFlag(FLAGS_tls_cert);
+  const std::string tls_key = absl::GetFlag(FLAGS_tls_key);
+  const std::string tls_client_ca = absl::GetFlag(FLAGS_tls_client_ca);
+  if (tls_cert.empty() != tls_key.empty()) {
+    std::fprintf(stderr, "ship_server: --tls_cert and --tls_key go together\n");
+    return 2;
+  }
+  if (!tls_client_ca.empty() && tls_cert.empty()) {
+    std::fprintf(stderr, "ship_server: --tls_client_ca needs --tls_cert and --tls_key\n");
+    return 2;
+  }
+  if (!tls_cert.empty()) {
+    absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
+        shipctl::MakeServerTlsCredentials(tls_cert, tls_key, tls_client_ca);
+    if (!credentials.ok()) {
+      std::fprintf(stderr, "ship_server: %s\n",
+                   std::string(credentials.status().message()).c_str());
+      return 1;
+    }
+    options.credentials = *std::move(credentials);
+  }
+  shipctl::AuthenticatorOptions auth;
+  if (const std::string tokens_file = absl::GetFlag(FLAGS_tokens_file); !tokens_file.empty()) {
+    absl::StatusOr<shipctl::TokenTable> tokens = shipctl::TokenTable::Load(tokens_file);
+    if (!tokens.ok()) {
+      std::fprintf(stderr, "ship_server: %s\n", std::string(tokens.status().message()).c_str());
+      return 1;
+    }
+    auth.tokens = std::make_shared<const shipctl::TokenTable>(*std::move(tokens));
+  }
+  auth.client_cert_principal = !tls_client_ca.empty();
+  if (auth.tokens != nullptr || auth.client_cert_principal) {
+    options.authenticator = std::make_shared<const shipctl::Authenticator>(std::move(auth));
+  }
+
   const double drain_s = absl::GetFlag(FLAGS_drain_deadline_s);
   if (!(drain_s >= 0)) {
     std::fprintf(stderr, "ship_server: --drain_deadline_s must be >= 0\n");
@@ -114,10 +194,11 @@ int main(int argc, char** argv) {
     return 1;
   }
   if ((*server)->plaintext_remote()) {
-    std::fprintf(stderr,
-                 "ship_server: WARNING: serving plaintext (no TLS, no authentication) on %s; "
-                 "anyone who can reach it can steer every session\n",
-                 (*server)->address().c_str());
+    std::fprintf(stderr, "ship_server: WARNING: serving plaintext (no TLS) on %s; %s\n",
+                 (*server)->address().c_str(),
+                 options.authenticator != nullptr
+                     ? "bearer tokens and control data cross the network in cleartext"
+                     : "no authentication either: anyone who can reach it can steer every session");
   }
   const std::string port_file = absl::GetFlag(FLAGS_port_file);
   if (!port_file.empty()) {
@@ -126,11 +207,22 @@ int main(int argc, char** argv) {
       return 1;
     }
   }
+  if (!options.state_dir.empty()) {
+    std::fprintf(stderr, "ship_server: state_dir %s: %d sessions restored, %zu files skipped\n",
+                 options.state_dir.c_str(), (*server)->restored_sessions(),
+                 (*server)->state_problems().size());
+  }
   if (!(*server)->metrics_address().empty()) {
     std::fprintf(stderr, "ship_server metrics on http://%s/metrics\n",
                  (*server)->metrics_address().c_str());
   }
-  std::fprintf(stderr, "ship_server listening on %s\n", (*server)->address().c_str());
+  std::fprintf(stderr, "ship_server listening on %s (%s, %s)\n", (*server)->address().c_str(),
+               options.credentials == nullptr ? "plaintext"
+               : tls_client_ca.empty()        ? "TLS"
+                                              : "mTLS",
+               options.authenticator == nullptr          ? "no authentication"
+               : options.authenticator->requires_token() ? "bearer tokens"
+                                                         : "client certificate identity");
   std::fflush(stderr);
 
   const int sig = WaitForSignal(signals);

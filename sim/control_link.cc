@@ -75,6 +75,9 @@ absl::StatusOr<std::unique_ptr<ControlLink>> MakeRemoteLink(const RemoteLinkOpti
   o.reconnect_window = options.reconnect_window;
   o.token = options.token;
   o.tls_ca_file = options.tls_ca_file;
+  o.tls_cert_file = options.tls_cert_file;
+  o.tls_key_file = options.tls_key_file;
+  o.tls_server_name = options.tls_server_name;
   absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(o);
   if (!client.ok()) return client.status();
   return std::unique_ptr<ControlLink>(new RemoteLink(*std::move(client)));

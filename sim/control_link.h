@@ -32,6 +32,10 @@ struct RemoteLinkOptions {
   absl::Duration reconnect_window = absl::Seconds(30);
   std::string token;
   std::string tls_ca_file;
+  // mTLS client certificate and key; expected server certificate name.
+  std::string tls_cert_file;
+  std::string tls_key_file;
+  std::string tls_server_name;
 };
 absl::StatusOr<std::unique_ptr<ControlLink>> MakeRemoteLink(const RemoteLinkOptions& options);
 

@@ -1,8 +1,10 @@
 #include "sim/scenario.h"
 
 #include <cmath>
+#include <cstdint>
 #include <fstream>
 #include <sstream>
+#include <string>
 
 #include "absl/strings/str_cat.h"
 #include "google/protobuf/io/tokenizer.h"
@@ -26,6 +28,40 @@ class FirstError : public google::protobuf::io::ErrorCollector {
 
 bool Finite(const v1::Pose& p) {
   return std::isfinite(p.x_m()) && std::isfinite(p.y_m()) && std::isfinite(p.psi_rad());
+}
+
+// Whether `s` is well-formed UTF-8. The text parser accepts any bytes in a
+// string ("\xff"), but proto3 strings must be UTF-8: the scenario's name is
+// the session label of a remote CreateSession, which the server cannot parse.
+bool IsUtf8(const std::string& s) {
+  size_t i = 0;
+  while (i < s.size()) {
+    const unsigned char c = static_cast<unsigned char>(s[i]);
+    int n = 0;
+    uint32_t cp = 0;
+    if (c < 0x80) {
+      ++i;
+      continue;
+    } else if ((c & 0xE0) == 0xC0) {
+      n = 1, cp = c & 0x1F;
+    } else if ((c & 0xF0) == 0xE0) {
+      n = 2, cp = c & 0x0F;
+    } else if ((c & 0xF8) == 0xF0) {
+      n = 3, cp = c & 0x07;
+    } else {
+      return false;
+    }
+    if (s.size() - i <= static_cast<size_t>(n)) return false;
+    for (int j = 1; j <= n; ++j) {
+      const unsigned char b = static_cast<unsigned char>(s[i + j]);
+      if ((b & 0xC0) != 0x80) return false;
+      cp = (cp << 6) | (b & 0x3F);
+    }
+    const uint32_t min_cp[] = {0, 0x80, 0x800, 0x10000};
+    if (cp < min_cp[n] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return false;
+    i += static_cast<size_t>(n) + 1;
+  }
+  return true;
 }
 
 }  // namespace
@@ -67,6 +103,16 @@ absl::StatusOr<v1::Scenario> EffectiveScenario(const v1::Scenario& scenario) {
   if (s.rk4_substeps() == 0) s.set_rk4_substeps(kDefaultRk4Substeps);
   if (s.rk4_substeps() > 1000) return absl::InvalidArgumentError("rk4_substeps must be <= 1000");
   if (!Finite(s.initial_pose())) return absl::InvalidArgumentError("initial_pose is not finite");
+  if (!IsUtf8(s.name()) || !IsUtf8(s.description())) {
+    return absl::InvalidArgumentError("name and description must be UTF-8");
+  }
+  // PoseSensor checks finite and >= 0; a sigma near DBL_MAX would still make
+  // a measurement of a finite pose infinite.
+  const v1::SensorConfig& sc = s.sensors();
+  for (double sigma : {sc.gnss_sigma_m(), sc.compass_sigma_deg(), sc.gnss_bias_sigma_m(),
+                       sc.compass_bias_sigma_deg()}) {
+    if (sigma > 1e6) return absl::InvalidArgumentError("sensors: sigmas must be <= 1e6");
+  }
   // The plant defaults to the controller's nominal model (no mismatch).
   const v1::ShipParameters& nominal = s.controller().ship();
   v1::ShipParameters* plant = s.mutable_plant();

@@ -11,6 +11,10 @@ namespace {
 
 constexpr double kDegToRad = std::numbers::pi / 180.0;
 
+// Largest accepted noise or bias sigma (m, deg): far beyond any real sensor,
+// and small enough that a measurement of a finite pose stays finite.
+constexpr double kMaxSigma = 1e6;
+
 // A bias time constant of 0 means a constant (never changing) random bias.
 double BiasTau(double tau) { return tau > 0 ? tau : std::numeric_limits<double>::infinity(); }
 
@@ -22,6 +26,10 @@ absl::Status PoseSensorParams::Validate() const {
     if (!std::isfinite(v) || v < 0) {
       return absl::InvalidArgumentError("sensor parameters must be finite and >= 0");
     }
+  }
+  // A sigma near DBL_MAX would make the measurement of a finite pose infinite.
+  for (double v : {gnss_sigma_m, compass_sigma_deg, gnss_bias_sigma_m, compass_bias_sigma_deg}) {
+    if (v > kMaxSigma) return absl::InvalidArgumentError("sensor sigmas must be <= 1e6");
   }
   if (dropout_probability > 1) {
     return absl::InvalidArgumentError("sensor dropout probability must be in [0, 1]");

@@ -39,6 +39,11 @@ ABSL_FLAG(double, realtime_factor, 0, "Pace the run at this multiple of real tim
 ABSL_FLAG(double, reconnect_s, 30, "With --server: how long to retry a lost connection.");
 ABSL_FLAG(std::string, token, "", "With --server: bearer token.");
 ABSL_FLAG(std::string, tls_ca, "", "With --server: PEM root certificates; enables TLS.");
+ABSL_FLAG(std::string, tls_cert, "",
+          "With --server: mTLS client certificate (PEM, with --tls_key).");
+ABSL_FLAG(std::string, tls_key, "", "With --server: mTLS client private key (PEM).");
+ABSL_FLAG(std::string, tls_server_name, "",
+          "With --server: name expected in the server's certificate (default: its host).");
 ABSL_FLAG(bool, quiet, false, "Do not print the metrics table.");
 
 namespace {
@@ -137,6 +142,9 @@ int main(int argc, char** argv) {
     o.reconnect_window = absl::Seconds(absl::GetFlag(FLAGS_reconnect_s));
     o.token = absl::GetFlag(FLAGS_token);
     o.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
+    o.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
+    o.tls_key_file = absl::GetFlag(FLAGS_tls_key);
+    o.tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
     auto remote = shipctl::sim::MakeRemoteLink(o);
     if (!remote.ok()) return Fail(std::string(remote.status().message()));
     link = *std::move(remote);

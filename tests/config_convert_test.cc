@@ -11,6 +11,8 @@
 #include "google/protobuf/util/message_differencer.h"
 #include <gtest/gtest.h>
 
+#include "server/control/ekf_observer.h"
+#include "server/control/los_pid_controller.h"
 #include "server/session/session.h"
 
 namespace shipctl {
@@ -75,6 +77,90 @@ TEST(ConfigConvertTest, EmptyConfigGetsTheDocumentedDefaults) {
   EXPECT_EQ(e.ship().d33_kgm2ps(), 802e4);
   // LOS+PID defaults are filled too (documented in controller.proto).
   EXPECT_EQ(e.los_pid().lookahead_m(), 40.0);
+}
+
+TEST(ConfigConvertTest, EkfAndLosPidFieldsGetTheLibraryDefaults) {
+  const v1::ControllerConfig e = Effective(v1::ControllerConfig());
+  const control::EkfObserverConfig ed;
+  EXPECT_EQ(e.ekf().disturbance_process_sigma(), ed.disturbance_process_sigma);
+  EXPECT_EQ(e.ekf().disturbance_process_sigma(), 2000.0);  // N m per sqrt(s), as documented
+  EXPECT_EQ(e.ekf().current_process_sigma(), 0.003);
+  EXPECT_EQ(e.ekf().surge_disturbance_process_sigma(), ed.surge_disturbance_process_sigma);
+  EXPECT_EQ(e.ekf().initial_velocity_sigma_mps(), ed.initial_velocity_sigma);
+  EXPECT_EQ(e.ekf().initial_yaw_rate_sigma_radps(), ed.initial_yaw_rate_sigma);
+  EXPECT_EQ(e.ekf().initial_disturbance_sigma(), ed.initial_disturbance_sigma);
+  ASSERT_TRUE(e.ekf().has_initial_current_sigma_mps());
+  EXPECT_EQ(e.ekf().initial_current_sigma_mps(), ed.initial_current_sigma);
+  const control::LosPidConfig ld;
+  EXPECT_EQ(e.los_pid().heading_kp(), ld.heading_kp);
+  EXPECT_EQ(e.los_pid().heading_ki(), ld.heading_ki);
+  EXPECT_EQ(e.los_pid().heading_kd(), ld.heading_kd);
+  EXPECT_EQ(e.los_pid().surge_kp(), ld.surge_kp);
+  EXPECT_EQ(e.los_pid().surge_ki(), ld.surge_ki);
+  EXPECT_EQ(e.los_pid().along_track_gain(), ld.along_track_gain);
+  ASSERT_TRUE(e.los_pid().has_max_speed_correction_mps());
+  EXPECT_EQ(e.los_pid().max_speed_correction_mps(), ld.max_speed_correction);
+  ASSERT_TRUE(e.los_pid().has_feedforward_lead_s());
+  EXPECT_EQ(e.los_pid().feedforward_lead_s(), ld.feedforward_lead_s);
+  EXPECT_EQ(e.los_pid().cross_track_integral_gain(), ld.cross_track_integral_gain);
+  ASSERT_TRUE(e.los_pid().has_compensate_current());
+  EXPECT_EQ(e.los_pid().compensate_current(), ld.compensate_current);
+}
+
+v1::PathSpec SegmentSpec();  // below
+
+TEST(ConfigConvertTest, EkfAndLosPidFieldsReachTheController) {
+  v1::ControllerConfig c;
+  c.set_kind(v1::CONTROLLER_KIND_LOS_PID);
+  c.set_observer(v1::OBSERVER_KIND_EKF);
+  v1::EkfConfig& k = *c.mutable_ekf();
+  k.set_surge_disturbance_process_sigma(800);
+  k.set_initial_velocity_sigma_mps(0.5);
+  k.set_initial_yaw_rate_sigma_radps(0.01);
+  k.set_initial_disturbance_sigma(1e4);
+  k.set_initial_current_sigma_mps(0);  // explicit 0 is kept: the current starts known
+  v1::LosPidConfig& l = *c.mutable_los_pid();
+  l.set_max_speed_correction_mps(0);  // explicit 0: no along-track correction
+  l.set_feedforward_lead_s(0);        // explicit 0: no lead
+  l.set_cross_track_integral_gain(0.02);
+  l.set_compensate_current(false);
+  const v1::ControllerConfig e = Effective(c);
+  EXPECT_EQ(e.ekf().initial_current_sigma_mps(), 0.0);
+  EXPECT_EQ(e.los_pid().feedforward_lead_s(), 0.0);
+  auto ref = ToReference(SegmentSpec());
+  ASSERT_TRUE(ref.ok());
+  auto ctl = BuildController(e, *ref);
+  ASSERT_TRUE(ctl.ok()) << ctl.status();
+  const auto* los = dynamic_cast<const control::LosPidController*>(ctl->get());
+  ASSERT_NE(los, nullptr);
+  EXPECT_EQ(los->config().max_speed_correction, 0.0);
+  EXPECT_EQ(los->config().feedforward_lead_s, 0.0);
+  EXPECT_EQ(los->config().cross_track_integral_gain, 0.02);
+  EXPECT_FALSE(los->config().compensate_current);
+  const auto* ekf = dynamic_cast<const control::EkfObserver*>(&los->observer());
+  ASSERT_NE(ekf, nullptr);
+  EXPECT_EQ(ekf->config().surge_disturbance_process_sigma, 800.0);
+  EXPECT_EQ(ekf->config().initial_velocity_sigma, 0.5);
+  EXPECT_EQ(ekf->config().initial_yaw_rate_sigma, 0.01);
+  EXPECT_EQ(ekf->config().initial_disturbance_sigma, 1e4);
+  EXPECT_EQ(ekf->config().initial_current_sigma, 0.0);
+  // And the effective config is a fixed point.
+  MessageDifferencer md;
+  std::string diff;
+  md.ReportDifferencesToString(&diff);
+  EXPECT_TRUE(md.Compare(e, Effective(e))) << diff;
+}
+
+TEST(ConfigConvertTest, QpIterationCapDefaultScalesWithTheControlHorizon) {
+  v1::ControllerConfig c;
+  c.mutable_mpc()->set_horizon(200);
+  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 1600u);  // 2 (n + m), n = m = 400
+  c.mutable_mpc()->set_control_horizon(50);
+  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 400u);
+  c.mutable_mpc()->set_control_horizon(5);
+  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 200u);  // the floor
+  c.mutable_mpc()->mutable_qp()->set_max_iterations(30);
+  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 30u);  // explicit values are kept
 }
 
 TEST(ConfigConvertTest, PaperModeIsNotDelayCompensatedByDefault) {
@@ -223,6 +309,31 @@ TEST(ConfigConvertTest, RejectsBadValues) {
   c = {};
   c.mutable_mpc()->mutable_ga()->set_population(2);
   ExpectRejected(c, "population");
+
+  c = {};
+  c.mutable_ekf()->set_surge_disturbance_process_sigma(-1);
+  ExpectRejected(c, "surge_disturbance_process_sigma");
+  c = {};
+  c.mutable_ekf()->set_initial_velocity_sigma_mps(kNaN);
+  ExpectRejected(c, "initial_velocity_sigma_mps");
+  c = {};
+  c.mutable_ekf()->set_initial_yaw_rate_sigma_radps(-0.1);
+  ExpectRejected(c, "initial_yaw_rate_sigma_radps");
+  c = {};
+  c.mutable_ekf()->set_initial_disturbance_sigma(kInf);
+  ExpectRejected(c, "initial_disturbance_sigma");
+  c = {};
+  c.mutable_ekf()->set_initial_current_sigma_mps(-0.2);
+  ExpectRejected(c, "initial_current_sigma_mps");
+  c = {};
+  c.mutable_los_pid()->set_max_speed_correction_mps(kNaN);
+  ExpectRejected(c, "max_speed_correction_mps");
+  c = {};
+  c.mutable_los_pid()->set_feedforward_lead_s(-1);
+  ExpectRejected(c, "feedforward_lead_s");
+  c = {};
+  c.mutable_los_pid()->set_cross_track_integral_gain(-0.01);
+  ExpectRejected(c, "cross_track_integral_gain");
 }
 
 TEST(ConfigConvertTest, RejectsUnknownEnumValues) {
@@ -369,6 +480,40 @@ TEST(ConfigConvertTest, BuildControllerForEveryKind) {
   EXPECT_EQ(BuildController(Effective(los), nullptr).status().code(),
             absl::StatusCode::kInvalidArgument);
   EXPECT_TRUE(BuildController(Effective(ltv), nullptr).ok());
+}
+
+TEST(ConfigConvertTest, MaxStepGapDefaultsAndBounds) {
+  v1::ControllerConfig c;
+  absl::StatusOr<v1::ControllerConfig> e = EffectiveControllerConfig(c);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->max_step_gap_s(), 60.0);
+  c.set_sample_time_s(20);
+  e = EffectiveControllerConfig(c);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->max_step_gap_s(), 80.0);  // 4 Ta
+  c = {};
+  c.set_max_step_gap_s(600);  // the library's kMaxIntegrationSpanS
+  EXPECT_TRUE(EffectiveControllerConfig(c).ok());
+  c.set_max_step_gap_s(0.5);  // = Ta
+  EXPECT_TRUE(EffectiveControllerConfig(c).ok());
+  for (double bad : {0.25, 600.5, 1e300, kNaN, kInf, -1.0}) {
+    c.set_max_step_gap_s(bad);
+    ExpectRejected(c, "max_step_gap_s");
+  }
+}
+
+TEST(ConfigConvertTest, GaWorkPerStepIsBounded) {
+  v1::ControllerConfig c;
+  c.mutable_mpc()->set_solver(v1::SOLVER_KIND_GA);
+  c.mutable_mpc()->mutable_ga()->set_population(400);
+  c.mutable_mpc()->mutable_ga()->set_generations(500);  // 200,000: the limit
+  EXPECT_TRUE(EffectiveControllerConfig(c).ok());
+  c.mutable_mpc()->mutable_ga()->set_generations(501);
+  ExpectRejected(c, "population x generations");
+  // Each within its own range, together a CPU DoS.
+  c.mutable_mpc()->mutable_ga()->set_population(10000);
+  c.mutable_mpc()->mutable_ga()->set_generations(100000);
+  ExpectRejected(c, "population x generations");
 }
 
 }  // namespace

@@ -14,6 +14,7 @@
 
 #include "server/control/angles.h"
 #include "server/control/direct_observer.h"
+#include "server/control/discretization.h"
 #include "server/control/ship_model.h"
 
 namespace shipctl::control {
@@ -198,24 +199,22 @@ TEST(DelayCompensatedEstimatorTest, MissingSampleHoldsTheEstimateAndPropagatesTh
   const Sample& before = run[gap - 2];
   const Sample& missing = run[gap - 1];
   const Sample& first_after = run[gap];
+  const Sample& second_after = run[gap + 1];
   EXPECT_EQ(missing.d_hat, before.d_hat);
-  // Held until two consecutive valid samples are seen again.
+  // Held until two consecutive valid samples follow the one that spans the gap.
   EXPECT_EQ(first_after.d_hat, before.d_hat);
+  EXPECT_EQ(second_after.d_hat, before.d_hat);
+  EXPECT_NE(run[gap + 2].d_hat, before.d_hat);
   // Over the gap the velocity is dead-reckoned by the model (it knows d_hat).
   EXPECT_LT((missing.nu_now - missing.nu_true).norm(), 1e-3) << missing.nu_now.transpose();
 }
 
-// BUG (server/control/delay_compensated_estimator.cc, Update): after one
-// missing sample, the first valid observer velocity is the mean slope over
-// the whole gap (2 Ta, direct_observer.h), centred Ta before t_k, but the
-// estimator takes it as centred lag = Ta/2 before t_k: the velocity at t_k is
-// off by ~1.8e-2 m/s (normally ~2e-4), and the next fit, which uses that
-// sample as its start, jumps by ~+4.2e3 N (28 % of d_u) and ~2.6e3 N m; the
-// smoothed slope carries the error for ~5 s. The estimator can tell the gap
-// from its own calls (dt since the last valid sample) and use it for the lag,
-// or skip the gap-spanning sample as the start of a fit.
-// Disabled: known open bug (one missing sample still perturbs the estimate; see the issue note).
-TEST(DelayCompensatedEstimatorTest, DISABLED_AMissingSampleDoesNotUpsetTheEstimate) {
+// After one missing sample, the first valid observer velocity is the mean
+// slope over the whole gap (2 Ta, direct_observer.h), centred Ta before t_k.
+// Taken as the start of the next fit (as if centred Ta/2 before t_k) it made
+// that fit jump by ~28 % of d_u and the velocity at t_k by ~9e-3 m/s; it is
+// used for the velocity only and starts no fit.
+TEST(DelayCompensatedEstimatorTest, AMissingSampleDoesNotUpsetTheEstimate) {
   const Vector2d d(1.5e4, 4e4);
   const int gap = 100;  // t = 50 s
   const std::vector<Sample> with_gap = Simulate([&](double) { return d; }, 70.0, {}, {gap});
@@ -331,6 +330,72 @@ TEST(DelayCompensatedEstimatorTest, ConfigValidationAndReset) {
   e.Reset();
   EXPECT_EQ(e.estimate(), Vector2d::Zero());
   EXPECT_EQ(e.velocity(), Vector3d::Zero());
+}
+
+TEST(DelayCompensatedEstimatorTest, OverlongTimeSpanIsRejectedAndLongDropoutsStayBounded) {
+  DelayCompensatedEstimator a({});
+  const Vector3d nu(4.0, -0.05, 0.01);
+  const Vector2d tau(9e4, 1e5);
+  for (int k = 0; k < 5; ++k) ASSERT_TRUE(a.Update(nu, true, tau, kTa).ok());
+  const Vector2d d_before = a.estimate();
+  const Vector3d v_before = a.velocity();
+  // 1e300 s overflowed the int substep count (UB); 1e8 s was 8e8 RK4 steps.
+  for (double dt : {1e300, 1e8, kMaxIntegrationSpanS * (1 + 1e-12)}) {
+    for (bool valid : {true, false}) {
+      EXPECT_EQ(a.Update(nu, valid, tau, dt).status().code(), absl::StatusCode::kInvalidArgument)
+          << dt;
+    }
+  }
+  EXPECT_EQ(a.estimate(), d_before);
+  EXPECT_EQ(a.velocity(), v_before);
+  // A dropout of three times the limit, each step within it: the gap is
+  // capped, so the sample after it is taken (with bounded work), finite.
+  for (int k = 0; k < 3; ++k) ASSERT_TRUE(a.Update(nu, false, tau, kMaxIntegrationSpanS).ok());
+  const absl::StatusOr<Vector2d> after = a.Update(nu, true, tau, kTa);
+  ASSERT_TRUE(after.ok()) << after.status();
+  EXPECT_TRUE(a.velocity().allFinite());
+  // ... and its state restores (the gap is within [0, limit]).
+  std::vector<double> snapshot;
+  StateWriter w(&snapshot);
+  a.SaveState(w);
+  DelayCompensatedEstimator b({});
+  StateReader r(snapshot);
+  EXPECT_TRUE(b.RestoreState(r).ok());
+}
+
+TEST(DelayCompensatedEstimatorTest, RestoreRejectsBadStateUnchanged) {
+  DelayCompensatedEstimator a({});
+  for (int k = 0; k < 5; ++k) {
+    ASSERT_TRUE(
+        a.Update(Vector3d(4.0 + 0.01 * k, 0, 0.001 * k), k != 3, Vector2d(9e4, 1e5), kTa).ok());
+  }
+  std::vector<double> snapshot;
+  StateWriter w(&snapshot);
+  a.SaveState(w);
+  // Layout: has_prev, nu_lagged (3), applied_prev (2), applied_known, d_hat
+  // (2), d_fit (2), slope (2), has_fit, nu_now (3), gap.
+  const size_t gap = snapshot.size() - 1;
+  auto corrupt = [&](size_t i, double v) {
+    std::vector<double> bad = snapshot;
+    bad[i] = v;
+    DelayCompensatedEstimator b({});
+    ASSERT_TRUE(b.Update(Vector3d(3, 0, 0), true, Vector2d::Zero(), kTa).ok());
+    const Vector2d d = b.estimate();
+    const Vector3d v_now = b.velocity();
+    StateReader r(bad);
+    EXPECT_EQ(b.RestoreState(r).code(), absl::StatusCode::kInvalidArgument) << i << " " << v;
+    EXPECT_EQ(b.estimate(), d);
+    EXPECT_EQ(b.velocity(), v_now);
+  };
+  corrupt(gap, 1e300);  // the restored-gap reproducer: unbounded work next step
+  corrupt(gap, kNaN);
+  corrupt(gap, -1.0);
+  corrupt(gap, kMaxIntegrationSpanS * 1.5);
+  corrupt(0, 0.5);  // a flag
+  for (size_t i : {size_t{1}, size_t{4}, size_t{7}, size_t{9}, size_t{11}, size_t{14}}) {
+    corrupt(i, kNaN);
+    corrupt(i, std::numeric_limits<double>::infinity());
+  }
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 #include "server/control/discretization.h"
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <random>
 
@@ -161,6 +162,21 @@ TEST(DiscretizationTest, Rk4StepAgreesWithTheSteadyTurnAndHeldInput) {
       Rk4Step(p, s, Vector2d(p.d11 * 4.0, 0), Vector2d::Zero(), Vector2d::Zero(), 0.5, 1);
   EXPECT_NEAR(s1[kU], 4.0, 1e-14);
   EXPECT_NEAR(s1[kX], 2.0, 1e-12);
+}
+
+TEST(SubstepCountTest, ComputesInDoubleAndBoundsTheWork) {
+  EXPECT_EQ(*SubstepCount(0.5, 0.125), 4);
+  EXPECT_EQ(*SubstepCount(0.51, 0.125), 5);
+  EXPECT_EQ(*SubstepCount(0.0, 0.25), 1);
+  EXPECT_EQ(*SubstepCount(kMaxIntegrationSpanS, 0.25), 2400);
+  // static_cast<int>(ceil(1e300 / 0.125)) was undefined behaviour.
+  for (double span : {1e300, 1e6, kMaxIntegrationSpanS * (1 + 1e-12), -1.0, std::nan(""),
+                      std::numeric_limits<double>::infinity()}) {
+    EXPECT_EQ(SubstepCount(span, 0.125).status().code(), absl::StatusCode::kInvalidArgument)
+        << span;
+  }
+  EXPECT_EQ(SubstepCount(1.0, 0.0).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(SubstepCount(600.0, 1e-300).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace

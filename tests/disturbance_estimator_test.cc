@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include "server/control/discretization.h"
 #include "server/control/ship_model.h"
 #include "server/control/state_codec.h"
 
@@ -220,6 +221,48 @@ TEST(DisturbanceEstimatorTest, SnapshotRestoresExactly) {
       b.Update(Vector3d(2.1, 0.01, 0.001), Vector3d(2.15, 0.0, 0.002), Vector2d(6e4, 0), 0.5);
   ASSERT_TRUE(da.ok() && db.ok());
   EXPECT_EQ(*da, *db);
+}
+
+TEST(DisturbanceEstimatorTest, OverlongTimeSpanIsRejectedWithoutWork) {
+  for (auto disc : {DisturbanceEstimatorConfig::Discretization::kExact,
+                    DisturbanceEstimatorConfig::Discretization::kEuler}) {
+    DisturbanceEstimatorConfig c;
+    c.discretization = disc;
+    DisturbanceEstimator est(c);
+    const Vector3d nu(2, 0, 0);
+    ASSERT_TRUE(est.Update(nu, Vector3d(2.1, 0, 0), Vector2d::Zero(), 0.5).ok());
+    const Vector2d before = est.estimate();
+    // 1e300 s overflowed the int substep count (UB); 1e6 s was 8e6 RK4 steps.
+    for (double dt : {1e300, 1e6, kMaxIntegrationSpanS * (1 + 1e-12)}) {
+      EXPECT_EQ(est.Update(nu, nu, Vector2d::Zero(), dt).status().code(),
+                absl::StatusCode::kInvalidArgument)
+          << dt;
+    }
+    EXPECT_EQ(est.estimate(), before);
+    const absl::StatusOr<Vector2d> at_limit =
+        est.Update(nu, nu, Vector2d(5e4, 0), kMaxIntegrationSpanS);
+    ASSERT_TRUE(at_limit.ok()) << at_limit.status();
+    EXPECT_TRUE(at_limit->allFinite());
+  }
+}
+
+TEST(DisturbanceEstimatorTest, RestoreRejectsNonFiniteStateUnchanged) {
+  DisturbanceEstimator a;
+  ASSERT_TRUE(
+      a.Update(Vector3d(2, 0, 0), Vector3d(2.1, 0.01, 0.001), Vector2d(5e4, 1e4), 0.5).ok());
+  std::vector<double> snapshot;
+  StateWriter w(&snapshot);
+  a.SaveState(w);  // estimate (2), raw (2), prediction (3)
+  for (size_t i = 0; i < snapshot.size(); ++i) {
+    std::vector<double> bad = snapshot;
+    bad[i] = i % 2 ? std::nan("") : -INFINITY;
+    DisturbanceEstimator b;
+    ASSERT_TRUE(b.Update(Vector3d(1, 0, 0), Vector3d(1.2, 0, 0), Vector2d::Zero(), 0.5).ok());
+    const Vector2d before = b.estimate();
+    StateReader r(bad);
+    EXPECT_EQ(b.RestoreState(r).code(), absl::StatusCode::kInvalidArgument) << i;
+    EXPECT_EQ(b.estimate(), before) << i;
+  }
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstddef>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -14,6 +15,7 @@
 #include <gtest/gtest.h>
 
 #include "server/control/angles.h"
+#include "server/control/discretization.h"
 #include "server/control/ship_model.h"
 #include "server/control/state_codec.h"
 
@@ -410,6 +412,125 @@ TEST(EkfObserverTest, SnapshotRestoresExactly) {
       ASSERT_EQ(a.covariance(), b.covariance()) << k;
     }
   }
+}
+
+// Started at rest at the origin and fed 20 samples of it at 2 Hz.
+EkfObserver SettledAtOrigin(const EkfObserverConfig& config = {}) {
+  EkfObserver ekf(config);
+  ekf.Reset(0.0, Vector3d::Zero());
+  PoseMeasurement z;
+  for (int k = 1; k <= 20; ++k) {
+    z.t = 0.5 * k;
+    EXPECT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  }
+  return ekf;
+}
+
+TEST(EkfObserverTest, TimeJumpsBeyondTheSpanLimitAreRejectedUnchanged) {
+  EkfObserver ekf = SettledAtOrigin();
+  const EkfObserver::StateVector state = ekf.state();
+  const EkfObserver::Covariance cov = ekf.covariance();
+  PoseMeasurement z;
+  // 1e300 s: a substep count that overflows int; 1e6 s: millions of RK4
+  // steps. Both are errors, with the work bounded before any is done.
+  for (double gap : {1e300, 1e6, kMaxIntegrationSpanS * (1 + 1e-12)}) {
+    z.t = 10.0 + gap;
+    z.valid = true;
+    EXPECT_EQ(ekf.Update(z, Vector2d::Zero()).code(), absl::StatusCode::kInvalidArgument) << gap;
+    z.valid = false;
+    EXPECT_EQ(ekf.Update(z, Vector2d::Zero()).code(), absl::StatusCode::kInvalidArgument) << gap;
+    EXPECT_EQ(ekf.state(), state);
+    EXPECT_EQ(ekf.covariance(), cov);
+  }
+  ASSERT_TRUE(ekf.time().has_value());
+  EXPECT_EQ(*ekf.time(), 10.0);
+  // The limit itself is accepted (2400 substeps).
+  z.t = 10.0 + kMaxIntegrationSpanS;
+  EXPECT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  EXPECT_TRUE(ekf.state().allFinite());
+}
+
+TEST(EkfObserverTest, AbsurdPoseIsGatedAndCounted) {
+  EkfObserver ekf = SettledAtOrigin();
+  EXPECT_EQ(ekf.gated_samples(), 0);  // no consistent sample is gated
+  PoseMeasurement z;
+  z.t = 10.5;
+  z.pose << 1.7e308, 0, 0;
+  ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  EXPECT_EQ(ekf.gated_samples(), 1);
+  EXPECT_EQ(ekf.innovation(), Vector3d::Zero());
+  EXPECT_LT(ekf.state().head<3>().cwiseAbs().maxCoeff(), 1.0);  // treated as missing
+  // A jump of 20 sigmas in position, then in heading: gated as well.
+  z.t = 11.0;
+  z.pose << 20, 0, 0;
+  ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  z.t = 11.5;
+  z.pose << 0, 0, 10 * kDeg * 2;
+  ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  EXPECT_EQ(ekf.gated_samples(), 3);
+  // A plausible fix is taken again.
+  z.t = 12.0;
+  z.pose << 0.5, -0.5, 0.2 * kDeg;
+  ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  EXPECT_EQ(ekf.gated_samples(), 3);
+  EXPECT_NE(ekf.innovation(), Vector3d::Zero());
+
+  // With the gate off the same absurd pose is taken (what the gate prevents).
+  EkfObserverConfig off;
+  off.innovation_gate = std::numeric_limits<double>::infinity();
+  EkfObserver open = SettledAtOrigin(off);
+  z.t = 10.5;
+  z.pose << 1.7e308, 0, 0;
+  ASSERT_TRUE(open.Update(z, Vector2d::Zero()).ok());
+  EXPECT_EQ(open.gated_samples(), 0);
+  EXPECT_GT(std::abs(open.state()[kX]), 1e300);
+
+  EkfObserverConfig c;
+  for (double gate : {0.0, -1.0, std::nan("")}) {
+    c.innovation_gate = gate;
+    EXPECT_EQ(EkfObserver::Create(c).status().code(), absl::StatusCode::kInvalidArgument) << gate;
+  }
+}
+
+TEST(EkfObserverTest, RestoreRejectsCorruptStateUnchanged) {
+  const EkfObserver good = SettledAtOrigin();
+  std::vector<double> snapshot;
+  StateWriter w(&snapshot);
+  good.SaveState(w);
+  // Layout: initialized, t, z (10), P (10x10, column-major), innovation (3).
+  constexpr int kT = 1, kZ = 2, kP = 12;
+  auto corrupt = [&](auto edit, const char* what) {
+    std::vector<double> bad = snapshot;
+    edit(bad);
+    EkfObserver ekf = SettledAtOrigin();
+    ekf.Reset(3.0, Vector3d(1, 2, 0.1));
+    const EkfObserver::StateVector state = ekf.state();
+    const EkfObserver::Covariance cov = ekf.covariance();
+    StateReader r(bad);
+    EXPECT_EQ(ekf.RestoreState(r).code(), absl::StatusCode::kInvalidArgument) << what;
+    EXPECT_EQ(ekf.state(), state) << what;
+    EXPECT_EQ(ekf.covariance(), cov) << what;
+    EXPECT_EQ(*ekf.time(), 3.0) << what;
+  };
+  corrupt([](std::vector<double>& s) { s[0] = 0.5; }, "flag not 0/1");
+  corrupt([](std::vector<double>& s) { s[kT] = std::nan(""); }, "NaN time");
+  corrupt([](std::vector<double>& s) { s[kT] = INFINITY; }, "infinite time");
+  corrupt([](std::vector<double>& s) { s[kZ + kU] = std::nan(""); }, "NaN state");
+  corrupt([](std::vector<double>& s) { s[kP + 1] += 1.0; }, "asymmetric P");
+  corrupt(
+      [](std::vector<double>& s) {
+        s[kP + 3 * 10 + 3] = -1.0;  // P(u, u)
+      },
+      "negative variance");
+  corrupt([](std::vector<double>& s) { s[kP + 55] = INFINITY; }, "infinite P");
+  corrupt([](std::vector<double>& s) { s.back() = std::nan(""); }, "NaN innovation");
+  corrupt([](std::vector<double>& s) { s.pop_back(); }, "short");
+
+  EkfObserver ekf;
+  StateReader r(snapshot);
+  ASSERT_TRUE(ekf.RestoreState(r).ok());
+  EXPECT_EQ(ekf.state(), good.state());
+  EXPECT_EQ(ekf.covariance(), good.covariance());
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 
 #include "server/control/angles.h"
 #include "server/control/direct_observer.h"
+#include "server/control/discretization.h"
 #include "server/control/ekf_observer.h"
 #include "server/control/ship_model.h"
 #include "server/control/state_codec.h"
@@ -502,6 +503,99 @@ TEST(LosPidControllerTest, SnapshotRestoresExactly) {
     }
     x = Simulate(p, x, ra.applied, PaperDisturbance(in.t), Vector2d::Zero(), kTa);
   }
+}
+
+std::vector<double> Save(const Controller& c) {
+  std::vector<double> v;
+  StateWriter w(&v);
+  c.SaveState(w);
+  return v;
+}
+
+TEST(LosPidControllerTest, NonFiniteEstimatesAndTimeJumpsAreRejectedUnchanged) {
+  auto path = std::make_shared<LinePath>(0.0, 4.0);
+  for (bool ekf : {false, true}) {
+    auto observer = [&]() -> std::unique_ptr<StateObserver> {
+      if (ekf) return std::make_unique<EkfObserver>();
+      return std::make_unique<DirectObserver>();
+    };
+    auto a = Make(LosPidConfig{}, path, observer());
+    auto b = Make(LosPidConfig{}, path, observer());  // twin that sees only the good steps
+    StepResult ra, rb;
+    StepInput in;
+    in.pose << 0, 5, 0;
+    for (int k = 0; k < 10; ++k) {
+      in.t = 0.5 * k;
+      in.pose[0] = 2.0 * in.t;
+      ASSERT_TRUE(a->Step(in, &ra).ok());
+      ASSERT_TRUE(b->Step(in, &rb).ok());
+    }
+    const std::vector<double> before = Save(*a);
+    StepInput bad = in;
+    bad.t += 0.5;
+    // Finite, but its difference quotient overflows (direct observer) or it
+    // is gated (EKF: then OK, treated as missing).
+    bad.pose[0] = 1.7e308;
+    const absl::Status s = a->Step(bad, &ra);
+    if (ekf) {
+      ASSERT_TRUE(s.ok()) << s;
+      EXPECT_TRUE(ra.applied.allFinite());
+      EXPECT_EQ(static_cast<const EkfObserver&>(a->observer()).gated_samples(), 1);
+      ASSERT_TRUE(b->Step(bad, &rb).ok());  // the twin takes it too
+    } else {
+      EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+      EXPECT_EQ(Save(*a), before);
+    }
+    const std::vector<double> after = Save(*a);
+    // Time jumps the EKF cannot integrate over (1e300 was UB). The direct
+    // observer integrates nothing, so it has no such limit.
+    for (double t : {1e300, bad.t + 1e6, bad.t + kMaxIntegrationSpanS + 1}) {
+      if (!ekf) break;
+      StepInput jump = in;
+      jump.t = t;
+      EXPECT_EQ(a->Step(jump, &ra).code(), absl::StatusCode::kInvalidArgument) << t;
+      EXPECT_EQ(Save(*a), after) << t;
+    }
+    for (int k = 0; k < 3; ++k) {
+      in.t = bad.t + 0.5 * (k + 1);
+      in.pose[0] = 2.0 * in.t;
+      ASSERT_TRUE(a->Step(in, &ra).ok());
+      ASSERT_TRUE(b->Step(in, &rb).ok());
+      EXPECT_EQ(ra.applied, rb.applied) << k;
+    }
+  }
+}
+
+TEST(LosPidControllerTest, RestoreRejectsBadStateUnchanged) {
+  auto path = std::make_shared<LinePath>(0.0, 4.0);
+  auto a = Make(LosPidConfig{}, path, std::make_unique<EkfObserver>());
+  StepResult ra;
+  StepInput in;
+  in.pose << 0, 5, 0;
+  for (int k = 0; k < 5; ++k) {
+    in.t = 0.5 * k;
+    ASSERT_TRUE(a->Step(in, &ra).ok());
+  }
+  const std::vector<double> good = Save(*a);
+  // Layout: started, t, applied (2), heading, surge, cross-track integrals,
+  // 4 guidance values, then the EKF (initialized, t, ...).
+  auto rejected = [&](size_t i, double v, const char* what) {
+    std::vector<double> bad = good;
+    bad[i] = v;
+    auto b = Make(LosPidConfig{}, path, std::make_unique<EkfObserver>());
+    StepResult rb;
+    ASSERT_TRUE(b->Step(in, &rb).ok());
+    const std::vector<double> before = Save(*b);
+    StateReader r(bad);
+    EXPECT_EQ(b->RestoreState(r).code(), absl::StatusCode::kInvalidArgument) << what;
+    EXPECT_EQ(Save(*b), before) << what;
+  };
+  rejected(2, std::nan(""), "NaN applied");
+  rejected(1, INFINITY, "infinite time");
+  rejected(4, 1e300, "integral outside the bounds");
+  rejected(0, 2.0, "flag not 0/1");
+  rejected(12, good[1] + 1e300, "EKF time far from the last step's");
+  rejected(12, std::nan(""), "NaN EKF time");
 }
 
 }  // namespace

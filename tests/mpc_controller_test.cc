@@ -344,9 +344,7 @@ TEST(MpcControllerTest, RejectedInputsChangeNothing) {
   }
 }
 
-// Disabled: known open bug (a finite pose that overflows the observer is rejected after the
-// observer took it); see the issue note.
-TEST(MpcControllerTest, DISABLED_AFiniteButOverflowingPoseIsRejectedAndChangesNothing) {
+TEST(MpcControllerTest, AFiniteButOverflowingPoseIsRejectedAndChangesNothing) {
   // A finite pose whose difference quotient overflows (a garbage GNSS fix).
   // The step is rejected, and by the Controller contract a rejected step
   // changes nothing: the next valid steps equal the untouched twin's.
@@ -359,13 +357,9 @@ TEST(MpcControllerTest, DISABLED_AFiniteButOverflowingPoseIsRejectedAndChangesNo
   in.pose[0] = 1.7e308;
   const absl::Status s = a.ctl().Step(in, &a.mutable_result());
   EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
-  // BUG (server/control/mpc_controller.cc, Step): observer_->Update takes
-  // the sample (its time and pose) before the delay-compensated estimator
-  // rejects the resulting infinite velocity ("estimator: non-finite input").
-  // The rejected step has thus changed the observer: a valid step at the same
-  // t is then refused by the observer ("direct observer: time not
-  // increasing"), and one at a later t is differentiated against 1.7e308.
-  // Validate (or run on copies) before committing any component's state.
+  // The observer takes the sample (its time and pose) and produces an
+  // infinite velocity; the step restores the observer before rejecting, so a
+  // valid step at the same t is accepted and matches the twin's.
   for (int k = 0; k < 3; ++k) {
     const absl::Status sa = a.Step();
     ASSERT_TRUE(b.Step().ok());
@@ -443,6 +437,38 @@ TEST(MpcControllerTest, IterationLimitFallsBackWithinBounds) {
   // Starting at rest 10 m off the path saturates both inputs over the
   // horizon: one working-set change cannot reach the optimum.
   EXPECT_GT(fallbacks, 0);
+}
+
+TEST(MpcControllerTest, DefaultIterationCapSufficesForColdSolvesOfTheLargestProblems) {
+  // N = Nc = 200 (the largest the server accepts), rate bounds, from rest
+  // 100 m off the path: inputs saturate over most of the horizon and the
+  // first (cold) solve takes ~390 working-set changes (qp_solver.h).
+  Options o;
+  o.horizon = 200;
+  o.control_horizon = 200;
+  o.rate_max = Vector2d(2e4, 3e4);
+  MpcConfig config = MakeConfig(o);
+  config.qp = QpSolverSettings{};  // the default cap
+  auto make = [&](const MpcConfig& c) {
+    auto ctl = MpcController::Create(
+        c, std::make_unique<DirectObserver>(DirectObserverConfig{0.0, 0.5}), nullptr,
+        StraightLine(),
+        std::make_unique<DelayCompensatedEstimator>(DelayCompensatedEstimatorConfig{}));
+    EXPECT_TRUE(ctl.ok()) << ctl.status();
+    return std::move(*ctl);
+  };
+  StepInput in;
+  in.pose << 0.0, 100.0, 0.0;
+  StepResult r;
+  ASSERT_TRUE(make(config)->Step(in, &r).ok());
+  EXPECT_EQ(r.solver_status, QpStatus::kOptimal);
+  EXPECT_FALSE(r.fallback);
+  EXPECT_GT(r.solver_iterations, 200);
+  // The former fixed default of 200 cuts that solve off.
+  config.qp.max_iterations = 200;
+  ASSERT_TRUE(make(config)->Step(in, &r).ok());
+  EXPECT_EQ(r.solver_status, QpStatus::kIterationLimit);
+  EXPECT_TRUE(r.fallback);
 }
 
 TEST(MpcControllerTest, SetTuningValidatesAndChangesNothingOnError) {
@@ -663,6 +689,111 @@ INSTANTIATE_TEST_SUITE_P(
              false),
         Case("ltv_ga_nc1", LinearizationMode::kLtv, SolverKind::kGa, Vector2d::Zero(), 1, false)),
     [](const ::testing::TestParamInfo<AllocCase>& info) { return std::string(info.param.name); });
+
+std::vector<double> Save(const Controller& c) {
+  std::vector<double> v;
+  StateWriter w(&v);
+  c.SaveState(w);
+  return v;
+}
+
+TEST(MpcControllerTest, TimeJumpsBeyondTheSpanLimitAreRejectedAndChangeNothing) {
+  // Both estimators: delay-compensated (LTV) and eq. 15 (paper mode).
+  for (LinearizationMode mode : {LinearizationMode::kLtv, LinearizationMode::kPaper}) {
+    Options o;
+    o.mode = mode;
+    Loop a(MakeController(o)), b(MakeController(o));
+    for (int k = 0; k < 10; ++k) {
+      ASSERT_TRUE(a.Step().ok());
+      ASSERT_TRUE(b.Step().ok());
+    }
+    const std::vector<double> before = Save(a.ctl());
+    // 1e300: the substep count overflowed int (UB); +1e6 s: millions of RK4
+    // steps in one call. Both rejected before any integration.
+    for (double t : {1e300, a.t() + 1e6, a.t() + kMaxIntegrationSpanS + 1.0}) {
+      for (bool valid : {true, false}) {
+        StepInput in = a.Input();
+        in.t = t;
+        in.pose_valid = valid;
+        const absl::Status s = a.ctl().Step(in, &a.mutable_result());
+        EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << t << ": " << s;
+      }
+    }
+    EXPECT_EQ(Save(a.ctl()), before);
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_TRUE(a.Step().ok());
+      ASSERT_TRUE(b.Step().ok());
+      ExpectSameResult(a.result(), b.result(), "after a rejected time jump");
+    }
+  }
+}
+
+TEST(MpcControllerTest, RestoreRejectsBadStateAndChangesNothing) {
+  Loop a(MakeController({}));
+  for (int k = 0; k < 10; ++k) ASSERT_TRUE(a.Step().ok());
+  const std::vector<double> good = Save(a.ctl());
+  // Layout: initialized, t_prev, u_prev (2), applied_prev (2), d_hat_prev
+  // (2), nu_prev (3), error_prev (3), plan (2N); then the direct observer
+  // (initialized, t, ...), then the delay-compensated estimator (gap last).
+  constexpr size_t kTPrev = 1, kUPrev = 2, kPlan = 14, kObserverT = 14 + 40 + 1;
+  auto rejected = [&](size_t i, double v, const char* what) {
+    std::vector<double> bad = good;
+    bad[i] = v;
+    Loop b(MakeController({})), twin(MakeController({}));
+    for (int k = 0; k < 4; ++k) {
+      ASSERT_TRUE(b.Step().ok());
+      ASSERT_TRUE(twin.Step().ok());
+    }
+    const std::vector<double> before = Save(b.ctl());
+    StateReader r(bad);
+    const absl::Status s = b.ctl().RestoreState(r);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << what << ": " << s;
+    EXPECT_EQ(Save(b.ctl()), before) << what;
+    ASSERT_TRUE(b.Step().ok());
+    ASSERT_TRUE(twin.Step().ok());
+    ExpectSameResult(b.result(), twin.result(), what);
+  };
+  rejected(kUPrev, kNaN, "NaN u_prev (the step-restored-nan-state reproducer)");
+  rejected(kUPrev + 1, INFINITY, "infinite u_prev");
+  rejected(kTPrev, kNaN, "NaN time");
+  rejected(kPlan + 5, kNaN, "NaN plan");
+  rejected(0, 0.25, "flag not 0/1");
+  rejected(kObserverT, good[kTPrev] + 1.0, "observer time != last step's");
+  rejected(good.size() - 1, 1e300, "estimator gap (the step-restored-gap-ub reproducer)");
+  rejected(good.size() - 1, kNaN, "NaN estimator gap");
+
+  Loop c(MakeController({}));
+  StateReader r(good);
+  ASSERT_TRUE(c.ctl().RestoreState(r).ok());
+  EXPECT_EQ(Save(c.ctl()), good);
+}
+
+TEST(MpcControllerTest, AnAbsurdButFiniteRestoredInputNeverGivesANonFiniteControl) {
+  // u_prev is checked finite only (it may exceed the bounds by the
+  // compensation); whatever the QP makes of 1e308, an OK step's applied
+  // input is finite and within the bounds, or the step is rejected.
+  Loop a(MakeController({}));
+  for (int k = 0; k < 10; ++k) ASSERT_TRUE(a.Step().ok());
+  std::vector<double> state = Save(a.ctl());
+  for (double v : {1.7e308, -1.7e308}) {
+    state[2] = v;
+    state[3] = -v;
+    Loop b(MakeController({}));
+    StateReader r(state);
+    ASSERT_TRUE(b.ctl().RestoreState(r).ok());
+    for (int k = 0; k < 10; ++k) {
+      StepInput in = a.Input();
+      in.t += k * 0.5;
+      const absl::Status s = b.ctl().Step(in, &b.mutable_result());
+      if (!s.ok()) {
+        EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+        continue;
+      }
+      EXPECT_TRUE(b.result().applied.allFinite()) << b.result().applied.transpose();
+      EXPECT_TRUE(InputBounds{}.Contains(b.result().applied)) << b.result().applied.transpose();
+    }
+  }
+}
 
 }  // namespace
 }  // namespace shipctl::control

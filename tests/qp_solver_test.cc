@@ -645,6 +645,30 @@ TEST(QpSolverTest, IterationLimit) {
   EXPECT_EQ(full.solution().iterations, 0);
 }
 
+TEST(QpSolverTest, DefaultIterationCapScalesWithTheProblemSize) {
+  EXPECT_EQ(QpIterationCap(40, 0), 200);
+  EXPECT_EQ(QpIterationCap(400, 0), 800);
+  EXPECT_EQ(QpIterationCap(400, 400), 1600);
+  EXPECT_LE(QpSolverSettings{}.max_iterations, 0) << "the default is automatic";
+  // As large as the MPC's largest problem (N = Nc = 200: 400 inputs), with
+  // every bound active at the optimum: a cold solve needs 400 additions.
+  QpProblem p;
+  const int n = 400;
+  p.P = Eigen::MatrixXd::Identity(n, n) + Eigen::MatrixXd::Constant(n, n, 0.01);
+  p.q = Eigen::VectorXd::Constant(n, -10.0);
+  p.lb = Eigen::VectorXd::Constant(n, -1.0);
+  p.ub = Eigen::VectorXd::Ones(n);
+  QpSolverSettings fixed;
+  fixed.max_iterations = 200;  // the former default
+  QpSolver capped(fixed);
+  ASSERT_TRUE(capped.Solve(p).ok());
+  EXPECT_EQ(capped.solution().status, QpStatus::kIterationLimit);
+  QpSolver automatic;
+  ASSERT_TRUE(automatic.Solve(p).ok());
+  ExpectKkt(p, automatic.solution());
+  EXPECT_EQ(automatic.solution().iterations, n);
+}
+
 TEST(QpSolverTest, InvalidProblemsAreRejectedWithoutStateChange) {
   // Cold: a hot start that succeeds factorises only the free block of P, so an indefinite P
   // is reliably detected only by a full factorisation (documented in qp_solver.h).

@@ -198,6 +198,25 @@ TEST(ScenarioTest, BadValuesAreRejected) {
         s.mutable_plant_saturation()->mutable_max()->set_surge_n(0);
       },
       "plant saturation");
+  // proto3 strings must be UTF-8 (the text parser takes any bytes).
+  rejected([](v1::Scenario& s) { s.set_name("bad \xff name"); }, "non-UTF-8 name");
+  rejected([](v1::Scenario& s) { s.set_description("\xc3("); }, "non-UTF-8 description");
+  // A sigma near DBL_MAX would make the measurement of a finite pose infinite.
+  rejected([](v1::Scenario& s) { s.mutable_sensors()->set_gnss_sigma_m(2e6); }, "GNSS sigma");
+  rejected([](v1::Scenario& s) { s.mutable_sensors()->set_compass_sigma_deg(1e300); },
+           "compass sigma");
+  rejected([](v1::Scenario& s) { s.mutable_sensors()->set_gnss_bias_sigma_m(1.1e6); },
+           "GNSS bias sigma");
+  rejected([](v1::Scenario& s) { s.mutable_sensors()->set_compass_bias_sigma_deg(1e7); },
+           "compass bias sigma");
+}
+
+TEST(ScenarioTest, Utf8NameAndLargestSigmaAreAccepted) {
+  v1::Scenario s = LoadPaper();
+  s.set_name("Fähre \xe2\x86\x92 Kiel");  // valid multi-byte UTF-8
+  s.mutable_sensors()->set_gnss_sigma_m(1e6);
+  absl::StatusOr<v1::Scenario> e = EffectiveScenario(s);
+  EXPECT_TRUE(e.ok()) << e.status();
 }
 
 }  // namespace

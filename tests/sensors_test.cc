@@ -207,6 +207,20 @@ TEST(PoseSensorTest, RejectsBadParametersAndTimes) {
   p.compass_sigma_deg = NAN;
   EXPECT_EQ(PoseSensor::Create(p, 0).status().code(), absl::StatusCode::kInvalidArgument);
 
+  // Sigmas above 1e6 (m, deg) would let a finite pose measure as infinite.
+  p = PoseSensorParams();
+  p.gnss_sigma_m = 1e6;
+  EXPECT_TRUE(PoseSensor::Create(p, 0).ok());
+  for (double PoseSensorParams::*field :
+       {&PoseSensorParams::gnss_sigma_m, &PoseSensorParams::compass_sigma_deg,
+        &PoseSensorParams::gnss_bias_sigma_m, &PoseSensorParams::compass_bias_sigma_deg}) {
+    p = PoseSensorParams();
+    p.*field = 1.7e308;
+    EXPECT_EQ(PoseSensor::Create(p, 0).status().code(), absl::StatusCode::kInvalidArgument);
+    p.*field = 1.5e6;
+    EXPECT_EQ(PoseSensor::Create(p, 0).status().code(), absl::StatusCode::kInvalidArgument);
+  }
+
   auto sensor = *PoseSensor::Create(PoseSensorParams(), 0);
   ASSERT_TRUE(sensor.Measure(1.0, Vector3d::Zero()).ok());
   EXPECT_EQ(sensor.Measure(1.0, Vector3d::Zero()).status().code(),

@@ -421,5 +421,84 @@ TEST(SessionTest, PreviewOnlySessionWorksWithPreviews) {
   ASSERT_TRUE(d.Step().ok());
 }
 
+TEST(SessionTest, TimeJumpBeyondMaxStepGapIsRejectedAndChangesNothing) {
+  for (v1::ObserverKind observer : {v1::OBSERVER_KIND_DIRECT, v1::OBSERVER_KIND_EKF}) {
+    v1::CreateSessionRequest req = Request();
+    req.mutable_config()->set_observer(observer);
+    Driver a(Make(req)), b(Make(req));
+    EXPECT_EQ(a.session().effective_config().max_step_gap_s(), 60.0);  // the default
+    for (int k = 0; k < 10; ++k) {
+      ASSERT_TRUE(a.Step().ok());
+      ASSERT_TRUE(b.Step().ok());
+    }
+    const double last_t = a.session().last_t_s();
+    const std::string before = a.session().Snapshot().SerializeAsString();
+    for (double t : {last_t + 60.5, last_t + 1e6, 1e300}) {
+      for (bool missing : {false, true}) {
+        v1::StepRequest r = a.Next();
+        r.set_t_s(t);
+        r.set_pose_missing(missing);
+        absl::StatusOr<v1::StepReply> reply = a.session().Step(r);
+        EXPECT_EQ(reply.status().code(), absl::StatusCode::kInvalidArgument) << t;
+        EXPECT_EQ(a.session().Snapshot().SerializeAsString(), before) << t;
+      }
+    }
+    v1::StepRequest r = a.Next();
+    r.set_t_s(last_t + 60.5);
+    EXPECT_EQ(a.session().Step(r).status().message(),
+              "t_s jumps 60.5 s ahead of the last step (at most 60 s)");
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_TRUE(a.Step().ok());
+      ASSERT_TRUE(b.Step().ok());
+      ExpectSameReply(a.last(), b.last(), "after a rejected time jump");
+    }
+    // The bound itself is accepted, and resuming after it works.
+    r = a.Next();
+    r.set_t_s(a.session().last_t_s() + 60.0);
+    r.set_pose_missing(true);
+    absl::StatusOr<v1::StepReply> reply = a.session().Step(r);
+    ASSERT_TRUE(reply.ok()) << reply.status();
+  }
+  // A configured bound.
+  v1::CreateSessionRequest req = Request();
+  req.mutable_config()->set_max_step_gap_s(2.0);
+  Driver c(Make(req));
+  ASSERT_TRUE(c.Step().ok());
+  v1::StepRequest r = c.Next();
+  r.set_t_s(c.session().last_t_s() + 2.5);
+  EXPECT_EQ(c.session().Step(r).status().message(),
+            "t_s jumps 2.5 s ahead of the last step (at most 2 s)");
+  r.set_t_s(c.session().last_t_s() + 2.0);
+  EXPECT_TRUE(c.session().Step(r).ok());
+}
+
+TEST(SessionTest, RestoreRejectsCorruptControllerStateAndTime) {
+  for (v1::ObserverKind observer : {v1::OBSERVER_KIND_DIRECT, v1::OBSERVER_KIND_EKF}) {
+    v1::CreateSessionRequest req = Request();
+    req.mutable_config()->set_observer(observer);
+    Driver a(Make(req));
+    for (int k = 0; k < 5; ++k) ASSERT_TRUE(a.Step().ok());
+    const v1::SessionSnapshot good = a.session().Snapshot();
+    ASSERT_TRUE(Session::Restore(good).ok());
+    auto rejected = [&](auto edit, const char* what) {
+      v1::SessionSnapshot bad = good;
+      edit(bad);
+      absl::StatusOr<std::unique_ptr<Session>> s = Session::Restore(bad);
+      EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument) << what;
+    };
+    // MpcController's u_prev (the step-restored-nan-state reproducer).
+    rejected([](v1::SessionSnapshot& s) { s.set_controller_state(2, kNaN); }, "NaN u_prev");
+    rejected([](v1::SessionSnapshot& s) { s.set_controller_state(1, kNaN); }, "NaN time");
+    rejected([](v1::SessionSnapshot& s) { s.set_last_t_s(kNaN); }, "NaN last_t_s");
+    rejected(
+        [](v1::SessionSnapshot& s) {
+          // The observer's time (right after the MPC's 14 + 2N values and the
+          // observer's flag) far from the last step's: the EKF reproducers.
+          s.set_controller_state(14 + 40 + 1, 1e300);
+        },
+        "observer time");
+  }
+}
+
 }  // namespace
 }  // namespace shipctl

@@ -124,6 +124,10 @@ def parse_args(argv):
                         help="a shipctl.v1.ControllerConfig textproto file to start from")
     parser.add_argument("--token", default=None)
     parser.add_argument("--tls_ca", default=None, help="PEM root certificates (TLS)")
+    parser.add_argument("--tls_cert", default=None, help="mTLS: PEM client certificate")
+    parser.add_argument("--tls_key", default=None, help="mTLS: PEM client private key")
+    parser.add_argument("--tls_server_name", default=None,
+                        help="name expected in the server's certificate")
     parser.add_argument("--timeout_s", type=float, default=10.0, help="per-call deadline")
     parser.add_argument("--check_final_position_m", type=float, default=None,
                         help="exit 3 if the final position error exceeds this")
@@ -151,7 +155,8 @@ def controller_config(args):
 
 def run(args, config):
     client = ShipControlClient(args.server, token=args.token, tls_ca_file=args.tls_ca,
-                               timeout_s=args.timeout_s)
+                               timeout_s=args.timeout_s, tls_cert_file=args.tls_cert,
+                               tls_key_file=args.tls_key, tls_server_name=args.tls_server_name)
     path = paper_path()
     request = pb.CreateSessionRequest(
         config=config,

@@ -22,6 +22,7 @@ Example::
                                                pose=pb.Pose(x_m=0, y_m=0, psi_rad=0)))
 """
 
+import itertools
 import os
 import queue
 import random
@@ -64,6 +65,11 @@ class _Messages:
 
 
 pb = _Messages(types_pb2, path_pb2, controller_pb2, control_service_pb2)
+
+# Metadata header naming the session a call is about, so that a proxy can route
+# by consistent hashing on it (deploy/README.md). A routing hint only: the
+# server goes by the request's session_id.
+SESSION_HEADER = "x-shipctl-session"
 
 _HEALTH_CHECK = "/grpc.health.v1.Health/Check"
 _HEALTH_STATUS = {0: "UNKNOWN", 1: "SERVING", 2: "NOT_SERVING", 3: "SERVICE_UNKNOWN"}
@@ -128,10 +134,17 @@ class ShipControlClient:
     list, health) are retried on UNAVAILABLE up to ``max_retries`` times with
     exponential back-off. Errors are raised as ``grpc.RpcError`` (``.code()``,
     ``.details()``).
+
+    Security: ``token`` is sent as ``authorization: Bearer <token>`` on every
+    call; ``tls_ca_file`` (PEM roots) switches to TLS, ``tls_cert_file`` +
+    ``tls_key_file`` add a client certificate (mTLS), ``tls_server_name``
+    overrides the name expected in the server's certificate. Calls about a
+    session carry ``SESSION_HEADER``.
     """
 
     def __init__(self, target, token=None, tls_ca_file=None, timeout_s=5.0, max_retries=5,
-                 initial_backoff_s=0.05, max_backoff_s=2.0, reconnect_window_s=30.0):
+                 initial_backoff_s=0.05, max_backoff_s=2.0, reconnect_window_s=30.0,
+                 tls_cert_file=None, tls_key_file=None, tls_server_name=None):
         self.target = target
         self.timeout_s = timeout_s
         self.max_retries = max_retries
@@ -149,9 +162,20 @@ class ShipControlClient:
             ("grpc.max_receive_message_length", 16 << 20),
             ("grpc.max_send_message_length", 16 << 20),
         ]
+        if bool(tls_cert_file) != bool(tls_key_file):
+            raise ValueError("tls_cert_file and tls_key_file go together")
+        if not tls_ca_file and (tls_cert_file or tls_server_name):
+            raise ValueError("a client certificate or tls_server_name needs tls_ca_file (TLS)")
         if tls_ca_file:
-            with open(tls_ca_file, "rb") as f:
-                credentials = grpc.ssl_channel_credentials(root_certificates=f.read())
+            def read(path):
+                with open(path, "rb") as f:
+                    return f.read()
+            credentials = grpc.ssl_channel_credentials(
+                root_certificates=read(tls_ca_file),
+                private_key=read(tls_key_file) if tls_key_file else None,
+                certificate_chain=read(tls_cert_file) if tls_cert_file else None)
+            if tls_server_name:
+                options.append(("grpc.ssl_target_name_override", tls_server_name))
             self._channel = grpc.secure_channel(target, credentials, options=options)
         else:
             self._channel = grpc.insecure_channel(target, options=options)
@@ -178,11 +202,18 @@ class ShipControlClient:
         return min(self.initial_backoff_s * 2 ** attempt, self.max_backoff_s) * \
             random.uniform(0.8, 1.2)
 
-    def _call(self, method, request, idempotent):
+    def metadata(self, session_id=None):
+        """The call metadata: the token, and the session header if ``session_id``."""
+        if not session_id:
+            return self._metadata
+        return self._metadata + ((SESSION_HEADER, session_id),)
+
+    def _call(self, method, request, idempotent, session_id=None):
         attempts = self.max_retries + 1 if idempotent else 1
+        metadata = self.metadata(session_id)
         for attempt in range(attempts):
             try:
-                return method(request, timeout=self.timeout_s, metadata=self._metadata)
+                return method(request, timeout=self.timeout_s, metadata=metadata)
             except grpc.RpcError as e:
                 if e.code() != grpc.StatusCode.UNAVAILABLE or attempt + 1 == attempts:
                     raise
@@ -196,12 +227,14 @@ class ShipControlClient:
 
     def step(self, request):
         """StepRequest -> StepReply. Retried on UNAVAILABLE (idempotent on seq)."""
-        return self._call(self._stub.Step, request, idempotent=True)
+        return self._call(self._stub.Step, request, idempotent=True,
+                          session_id=request.session_id)
 
     def get(self, session_id):
         """-> SessionInfo."""
         return self._call(self._stub.GetSession,
-                          pb.GetSessionRequest(session_id=session_id), idempotent=True)
+                          pb.GetSessionRequest(session_id=session_id), idempotent=True,
+                          session_id=session_id)
 
     def list(self):
         """-> list of SessionInfo."""
@@ -210,12 +243,13 @@ class ShipControlClient:
 
     def update(self, request):
         """UpdateSessionRequest -> SessionInfo. Not retried."""
-        return self._call(self._stub.UpdateSession, request, idempotent=False)
+        return self._call(self._stub.UpdateSession, request, idempotent=False,
+                          session_id=request.session_id)
 
     def close(self, session_id):
         """Closes a session. Not retried."""
         self._call(self._stub.CloseSession, pb.CloseSessionRequest(session_id=session_id),
-                   idempotent=False)
+                   idempotent=False, session_id=session_id)
 
     def health(self, service=""):
         """grpc.health.v1 Check -> "SERVING", "NOT_SERVING", ...; retried on UNAVAILABLE."""
@@ -226,8 +260,15 @@ class ShipControlClient:
     def control_stream(self, requests):
         """Generator: sends the StepRequests of the iterable ``requests`` on one Control
         stream and yields the StepReplies as they arrive. No reconnect; errors raise
-        grpc.RpcError. For a request that depends on the previous reply, use open_stream()."""
-        for reply in self._stub.Control(iter(requests), metadata=self._metadata):
+        grpc.RpcError. For a request that depends on the previous reply, use open_stream().
+        The stream is routed by the session of its first request."""
+        requests = iter(requests)
+        try:
+            first = next(requests)
+        except StopIteration:
+            return
+        for reply in self._stub.Control(itertools.chain([first], requests),
+                                        metadata=self.metadata(first.session_id)):
             yield reply
 
     def open_stream(self):
@@ -258,7 +299,7 @@ class ControlStream:
     def __exit__(self, *exc):
         self.close()
 
-    def _open(self):
+    def _open(self, session_id):
         requests = queue.Queue()
 
         def request_iterator():
@@ -269,8 +310,9 @@ class ControlStream:
                 yield item
 
         self._requests = requests
+        # Routed (x-shipctl-session) by the session of the request that opens it.
         self._replies = self._client._stub.Control(request_iterator(),
-                                                   metadata=self._client._metadata)
+                                                   metadata=self._client.metadata(session_id))
         self.streams_opened += 1
 
     def _abandon(self):
@@ -285,7 +327,7 @@ class ControlStream:
         attempt = 0
         while True:
             if self._replies is None:
-                self._open()
+                self._open(request.session_id)
             self._requests.put(request)
             try:
                 return next(self._replies)

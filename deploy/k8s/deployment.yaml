@@ -46,7 +46,7 @@ spec:
           args:
             - /usr/local/bin/ship_server
             - --listen=0.0.0.0:50051
-            - --allow_insecure_remote  # plaintext inside the cluster; TLS comes with issue 7
+            - --allow_insecure_remote  # plaintext inside the cluster; for TLS see docs/security.md
             - --metrics_listen=0.0.0.0:9464
             - --max_sessions=$(MAX_SESSIONS)
             - --idle_timeout_s=$(IDLE_TIMEOUT_S)

@@ -45,14 +45,19 @@ class Controller {
   virtual ~Controller() = default;
 
   // Runs one control cycle. On error (non-finite input, time not increasing,
-  // preview of the wrong size) returns InvalidArgument and changes nothing.
+  // a time step above kMaxIntegrationSpanS, preview of the wrong size, an
+  // estimate or a control that would not be finite) returns InvalidArgument
+  // and changes nothing. An OK result's `applied` is finite and within the
+  // bounds.
   virtual absl::Status Step(const StepInput& in, StepResult* out) = 0;
 
   // Snapshot support (session persistence and migration): SaveState appends
   // the complete dynamic state; RestoreState reads it back into a freshly
-  // built object of the same configuration (on error that object's state is
-  // unspecified: discard it). Implementations that cannot do this keep the
-  // default, which reports Unimplemented.
+  // built object of the same configuration. RestoreState validates what it
+  // reads (layout, finite values, consistency between the parts) and on
+  // error returns InvalidArgument with the object unchanged.
+  // Implementations that cannot do this keep the default, which reports
+  // Unimplemented.
   virtual void SaveState(StateWriter& w) const {}
   virtual absl::Status RestoreState(StateReader& r) {
     return absl::UnimplementedError("this component has no snapshot support");

@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
+#include "absl/strings/str_cat.h"
 #include <Eigen/Dense>
 
 #include "server/control/discretization.h"
@@ -15,15 +17,21 @@ namespace {
 // destabilises the loop.
 constexpr double kSlopeTimeConstantS = 2.0;
 
+// Longest RK4 sub-step of the propagation, s.
+constexpr double kMaxSubstep = 0.125;
+
 // Velocity after dt under constant tau + d (the velocity dynamics do not
-// depend on the pose, nor on a current in the relative formulation).
+// depend on the pose, nor on a current in the relative formulation). Update
+// keeps dt <= kMaxIntegrationSpanS; a longer (or NaN) span gives NaN, which
+// Update rejects, never unbounded work.
 Vector3d Propagate(const ShipParams& p, const Vector3d& nu, const Vector2d& tau, const Vector2d& d,
                    double dt) {
   if (dt <= 0) return nu;
+  const absl::StatusOr<int> substeps = SubstepCount(dt, kMaxSubstep);
+  if (!substeps.ok()) return Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());
   Vector6d x;
   x << 0, 0, 0, nu;
-  const int substeps = std::max(1, static_cast<int>(std::ceil(dt / 0.125)));
-  return Rk4Step(p, x, tau, d, Vector2d::Zero(), dt, substeps).tail<3>();
+  return Rk4Step(p, x, tau, d, Vector2d::Zero(), dt, *substeps).tail<3>();
 }
 
 }  // namespace
@@ -54,25 +62,48 @@ void DelayCompensatedEstimator::Reset() {
 absl::StatusOr<Vector2d> DelayCompensatedEstimator::Update(const Vector3d& nu_observed, bool valid,
                                                            const Vector2d& applied, double dt) {
   if (!std::isfinite(dt) || dt <= 0) return absl::InvalidArgumentError("estimator: dt must be > 0");
+  if (dt > kMaxIntegrationSpanS) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("estimator: dt ", dt, " s is above ", kMaxIntegrationSpanS, " s"));
+  }
   if (!nu_observed.allFinite() || !applied.allFinite()) {
     return absl::InvalidArgumentError("estimator: non-finite input");
   }
+  // Work on a copy, committed only when every estimate is finite: a rejected
+  // update changes nothing.
+  DelayCompensatedEstimator next = *this;
+  if (absl::Status s = next.UpdateInPlace(nu_observed, valid, applied, dt); !s.ok()) return s;
+  *this = next;
+  return d_hat_;
+}
+
+absl::Status DelayCompensatedEstimator::UpdateInPlace(const Vector3d& nu_observed, bool valid,
+                                                      const Vector2d& applied, double dt) {
   const ShipParams& p = config_.ship;
   if (!valid) {
     // No measurement: hold d_hat, propagate the velocity by the model.
     nu_now_ = Propagate(p, nu_now_, applied, d_hat_, dt);
-    gap_ += dt;
+    if (!nu_now_.allFinite()) {
+      return absl::InvalidArgumentError("estimator: the propagated velocity is not finite");
+    }
+    // Capped: beyond kMaxIntegrationSpanS the model velocity has long settled
+    // (time constants <= 8 s), so a longer lag after the gap changes nothing
+    // and would only be unbounded work (and gap_ stays finite).
+    gap_ = std::min(gap_ + dt, kMaxIntegrationSpanS);
     has_prev_ = false;
     has_fit_ = false;  // the slope would span the gap
     d_fit_ = d_hat_;
     applied_prev_ = applied;
     applied_prev_known_ = true;
-    return d_hat_;
+    return absl::OkStatus();
   }
   // After missing samples the observer differentiates over the whole gap.
   const double span = gap_ + dt;
+  const bool spans_gap = gap_ > 0.0;
   gap_ = 0.0;
-  const double lag = std::min(span, 0.5 * span + config_.observer_time_constant_s);
+  // Capped as gap_ is (see above): the propagations stay bounded.
+  const double lag =
+      std::min({span, 0.5 * span + config_.observer_time_constant_s, kMaxIntegrationSpanS});
   if (has_prev_ && applied_prev_known_) {
     // Model velocity at t_k - lag from nu(t_{k-1} - lag): the previous input
     // for `lag` seconds, then the current one for dt - lag.
@@ -112,10 +143,17 @@ absl::StatusOr<Vector2d> DelayCompensatedEstimator::Update(const Vector3d& nu_ob
   }
   nu_now_ = Propagate(p, nu_observed, applied, d_hat_, lag);
   nu_lagged_prev_ = nu_observed;
-  has_prev_ = true;
+  // The first velocity after a gap is the mean slope over the whole gap,
+  // centred span/2 before t_k. The next fit would take it as centred at its
+  // own (shorter) lag and integrate only one input from there: it is used
+  // for nu_now only and starts no fit (d_hat is held one sample longer).
+  has_prev_ = !spans_gap;
   applied_prev_ = applied;
   applied_prev_known_ = true;
-  return d_hat_;
+  if (!d_hat_.allFinite() || !d_fit_.allFinite() || !slope_.allFinite() || !nu_now_.allFinite()) {
+    return absl::InvalidArgumentError("estimator: the estimate would not be finite");
+  }
+  return absl::OkStatus();
 }
 
 void DelayCompensatedEstimator::SaveState(StateWriter& w) const {
@@ -132,17 +170,30 @@ void DelayCompensatedEstimator::SaveState(StateWriter& w) const {
 }
 
 absl::Status DelayCompensatedEstimator::RestoreState(StateReader& r) {
-  r.Get(&has_prev_);
-  r.Get(&nu_lagged_prev_);
-  r.Get(&applied_prev_);
-  r.Get(&applied_prev_known_);
-  r.Get(&d_hat_);
-  r.Get(&d_fit_);
-  r.Get(&slope_);
-  r.Get(&has_fit_);
-  r.Get(&nu_now_);
-  r.Get(&gap_);
-  return r.ok() ? absl::OkStatus() : r.Finish();
+  DelayCompensatedEstimator next(config_);  // read into a copy: nothing changes on error
+  r.Get(&next.has_prev_);
+  r.Get(&next.nu_lagged_prev_);
+  r.Get(&next.applied_prev_);
+  r.Get(&next.applied_prev_known_);
+  r.Get(&next.d_hat_);
+  r.Get(&next.d_fit_);
+  r.Get(&next.slope_);
+  r.Get(&next.has_fit_);
+  r.Get(&next.nu_now_);
+  r.Get(&next.gap_);
+  if (!r.ok()) return r.Finish();
+  if (!next.nu_lagged_prev_.allFinite() || !next.applied_prev_.allFinite() ||
+      !next.d_hat_.allFinite() || !next.d_fit_.allFinite() || !next.slope_.allFinite() ||
+      !next.nu_now_.allFinite()) {
+    return absl::InvalidArgumentError("estimator: restored state is not finite");
+  }
+  // Update keeps the gap in [0, kMaxIntegrationSpanS].
+  if (!(next.gap_ >= 0.0 && next.gap_ <= kMaxIntegrationSpanS)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "estimator: restored gap ", next.gap_, " s is not in [0, ", kMaxIntegrationSpanS, "] s"));
+  }
+  *this = next;
+  return absl::OkStatus();
 }
 
 }  // namespace shipctl::control

@@ -25,14 +25,17 @@
 // to t_k along the slope of the last two fits, which is the estimate the
 // compensation of the next interval needs.
 //
-// After a missing sample the history restarts (d_hat is held until two
-// consecutive valid samples are seen again) and the velocity is propagated
-// by the model. No heap allocation.
+// After a missing sample the history restarts and the velocity is propagated
+// by the model. The first valid velocity after the gap (the observer's mean
+// slope over the whole gap) gives the velocity at t_k but starts no fit:
+// d_hat is held until two consecutive valid samples follow it. No heap
+// allocation.
 #ifndef SHIPCTL_SERVER_CONTROL_DELAY_COMPENSATED_ESTIMATOR_H_
 #define SHIPCTL_SERVER_CONTROL_DELAY_COMPENSATED_ESTIMATOR_H_
 
 #include "absl/status/statusor.h"
 
+#include "server/control/discretization.h"
 #include "server/control/state_codec.h"
 #include "server/control/types.h"
 
@@ -59,7 +62,11 @@ class DelayCompensatedEstimator {
   // One sample at t_k. nu_observed: the observer's velocity at t_k;
   // valid: whether this sample carried a measurement; applied: the input
   // held over [t_{k-1}, t_k); dt = t_k - t_{k-1} > 0. Returns d_hat_k.
-  // InvalidArgument (nothing changes) on dt <= 0 or non-finite input.
+  // InvalidArgument (nothing changes) on dt <= 0, dt > kMaxIntegrationSpanS
+  // (discretization.h), non-finite input, or an estimate that would not be
+  // finite. The time since the last valid sample is capped at
+  // kMaxIntegrationSpanS (the model velocity has settled long before), so a
+  // long dropout never makes the work unbounded.
   absl::StatusOr<Vector2d> Update(const Vector3d& nu_observed, bool valid, const Vector2d& applied,
                                   double dt);
 
@@ -67,11 +74,16 @@ class DelayCompensatedEstimator {
   // The velocity at t_k (observer velocity propagated over the lag).
   const Vector3d& velocity() const { return nu_now_; }
 
-  // Snapshot support (see StateWriter).
+  // Snapshot support (see StateWriter). RestoreState: InvalidArgument, and
+  // nothing changes, on non-finite values or a gap outside [0,
+  // kMaxIntegrationSpanS].
   void SaveState(StateWriter& w) const;
   absl::Status RestoreState(StateReader& r);
 
  private:
+  absl::Status UpdateInPlace(const Vector3d& nu_observed, bool valid, const Vector2d& applied,
+                             double dt);
+
   DelayCompensatedEstimatorConfig config_;
   bool has_prev_ = false;  // a valid sample at t_{k-1}
   Vector3d nu_lagged_prev_ = Vector3d::Zero();

@@ -89,13 +89,25 @@ void DirectObserver::SaveState(StateWriter& w) const {
 }
 
 absl::Status DirectObserver::RestoreState(StateReader& r) {
-  r.Get(&initialized_);
-  r.Get(&t_);
-  r.Get(&t_measured_);
-  r.Get(&last_measured_);
-  r.Get(&eta_dot_);
-  r.Get(&estimate_.state);
-  return r.ok() ? absl::OkStatus() : r.Finish();
+  DirectObserver next(config_);  // read into a copy: nothing changes on error
+  r.Get(&next.initialized_);
+  r.Get(&next.t_);
+  r.Get(&next.t_measured_);
+  r.Get(&next.last_measured_);
+  r.Get(&next.eta_dot_);
+  r.Get(&next.estimate_.state);
+  if (!r.ok()) return r.Finish();
+  if (!std::isfinite(next.t_) || !std::isfinite(next.t_measured_) ||
+      !next.last_measured_.allFinite() || !next.eta_dot_.allFinite() ||
+      !next.estimate_.state.allFinite()) {
+    return absl::InvalidArgumentError("direct observer: restored state is not finite");
+  }
+  if (next.initialized_ && next.t_measured_ > next.t_) {
+    return absl::InvalidArgumentError(
+        "direct observer: restored last sample time is after the last update");
+  }
+  *this = next;
+  return absl::OkStatus();
 }
 
 }  // namespace shipctl::control

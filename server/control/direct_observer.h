@@ -71,9 +71,13 @@ class DirectObserver : public StateObserver {
   absl::Status Update(const PoseMeasurement& z, const Vector2d& applied_input) override;
 
   const ObserverEstimate& estimate() const override { return estimate_; }
+  std::optional<double> time() const override {
+    return initialized_ ? std::optional<double>(t_) : std::nullopt;
+  }
   const DirectObserverConfig& config() const { return config_; }
 
-  // Snapshot support (observer.h).
+  // Snapshot support (observer.h). RestoreState rejects non-finite values and
+  // a last valid sample later than the last update.
   void SaveState(StateWriter& w) const override;
   absl::Status RestoreState(StateReader& r) override;
 

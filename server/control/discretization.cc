@@ -1,10 +1,31 @@
 #include "server/control/discretization.h"
 
+#include <algorithm>
 #include <cmath>
+
+#include "absl/strings/str_cat.h"
 
 #include "server/control/ship_model.h"
 
 namespace shipctl::control {
+
+absl::StatusOr<int> SubstepCount(double span_s, double max_substep_s) {
+  // Far below INT_MAX, and far above what the library's substep lengths need.
+  constexpr double kMaxSubsteps = 1e6;
+  if (!std::isfinite(max_substep_s) || max_substep_s <= 0) {
+    return absl::InvalidArgumentError("substep length must be finite and > 0");
+  }
+  if (!std::isfinite(span_s) || span_s < 0 || span_s > kMaxIntegrationSpanS) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("time span ", span_s, " s is not in [0, ", kMaxIntegrationSpanS, "] s"));
+  }
+  const double n = std::max(1.0, std::ceil(span_s / max_substep_s));  // in double: no overflow
+  if (n > kMaxSubsteps) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("time span ", span_s, " s needs more than 1e6 substeps"));
+  }
+  return static_cast<int>(n);
+}
 
 Vector6d Rk4Step(const ShipParams& p, const Vector6d& x, const Vector2d& tau, const Vector2d& d,
                  const Vector2d& current, double dt, int substeps) {

@@ -3,7 +3,10 @@
 #include <algorithm>
 #include <cmath>
 
+#include "absl/strings/str_cat.h"
 #include <Eigen/LU>
+
+#include "server/control/discretization.h"
 
 namespace shipctl::control {
 namespace {
@@ -32,12 +35,12 @@ Matrix3d VelocityJacobian(const ShipParams& p, const Vector3d& nu) {
 
 // Integrates nu over dt with the force w held, and the sensitivity
 // S = d nu(dt) / d w (variational equation S' = G(nu) S + M^-1 F, S(0) = 0).
+// `n` RK4 substeps (SubstepCount: bounded).
 void IntegrateVelocity(const ShipParams& p, const Vector3d& nu0, const Vector2d& w, double dt,
-                       Vector3d* nu_out, Matrix32d* s_out) {
+                       int n, Vector3d* nu_out, Matrix32d* s_out) {
   Matrix32d bm = Matrix32d::Zero();
   bm(0, 0) = 1.0 / p.m11;
   bm(2, 1) = 1.0 / p.m33;
-  const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep)));
   const double h = dt / n;
   Vector3d nu = nu0;
   Matrix32d s = Matrix32d::Zero();
@@ -102,6 +105,12 @@ absl::StatusOr<Vector2d> DisturbanceEstimator::Update(const Vector3d& nu_prev, c
   if (!nu_prev.allFinite() || !nu.allFinite() || !applied_prev.allFinite()) {
     return absl::InvalidArgumentError("estimator: velocities and input must be finite");
   }
+  // Bounded work: a span above kMaxIntegrationSpanS is rejected here.
+  const absl::StatusOr<int> substeps = SubstepCount(dt, kMaxSubstep);
+  if (!substeps.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("estimator: dt ", dt, " s is above ", kMaxIntegrationSpanS, " s"));
+  }
   const ShipParams& p = config_.ship;
   Vector3d nu_m;
   Vector2d d;
@@ -114,21 +123,24 @@ absl::StatusOr<Vector2d> DisturbanceEstimator::Update(const Vector3d& nu_prev, c
     d = FitInputChannels(b_hat, nu - nu_m);
   } else {
     Matrix32d sens;
-    IntegrateVelocity(p, nu_prev, applied_prev, dt, &nu_m, &sens);
+    IntegrateVelocity(p, nu_prev, applied_prev, dt, *substeps, &nu_m, &sens);
     d = FitInputChannels(sens, nu - nu_m);
     // One Gauss-Newton refinement around the first estimate.
     Vector3d nu_d;
-    IntegrateVelocity(p, nu_prev, applied_prev + d, dt, &nu_d, &sens);
+    IntegrateVelocity(p, nu_prev, applied_prev + d, dt, *substeps, &nu_d, &sens);
     d += FitInputChannels(sens, nu - nu_d);
+  }
+  Vector2d estimate = d;
+  if (config_.lowpass_time_constant_s > 0) {
+    const double alpha = 1.0 - std::exp(-dt / config_.lowpass_time_constant_s);
+    estimate = estimate_ + alpha * (d - estimate_);
+  }
+  if (!nu_m.allFinite() || !d.allFinite() || !estimate.allFinite()) {
+    return absl::InvalidArgumentError("estimator: the estimate would not be finite");
   }
   prediction_ = nu_m;
   raw_ = d;
-  if (config_.lowpass_time_constant_s > 0) {
-    const double alpha = 1.0 - std::exp(-dt / config_.lowpass_time_constant_s);
-    estimate_ += alpha * (raw_ - estimate_);
-  } else {
-    estimate_ = raw_;
-  }
+  estimate_ = estimate;
   return estimate_;
 }
 
@@ -139,10 +151,19 @@ void DisturbanceEstimator::SaveState(StateWriter& w) const {
 }
 
 absl::Status DisturbanceEstimator::RestoreState(StateReader& r) {
-  r.Get(&estimate_);
-  r.Get(&raw_);
-  r.Get(&prediction_);
-  return r.ok() ? absl::OkStatus() : r.Finish();
+  Vector2d estimate, raw;
+  Vector3d prediction;
+  r.Get(&estimate);
+  r.Get(&raw);
+  r.Get(&prediction);
+  if (!r.ok()) return r.Finish();
+  if (!estimate.allFinite() || !raw.allFinite() || !prediction.allFinite()) {
+    return absl::InvalidArgumentError("estimator: restored state is not finite");
+  }
+  estimate_ = estimate;
+  raw_ = raw;
+  prediction_ = prediction;
+  return absl::OkStatus();
 }
 
 }  // namespace shipctl::control

@@ -62,7 +62,8 @@ class DisturbanceEstimator {
   // One sample: nu_prev = nu_{k-1}, nu = nu_k (e.g. from an observer),
   // applied_prev = the input held over the interval (N, N m), dt = t_k -
   // t_{k-1} (s). Returns the (filtered) d_hat_k (N, N m), also kept as
-  // estimate(). InvalidArgument (nothing changes) when dt <= 0 or any input
+  // estimate(). InvalidArgument (nothing changes) when dt <= 0, dt >
+  // kMaxIntegrationSpanS (discretization.h; bounds the RK4 work) or any input
   // is not finite.
   absl::StatusOr<Vector2d> Update(const Vector3d& nu_prev, const Vector3d& nu,
                                   const Vector2d& applied_prev, double dt);
@@ -76,6 +77,8 @@ class DisturbanceEstimator {
   const DisturbanceEstimatorConfig& config() const { return config_; }
 
   // Snapshot support (see state_codec.h): appends / reads back the state.
+  // RestoreState: InvalidArgument, and nothing changes, when the values are
+  // not finite or do not fit the layout.
   void SaveState(StateWriter& w) const;
   absl::Status RestoreState(StateReader& r);
 

@@ -4,9 +4,11 @@
 #include <cmath>
 #include <numbers>
 
+#include "absl/strings/str_cat.h"
 #include <Eigen/Cholesky>
 
 #include "server/control/angles.h"
+#include "server/control/discretization.h"
 #include "server/control/ship_model.h"
 
 namespace shipctl::control {
@@ -52,6 +54,9 @@ absl::Status EkfObserverConfig::Validate() const {
       return absl::InvalidArgumentError("ekf: noise figures must be finite and > 0");
     }
   }
+  if (std::isnan(innovation_gate) || innovation_gate <= 0) {
+    return absl::InvalidArgumentError("ekf: innovation gate must be > 0 (+inf: off)");
+  }
   for (double v : {current_process_sigma, initial_current_sigma}) {
     if (!std::isfinite(v) || v < 0) {
       return absl::InvalidArgumentError("ekf: current noise figures must be finite and >= 0");
@@ -93,9 +98,9 @@ void EkfObserver::Reset(double t0, const Vector3d& pose) {
   Publish();
 }
 
-void EkfObserver::Predict(double dt, const Vector2d& tau) {
+void EkfObserver::Predict(double dt, int substeps, const Vector2d& tau) {
   const ShipParams& sp = config_.ship;
-  const int n = std::max(1, static_cast<int>(std::ceil(dt / kMaxSubstep)));
+  const int n = substeps;
   const double h = dt / n;
   for (int i = 0; i < n; ++i) {
     // RK4 of the mean and of the variational equation Phi' = A(z(t)) Phi.
@@ -125,14 +130,18 @@ void EkfObserver::Predict(double dt, const Vector2d& tau) {
   p_ = (0.5 * (p_ + p_.transpose())).eval();  // eval: transpose aliasing
 }
 
-void EkfObserver::Correct(const Vector3d& pose) {
+bool EkfObserver::Correct(const Vector3d& pose) {
   // H = [I_3, 0]: the covariance blocks can be read off directly.
-  innovation_ = pose - z_.head<3>();
-  innovation_[2] = WrapToPi(pose[2] - z_[kPsi]);
+  Vector3d innovation = pose - z_.head<3>();
+  innovation[2] = WrapToPi(pose[2] - z_[kPsi]);
   Matrix3d s = p_.topLeftCorner<3, 3>();
   s.diagonal() += r_diag_;
-  const Matrix10x3d pht = p_.leftCols<3>();
   const Eigen::LDLT<Matrix3d> ldlt(s);
+  // Gate: written so that a NaN or infinite distance is gated too.
+  const double d2 = innovation.dot(ldlt.solve(innovation));
+  if (!(d2 <= config_.innovation_gate)) return false;
+  innovation_ = innovation;
+  const Matrix10x3d pht = p_.leftCols<3>();
   const Matrix10x3d k = ldlt.solve(pht.transpose()).transpose();
   z_ += k * innovation_;
   // Joseph form: P = (I - K H) P (I - K H)^T + K R K^T.
@@ -140,6 +149,7 @@ void EkfObserver::Correct(const Vector3d& pose) {
   ikh.diagonal().array() += 1.0;
   p_ = ikh * p_ * ikh.transpose() + k * r_diag_.asDiagonal() * k.transpose();
   p_ = (0.5 * (p_ + p_.transpose())).eval();  // eval: transpose aliasing
+  return true;
 }
 
 void EkfObserver::Publish() {
@@ -162,13 +172,31 @@ absl::Status EkfObserver::Update(const PoseMeasurement& z, const Vector2d& appli
     return absl::OkStatus();
   }
   if (!(z.t > t_)) return absl::InvalidArgumentError("ekf: time not increasing");
-  Predict(z.t - t_, applied_input);
-  t_ = z.t;
-  if (z.valid) {
-    Correct(z.pose);
-  } else {
+  const double dt = z.t - t_;
+  const absl::StatusOr<int> substeps = SubstepCount(dt, kMaxSubstep);
+  if (!substeps.ok()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ekf: time step ", dt, " s is above ", kMaxIntegrationSpanS, " s"));
+  }
+  // Kept to undo an update whose result would not be finite (a snapshot
+  // must always restore).
+  const StateVector z_before = z_;
+  const Covariance p_before = p_;
+  const Vector3d innovation_before = innovation_;
+  Predict(dt, *substeps, applied_input);
+  bool gated = false;
+  if (!z.valid || !Correct(z.pose)) {
+    gated = z.valid;
     innovation_.setZero();
   }
+  if (!z_.allFinite() || !p_.allFinite() || !innovation_.allFinite()) {
+    z_ = z_before;
+    p_ = p_before;
+    innovation_ = innovation_before;
+    return absl::InvalidArgumentError("ekf: the updated estimate would not be finite");
+  }
+  t_ = z.t;
+  if (gated) ++gated_samples_;
   Publish();
   return absl::OkStatus();
 }
@@ -182,12 +210,32 @@ void EkfObserver::SaveState(StateWriter& w) const {
 }
 
 absl::Status EkfObserver::RestoreState(StateReader& r) {
-  r.Get(&initialized_);
-  r.Get(&t_);
-  r.Get(&z_);
-  r.Get(&p_);
-  r.Get(&innovation_);
+  bool initialized = false;
+  double t = 0.0;
+  StateVector z;
+  Covariance p;
+  Vector3d innovation;
+  r.Get(&initialized);
+  r.Get(&t);
+  r.Get(&z);
+  r.Get(&p);
+  r.Get(&innovation);
   if (!r.ok()) return r.Finish();
+  if (!std::isfinite(t) || !z.allFinite() || !p.allFinite() || !innovation.allFinite()) {
+    return absl::InvalidArgumentError("ekf: restored state is not finite");
+  }
+  // Predict and Correct leave P exactly symmetric; allow for rounding only.
+  const double scale = p.cwiseAbs().maxCoeff();
+  if ((p - p.transpose()).cwiseAbs().maxCoeff() > 1e-12 * scale ||
+      (p.diagonal().array() < 0).any()) {
+    return absl::InvalidArgumentError(
+        "ekf: restored covariance is not symmetric with a non-negative diagonal");
+  }
+  initialized_ = initialized;
+  t_ = t;
+  z_ = z;
+  p_ = p;
+  innovation_ = innovation;
   Publish();
   return absl::OkStatus();
 }

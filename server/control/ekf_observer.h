@@ -27,26 +27,45 @@
 // missing sample predicts only. Internally d is kept in kInputScale units so
 // that the covariance is well scaled. No heap allocation in Update.
 //
-// Defaults, tuned on the paper scenario (GNSS 1 m, compass 0.5 deg at 2 Hz,
-// the paper's disturbances, an LOS+PID closed-loop trajectory, t >= 100 s,
-// 3 seeds): filtered position error 0.44 m RMS, heading 0.24 deg, u 0.09 m/s,
-// v 0.004 m/s, r 0.0016 rad/s, NIS 3.06 (consistent). The disturbance
-// channels get separate noises: d_u 1.5e3 N/sqrt(s) (more makes u noisy,
-// less lags the surge signal), d_r 2e3 N m/sqrt(s). Constant or slow
-// disturbances are estimated (zig-zag test, constant d: d_r to 10 %, d_u to
-// 60 %); the paper's fast sinusoids are not, with this compass: d_u error
-// 3.3e3 N RMS against a 3.7e3 N signal, d_r 3.4e4 against 3.2e4 N m (0.2-0.3
-// rad/s at 4e4 N m moves the heading by ~0.4 deg; a larger d_r noise only
-// adds noise). With a 0.5 m/s slowly varying current: position 0.51 m,
-// current error 0.15 m/s north (along-track on the straights, see above) and
-// 0.05 m/s east.
+// Defaults, tuned in the MPC closed loop on the paper scenario with GNSS 1 m
+// and compass 0.5 deg (sim/scenarios/paper_noisy.textproto, t >= 100 s,
+// seeds 1-3): filtered position error 0.32-0.35 m RMS with samples at 4 Hz
+// (0.43-0.46 m at 2 Hz), heading 0.19-0.20 deg (0.25-0.27), u 0.08 m/s,
+// v 0.0033 m/s, r 0.0015 rad/s. The along-track part (0.30 m at 4 Hz, 0.39 m
+// at 2 Hz) is set by the surge disturbance: neither this random walk nor an
+// integrated one (offline study) estimates the paper's d_u better than ~80 %
+// of its RMS from 1 m fixes. The disturbance channels get separate noises:
+// d_u 1.5e3 N/sqrt(s) (more makes u noisy, less lags the surge signal), d_r
+// 2e3 N m/sqrt(s). Constant or slow disturbances are estimated (zig-zag
+// test, constant d: d_r to 10 %, d_u to 60 %); the paper's fast sinusoids
+// are not, with this compass: d_r error 3.4e4 N m RMS against a 3.2e4 N m
+// signal (0.2-0.3 rad/s at 4e4 N m moves the heading by ~0.4 deg; a larger
+// d_r noise only adds noise). The current's noise, 0.003 m/s per sqrt(s), is
+// a compromise: a current random walk lets the filter explain position noise
+// as drift (cross-track estimate without a current 0.14-0.18 m at 4 Hz
+// against 0.08-0.11 m with estimate_current = false), and the simulator's slowly varying
+// 0.5 m/s current (Gauss-Markov, 300 s, 0.05 m/s, i.e. ~0.004 m/s per
+// sqrt(s) short-term) is followed as well as with 0.005 (closed-loop
+// position 0.46-0.52 m at 4 Hz, sim/scenarios/current_mismatch.textproto).
+//
+// Innovation gating: a valid sample whose squared Mahalanobis distance
+// nu' S^-1 nu (nu the innovation, S = P_pose + R) exceeds innovation_gate is
+// treated as missing (prediction only) and counted (gated_samples()). The
+// default, 50, is the chi-square (3 dof) quantile of 1 - 8e-11: a consistent
+// filter gates no real fix in centuries of 4 Hz samples, while an absurd
+// pose (a corrupt 1.7e308 m fix, a GNSS jump of tens of sigmas) cannot
+// drag the state away. There is no lockout: while samples are gated the
+// covariance grows, so a real jump (a re-surveyed origin) is taken once S
+// has grown enough to put it inside the gate.
 //
 // estimate_current = false keeps the 10 states, with zero process noise and
 // zero initial covariance on the current: it stays exactly zero.
 #ifndef SHIPCTL_SERVER_CONTROL_EKF_OBSERVER_H_
 #define SHIPCTL_SERVER_CONTROL_EKF_OBSERVER_H_
 
+#include <cstdint>
 #include <memory>
+#include <optional>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -70,7 +89,7 @@ struct EkfObserverConfig {
   double yaw_rate_process_sigma = 0.001;           // rad/s per sqrt(s)
   double disturbance_process_sigma = 0.02e5;       // N m per sqrt(s), yaw-moment channel d_r
   double surge_disturbance_process_sigma = 1.5e3;  // N per sqrt(s), surge-force channel d_u
-  double current_process_sigma = 0.005;            // m/s per sqrt(s), each component
+  double current_process_sigma = 0.003;            // m/s per sqrt(s), each component
   bool estimate_current = true;
   // Initial uncertainty after Reset (the pose's are the measurement sigmas).
   // The speed one is wide so that a filter reset on a moving ship converges;
@@ -81,9 +100,12 @@ struct EkfObserverConfig {
   double initial_yaw_rate_sigma = 0.02;      // rad/s
   double initial_disturbance_sigma = 0.3e5;  // N, N m
   double initial_current_sigma = 0.2;        // m/s, each component
+  // Gate on the squared Mahalanobis distance of the innovation (chi-square,
+  // 3 dof), > 0; +infinity disables gating.
+  double innovation_gate = 50.0;
 
-  // OK when every figure is finite and positive (the current's may be 0)
-  // and the ship parameters are valid.
+  // OK when every figure is finite and positive (the current's may be 0;
+  // the gate may be +infinity) and the ship parameters are valid.
   absl::Status Validate() const;
 };
 
@@ -104,27 +126,40 @@ class EkfObserver : public StateObserver {
   // At rest at `pose`, d = 0, Vc = 0, initial covariance from the config.
   void Reset(double t0, const Vector3d& pose) override;
 
-  // InvalidArgument (nothing changes) when z.t is not finite or not greater
-  // than the previous update's time, or a valid pose or the input is not
-  // finite. FailedPrecondition when never initialised and z is missing.
+  // InvalidArgument (nothing changes) when z.t is not finite, not greater
+  // than the previous update's time or more than kMaxIntegrationSpanS after
+  // it (discretization.h: the prediction's RK4 work is bounded), or a valid
+  // pose, the input or the updated estimate is not finite.
+  // FailedPrecondition when never initialised and z is missing. A gated
+  // sample (see above) is OK.
   absl::Status Update(const PoseMeasurement& z, const Vector2d& applied_input) override;
 
   const ObserverEstimate& estimate() const override { return estimate_; }
+  std::optional<double> time() const override {
+    return initialized_ ? std::optional<double>(t_) : std::nullopt;
+  }
 
   // The internal state and covariance (d in kInputScale units).
   const StateVector& state() const { return z_; }
   const Covariance& covariance() const { return p_; }
-  // The last innovation [x, y, psi] (heading wrapped); zero after a missing sample.
+  // The last innovation [x, y, psi] (heading wrapped); zero after a missing
+  // or gated sample.
   const Vector3d& innovation() const { return innovation_; }
+  // Valid samples rejected by the innovation gate since construction (a
+  // diagnostic: not reset by Reset, not part of a snapshot).
+  int64_t gated_samples() const { return gated_samples_; }
   const EkfObserverConfig& config() const { return config_; }
 
-  // Snapshot support (observer.h).
+  // Snapshot support (observer.h). RestoreState rejects non-finite values and
+  // a covariance that is not symmetric with a non-negative diagonal.
   void SaveState(StateWriter& w) const override;
   absl::Status RestoreState(StateReader& r) override;
 
  private:
-  void Predict(double dt, const Vector2d& tau);
-  void Correct(const Vector3d& pose);
+  // `substeps` from SubstepCount (bounded).
+  void Predict(double dt, int substeps, const Vector2d& tau);
+  // False (and nothing changes) when the innovation is outside the gate.
+  bool Correct(const Vector3d& pose);
   void Publish();
 
   EkfObserverConfig config_;
@@ -136,6 +171,7 @@ class EkfObserver : public StateObserver {
   Vector3d r_diag_ = Vector3d::Zero();    // measurement variances
   Vector3d innovation_ = Vector3d::Zero();
   ObserverEstimate estimate_;
+  int64_t gated_samples_ = 0;
 };
 
 }  // namespace shipctl::control

@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
 #include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
 
 #include "server/control/angles.h"
 
@@ -48,7 +52,13 @@ absl::Status LosPidConfig::Validate() const {
 LosPidController::LosPidController(const LosPidConfig& config,
                                    std::unique_ptr<StateObserver> observer,
                                    std::shared_ptr<const Reference> reference)
-    : config_(config), observer_(std::move(observer)), reference_(std::move(reference)) {}
+    : config_(config), observer_(std::move(observer)), reference_(std::move(reference)) {
+  // The snapshot's size is fixed by the configuration: reserve it once, so
+  // that the rollback point of Step does not allocate.
+  StateWriter w(&rollback_);
+  SaveState(w);
+  rollback_.reserve(rollback_.size() + 16);
+}
 
 absl::StatusOr<std::unique_ptr<LosPidController>> LosPidController::Create(
     const LosPidConfig& config, std::unique_ptr<StateObserver> observer,
@@ -146,6 +156,16 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
   const auto start = std::chrono::steady_clock::now();
   if (absl::Status s = Validate(in, out); !s.ok()) return s;
 
+  // Rollback point: a step rejected below changes nothing.
+  rollback_.clear();
+  StateWriter w(&rollback_);
+  SaveState(w);
+  auto reject = [this](absl::Status s) {
+    StateReader r(rollback_);
+    (void)RestoreState(r);  // what this object wrote: cannot fail
+    return s;
+  };
+
   double dt = 0.0;  // time since the previous step; no integration at the start
   if (!started_) {
     Reset(in.t, in.pose);
@@ -154,10 +174,14 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
     z.t = in.t;
     z.valid = in.pose_valid;
     z.pose = in.pose;
-    if (absl::Status s = observer_->Update(z, applied_); !s.ok()) return s;
+    if (absl::Status s = observer_->Update(z, applied_); !s.ok()) return reject(s);
     dt = in.t - t_;
   }
   const ObserverEstimate& est = observer_->estimate();
+  if (!est.state.allFinite() || (est.has_current && !est.current.allFinite())) {
+    return reject(absl::InvalidArgumentError(
+        "los_pid: measured pose rejected: the observer's estimate would not be finite"));
+  }
   const Vector6d& x = est.state;
   const RefState ref = ReferenceAt(in);
   const ShipParams& sp = config_.ship;
@@ -214,6 +238,13 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
       ChannelOutput(ff_u + config_.surge_kp * e_u, config_.surge_ki * e_u * dt,
                     config_.bounds.min[0], config_.bounds.max[0], &surge_integral_);
 
+  // Last line of defence: an OK step never returns a non-finite control.
+  if (!std::isfinite(tau_u) || !std::isfinite(tau_r) || !std::isfinite(cross_track_integral_) ||
+      !std::isfinite(heading_integral_) || !std::isfinite(surge_integral_) ||
+      !std::isfinite(along) || !std::isfinite(cross) || !std::isfinite(psi_d) ||
+      !std::isfinite(u_d)) {
+    return reject(absl::InvalidArgumentError("los_pid: the control would not be finite"));
+  }
   applied_ << tau_u, tau_r;
   t_ = in.t;
   guidance_ =
@@ -250,21 +281,59 @@ void LosPidController::SaveState(StateWriter& w) const {
 }
 
 absl::Status LosPidController::RestoreState(StateReader& r) {
-  r.Get(&started_);
-  r.Get(&t_);
-  r.Get(&applied_);
-  r.Get(&heading_integral_);
-  r.Get(&surge_integral_);
-  r.Get(&cross_track_integral_);
-  r.Get(&guidance_.along_track_error);
-  r.Get(&guidance_.cross_track_error);
-  r.Get(&guidance_.desired_heading);
-  r.Get(&guidance_.desired_speed);
+  // Read and check everything before changing anything.
+  bool started = false;
+  double t = 0.0, heading_integral = 0.0, surge_integral = 0.0, cross_track_integral = 0.0;
+  Vector2d applied;
+  Guidance g;
+  r.Get(&started);
+  r.Get(&t);
+  r.Get(&applied);
+  r.Get(&heading_integral);
+  r.Get(&surge_integral);
+  r.Get(&cross_track_integral);
+  r.Get(&g.along_track_error);
+  r.Get(&g.cross_track_error);
+  r.Get(&g.desired_heading);
+  r.Get(&g.desired_speed);
   if (!r.ok()) return r.Finish();
+  if (!std::isfinite(t) || !applied.allFinite() || !std::isfinite(heading_integral) ||
+      !std::isfinite(surge_integral) || !std::isfinite(cross_track_integral) ||
+      !std::isfinite(g.along_track_error) || !std::isfinite(g.cross_track_error) ||
+      !std::isfinite(g.desired_heading) || !std::isfinite(g.desired_speed)) {
+    return absl::InvalidArgumentError("los_pid: restored state is not finite");
+  }
+  // Step and SetConfig keep each integral within its channel's bounds.
+  if (heading_integral < config_.bounds.min[1] || heading_integral > config_.bounds.max[1] ||
+      surge_integral < config_.bounds.min[0] || surge_integral > config_.bounds.max[0]) {
+    return absl::InvalidArgumentError("los_pid: restored integrals are outside the bounds");
+  }
+  // The observer last; it leaves itself unchanged on error.
+  std::vector<double> observer_before;
+  StateWriter w(&observer_before);
+  observer_->SaveState(w);
+  if (absl::Status s = observer_->RestoreState(r); !s.ok()) return s;
+  if (started) {
+    // Each step updates (or resets) the observer at its own time.
+    const std::optional<double> t_obs = observer_->time();
+    if (t_obs.has_value() && *t_obs != t) {
+      StateReader back(observer_before);
+      (void)observer_->RestoreState(back);
+      return absl::InvalidArgumentError(absl::StrCat("los_pid: restored observer time ", *t_obs,
+                                                     " s differs from the last step's ", t, " s"));
+    }
+  }
+  started_ = started;
+  t_ = t;
+  applied_ = applied;
+  heading_integral_ = heading_integral;
+  surge_integral_ = surge_integral;
+  cross_track_integral_ = cross_track_integral;
+  guidance_ = g;
   guidance_.heading_integral = heading_integral_;
   guidance_.surge_integral = surge_integral_;
   guidance_.cross_track_integral = cross_track_integral_;
-  return observer_->RestoreState(r);
+  return absl::OkStatus();
 }
 
 }  // namespace shipctl::control

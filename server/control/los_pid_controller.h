@@ -60,6 +60,7 @@
 
 #include <memory>
 #include <utility>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -130,13 +131,17 @@ class LosPidController : public Controller {
   void Reset(double t0, const Vector3d& pose);
 
   // InvalidArgument (nothing changes) on a null `out`, non-finite time or
-  // pose, time not increasing, an empty or non-finite preview, or no
-  // reference at all. FailedPrecondition when the very first step (no Reset)
-  // has no pose.
+  // pose, time not increasing, an empty or non-finite preview, no reference
+  // at all, a sample the observer rejects (e.g. a time step above
+  // kMaxIntegrationSpanS), or an estimate or control that would not be
+  // finite (the state is rolled back from a snapshot taken at the start).
+  // FailedPrecondition when the very first step (no Reset) has no pose.
   absl::Status Step(const StepInput& in, StepResult* out) override;
 
   // Snapshot support (controller.h): the controller's state, then the
-  // observer's.
+  // observer's. RestoreState rejects (InvalidArgument, nothing changes)
+  // non-finite values, integrals outside the bounds and an observer time
+  // other than the last step's.
   void SaveState(StateWriter& w) const override;
   absl::Status RestoreState(StateReader& r) override;
 
@@ -176,6 +181,7 @@ class LosPidController : public Controller {
   double surge_integral_ = 0.0;          // N
   double cross_track_integral_ = 0.0;    // m (integral LOS state)
   Guidance guidance_;
+  std::vector<double> rollback_;  // Step's rollback snapshot, capacity reserved once
 };
 
 }  // namespace shipctl::control

@@ -81,6 +81,26 @@ MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObser
   qp_.ubA.resize(0);
   // SetTuning cannot fail here: the config was validated.
   (void)SetTuning(config_.tuning);
+  // The snapshot's size is fixed by the configuration: measure it once.
+  SaveComponents();
+  rollback_.reserve(rollback_.size() + 16);
+}
+
+void MpcController::SaveComponents() {
+  rollback_.clear();
+  StateWriter w(&rollback_);
+  observer_->SaveState(w);
+  if (estimator_) estimator_->SaveState(w);
+  if (delayed_) delayed_->SaveState(w);
+}
+
+void MpcController::RestoreComponents() {
+  // Restoring what the same objects wrote cannot fail (an observer without
+  // snapshot support reports Unimplemented and keeps its state).
+  StateReader r(rollback_);
+  (void)observer_->RestoreState(r);
+  if (estimator_) (void)estimator_->RestoreState(r);
+  if (delayed_) (void)delayed_->RestoreState(r);
 }
 
 absl::Status MpcController::SetTuning(const MpcTuning& tuning) {
@@ -184,19 +204,29 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   const double ta = config_.prediction.sample_time_s;
   const bool paper = config_.prediction.mode == LinearizationMode::kPaper;
 
-  // Step 3: observe.
+  // Step 3: observe. From here until the estimates are known to be usable a
+  // failure restores the components' state (a rejected step changes nothing).
   PoseMeasurement z{in.t, in.pose_valid, in.pose};
   const bool first = !initialized_;
+  SaveComponents();
+  auto reject = [this](absl::Status s) {
+    RestoreComponents();
+    return s;
+  };
   if (first) {
     observer_->Reset(in.t, in.pose);
     if (estimator_) estimator_->Reset();
   } else if (absl::Status s = observer_->Update(z, applied_prev_); !s.ok()) {
-    return s;
+    return reject(s);
   }
   if (first && delayed_) delayed_->Reset();
   const ObserverEstimate& est = observer_->estimate();
   Vector6d x_hat = est.state;
   const Vector3d nu_observed = x_hat.tail<3>();
+  if (!x_hat.allFinite() || !est.disturbance.allFinite() || !est.current.allFinite()) {
+    return reject(absl::InvalidArgumentError(
+        "measured pose rejected: the observer's estimate would not be finite"));
+  }
 
   // Step 4: the disturbance estimate d_hat_k.
   Vector2d d_hat = Vector2d::Zero();
@@ -205,14 +235,18 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   } else if (delayed_ != nullptr && !first) {
     absl::StatusOr<Vector2d> d =
         delayed_->Update(nu_observed, in.pose_valid, applied_prev_, in.t - t_prev_);
-    if (!d.ok()) return d.status();
+    if (!d.ok()) return reject(d.status());
     d_hat = *d;
     x_hat.tail<3>() = delayed_->velocity();
   } else if (estimator_ != nullptr && !first) {
     absl::StatusOr<Vector2d> d =
         estimator_->Update(nu_prev_, nu_observed, applied_prev_, in.t - t_prev_);
-    if (!d.ok()) return d.status();
+    if (!d.ok()) return reject(d.status());
     d_hat = *d;
+  }
+  if (!d_hat.allFinite() || !x_hat.allFinite()) {
+    return reject(absl::InvalidArgumentError(
+        "measured pose rejected: the disturbance or velocity estimate would not be finite"));
   }
   const Vector3d nu_hat = x_hat.tail<3>();
   const Vector2d current = est.has_current ? est.current : Vector2d::Zero();
@@ -280,15 +314,23 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
 
   // Step 6: u_k.
   Vector2d u = u_prev_;
+  if (ok) u = sol->x.head<2>() * kInputScale;
+  // Step 7: the applied input, within the actuator bounds.
+  const Vector2d applied = config_.tuning.bounds.Clip(u - d_comp);
+  // Last line of defence (Clip passes NaN through): an OK step never returns
+  // a non-finite control. Nothing is committed yet.
+  // The tracking error is state too (reference shaping): a snapshot must
+  // always restore.
+  const Vector3d error = ref_now - y_hat;
+  if (!u.allFinite() || !applied.allFinite() || (ok && !sol->x.allFinite()) || !error.allFinite()) {
+    return reject(absl::InvalidArgumentError("step rejected: the control would not be finite"));
+  }
   if (ok) {
-    u = sol->x.head<2>() * kInputScale;
     for (int i = 0; i < n; ++i)
       u_plan_[i] = sol->x.segment<2>(2 * std::min(i, nc - 1)) * kInputScale;
   } else {
     for (int i = 0; i < n; ++i) u_plan_[i] = u_nominal_[i];
   }
-  // Step 7: the applied input, within the actuator bounds.
-  const Vector2d applied = config_.tuning.bounds.Clip(u - d_comp);
 
   out->applied = applied;
   out->mpc_control = u;
@@ -316,7 +358,7 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   applied_prev_ = applied;
   d_hat_prev_ = d_hat;
   nu_prev_ = nu_observed;
-  error_prev_ = ref_now - y_hat;
+  error_prev_ = error;
   out->compute_time_us =
       std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
   return absl::OkStatus();
@@ -337,25 +379,61 @@ void MpcController::SaveState(StateWriter& w) const {
 }
 
 absl::Status MpcController::RestoreState(StateReader& r) {
-  r.Get(&initialized_);
-  r.Get(&t_prev_);
-  r.Get(&u_prev_);
-  r.Get(&applied_prev_);
-  r.Get(&d_hat_prev_);
-  r.Get(&nu_prev_);
-  r.Get(&error_prev_);
-  for (Vector2d& u : u_plan_) r.Get(&u);
+  // Read and check everything before changing anything.
+  bool initialized = false;
+  double t_prev = 0.0;
+  Vector2d u_prev, applied_prev, d_hat_prev;
+  Vector3d nu_prev, error_prev;
+  r.Get(&initialized);
+  r.Get(&t_prev);
+  r.Get(&u_prev);
+  r.Get(&applied_prev);
+  r.Get(&d_hat_prev);
+  r.Get(&nu_prev);
+  r.Get(&error_prev);
+  std::vector<Vector2d> plan(u_plan_.size());
+  for (Vector2d& u : plan) r.Get(&u);
   if (!r.ok()) return r.Finish();
-  if (absl::Status s = observer_->RestoreState(r); !s.ok()) return s;
-  if (estimator_) {
-    if (absl::Status s = estimator_->RestoreState(r); !s.ok()) return s;
+  bool finite = std::isfinite(t_prev) && u_prev.allFinite() && applied_prev.allFinite() &&
+                d_hat_prev.allFinite() && nu_prev.allFinite() && error_prev.allFinite();
+  for (const Vector2d& u : plan) finite = finite && u.allFinite();
+  if (!finite) return absl::InvalidArgumentError("MPC: restored state is not finite");
+  // u_prev (the MPC output) may lie outside the bounds by the compensation
+  // (applied = u - d_hat), and a session update may have moved the bounds
+  // since the applied input was clipped: neither is checked against them.
+  // A finite but absurd value cannot escape: the applied input is clipped
+  // and a non-finite control is rejected (Step).
+
+  // The components: on any failure put back those already restored.
+  SaveComponents();
+  absl::Status s = observer_->RestoreState(r);
+  if (s.ok() && estimator_) s = estimator_->RestoreState(r);
+  if (s.ok() && delayed_) s = delayed_->RestoreState(r);
+  if (s.ok() && initialized) {
+    // Each step updates (or resets) the observer at its own time.
+    const std::optional<double> t_obs = observer_->time();
+    if (t_obs.has_value() && *t_obs != t_prev) {
+      s = absl::InvalidArgumentError(absl::StrCat("MPC: restored observer time ", *t_obs,
+                                                  " s differs from the last step's ", t_prev,
+                                                  " s"));
+    }
   }
-  if (delayed_) {
-    if (absl::Status s = delayed_->RestoreState(r); !s.ok()) return s;
+  if (s.ok() && !r.ok()) s = r.Finish();
+  if (!s.ok()) {
+    RestoreComponents();
+    return s;
   }
+  initialized_ = initialized;
+  t_prev_ = t_prev;
+  u_prev_ = u_prev;
+  applied_prev_ = applied_prev;
+  d_hat_prev_ = d_hat_prev;
+  nu_prev_ = nu_prev;
+  error_prev_ = error_prev;
+  u_plan_ = std::move(plan);
   // The QP's working set is not restored: the QP is strictly convex, so the
   // solution is the same; only the iteration count of the next step differs.
-  return r.ok() ? absl::OkStatus() : r.Finish();
+  return absl::OkStatus();
 }
 
 }  // namespace shipctl::control

@@ -23,8 +23,21 @@
 // point, the previous u is kept, clipped to the bounds, and the result says
 // so (fallback = true, solver_status as returned).
 //
+// A rejected step changes nothing (controller.h): besides the checks of the
+// input itself, a step whose sample the observer or the estimator cannot take
+// (e.g. a finite pose whose difference quotient overflows, or an estimate
+// that is not finite) is rejected with InvalidArgument after restoring their
+// state from a snapshot taken at the start of the step (SaveState into a
+// preallocated buffer). Observers without snapshot support cannot be rolled
+// back and are left as the failed update left them.
+//
+// An OK step never returns a non-finite control: a solution or compensated
+// input that is not finite is rejected the same way (defence in depth behind
+// RestoreState, which validates what it reads and changes nothing on error).
+//
 // After the first Step, Step() performs no heap allocation (the QP and GA
-// workspaces, prediction buffers and the result's vectors are preallocated).
+// workspaces, prediction buffers, the rollback snapshot and the result's
+// vectors are preallocated).
 #ifndef SHIPCTL_SERVER_CONTROL_MPC_CONTROLLER_H_
 #define SHIPCTL_SERVER_CONTROL_MPC_CONTROLLER_H_
 
@@ -103,6 +116,10 @@ class MpcController : public Controller {
                 std::unique_ptr<DelayCompensatedEstimator> delayed);
   absl::Status ValidateInput(const StepInput& in) const;
   void BuildQp(const Vector2d& d_comp);
+  // Snapshot of the observer's and estimators' states into rollback_, and
+  // back (after a failed update).
+  void SaveComponents();
+  void RestoreComponents();
 
   MpcConfig config_;
   std::unique_ptr<StateObserver> observer_;
@@ -132,6 +149,7 @@ class MpcController : public Controller {
   Eigen::VectorXd resid_;            // b - r
   Eigen::VectorXd y_pred_;
   QpProblem qp_;
+  std::vector<double> rollback_;  // capacity reserved once
 };
 
 }  // namespace shipctl::control

@@ -3,6 +3,8 @@
 #ifndef SHIPCTL_SERVER_CONTROL_OBSERVER_H_
 #define SHIPCTL_SERVER_CONTROL_OBSERVER_H_
 
+#include <optional>
+
 #include "absl/status/status.h"
 
 #include "server/control/state_codec.h"
@@ -44,11 +46,17 @@ class StateObserver {
 
   virtual const ObserverEstimate& estimate() const = 0;
 
+  // Time of the last Reset or Update; nullopt before the first one (or when
+  // the observer does not track it). Lets a controller check that a
+  // restored snapshot is consistent.
+  virtual std::optional<double> time() const { return std::nullopt; }
+
   // Snapshot support (session persistence and migration): SaveState appends
   // the complete dynamic state; RestoreState reads it back into a freshly
-  // built object of the same configuration (on error that object's state is
-  // unspecified: discard it). Implementations that cannot do this keep the
-  // default, which reports Unimplemented.
+  // built object of the same configuration. RestoreState validates what it
+  // reads (layout, finite values, consistency) and on error returns
+  // InvalidArgument with the object unchanged. Implementations that cannot
+  // do this keep the default, which reports Unimplemented.
   virtual void SaveState(StateWriter& w) const {}
   virtual absl::Status RestoreState(StateReader& r) {
     return absl::UnimplementedError("this component has no snapshot support");

@@ -78,6 +78,10 @@ inline void RotateColumns(Eigen::MatrixXd& m, int p, int q, double c, double s) 
 
 }  // namespace
 
+int QpIterationCap(int num_variables, int num_rows) {
+  return std::max(200, 2 * (num_variables + num_rows));
+}
+
 QpSolver::QpSolver(QpSolverSettings settings) : settings_(settings) {}
 
 void QpSolver::Resize(int n, int m) {
@@ -484,7 +488,7 @@ bool QpSolver::TryWorkingSet() {
       }
       return true;
     }
-    if (iterations_ + changes > settings_.max_iterations) return false;
+    if (iterations_ + changes > max_iterations_) return false;
     iterations_ += changes;
     for (int i = 0; i < next; ++i) ws_pruned_[i] = ws_next_[i];
     ws_pruned_size_ = next;
@@ -580,7 +584,7 @@ void QpSolver::RunDual() {
     double up = 0.0;
     // Step 2: move towards satisfying p, dropping active constraints whose multipliers vanish.
     while (true) {
-      if (iterations_ >= settings_.max_iterations) {
+      if (iterations_ >= max_iterations_) {
         status_ = QpStatus::kIterationLimit;
         return;
       }
@@ -675,6 +679,7 @@ absl::Status QpSolver::Solve(const QpProblem& problem) {
   const int n = problem.num_variables();
   const int m = problem.num_constraints();
   Resize(n, m);
+  max_iterations_ = settings_.max_iterations > 0 ? settings_.max_iterations : QpIterationCap(n, m);
   if (!ScaleProblem(problem)) {
     return absl::InvalidArgumentError("QP: P has a non-positive diagonal entry (not definite)");
   }

@@ -36,10 +36,19 @@
 
 namespace shipctl::control {
 
+// The automatic iteration cap for a problem of n variables and m general rows:
+// max(200, 2 (n + m)). A cold solve adds at least every constraint of the optimal working set
+// (up to n of them) and drops some on the way; measured on the MPC's largest problems (N = Nc =
+// 200: n = 400, with rate rows m = 400; from rest 100 m off a line-arc-line path) cold solves
+// took up to 231 iterations without rate rows and 388 with them, which a fixed cap of 200 cuts
+// off (solver fallback) and this one does not.
+int QpIterationCap(int num_variables, int num_rows);
+
 struct QpSolverSettings {
   // Cap on working-set changes: each constraint added or dropped (by the dual method or by a
-  // hot start's active-set steps) counts as one iteration.
-  int max_iterations = 200;
+  // hot start's active-set steps) counts as one iteration. <= 0 (the default): QpIterationCap of
+  // each problem's dimensions.
+  int max_iterations = 0;
   // Feasibility tolerance, relative to (1 + |bound|), in the scaled problem; also the relative
   // tolerance (relative to 1 + |g|_inf, scaled) on the sign of multipliers when a hot-start
   // working set is accepted directly.
@@ -56,7 +65,8 @@ class QpSolver {
   // full factorisation is needed (a hot start that succeeds only factorises the free block).
   // Otherwise solves and returns OK; the outcome is solution().status:
   //   kOptimal         KKT conditions hold to the tolerance; x, multipliers, objective filled.
-  //   kIterationLimit  max_iterations reached; x is the last iterate (not feasible in general).
+  //   kIterationLimit  the iteration cap reached; x is the last iterate (not feasible in
+  //                    general).
   //   kInfeasible      the constraints admit no point; x is the last iterate.
   absl::Status Solve(const QpProblem& problem);
 
@@ -128,6 +138,7 @@ class QpSolver {
   void StoreWorkingSet();
 
   QpSolverSettings settings_;
+  int max_iterations_ = 0;  // the cap of the current Solve
   bool warm_start_ = true;
   QpSolution solution_;
 

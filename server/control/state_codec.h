@@ -33,8 +33,10 @@ class StateWriter {
   std::vector<double>* out_;
 };
 
-// Reads in the order written; any read past the end, and a final Finish()
-// with values left over, is an InvalidArgument (a snapshot of another layout).
+// Reads in the order written; any read past the end, a flag other than 0 or
+// 1, and a final Finish() with values left over, is an InvalidArgument (a
+// snapshot of another layout, or corrupt). Whether the values make sense
+// (finite, consistent) is for each RestoreState to check.
 class StateReader {
  public:
   explicit StateReader(absl::Span<const double> in) : in_(in) {}
@@ -43,9 +45,12 @@ class StateReader {
     *v = in_[pos_++];
     return true;
   }
+  // A flag must be exactly 0 or 1 (what Put writes); anything else (NaN,
+  // 0.5) is a corrupt snapshot and fails like a read past the end.
   bool Get(bool* v) {
     double d;
     if (!Get(&d)) return false;
+    if (d != 0.0 && d != 1.0) return ok_ = false;
     *v = d != 0.0;
     return true;
   }

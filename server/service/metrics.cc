@@ -54,6 +54,22 @@ absl::string_view RpcMethodName(RpcMethod method) {
       return "UpdateSession";
     case RpcMethod::kCloseSession:
       return "CloseSession";
+    case RpcMethod::kExportSession:
+      return "ExportSession";
+    case RpcMethod::kImportSession:
+      return "ImportSession";
+  }
+  return "unknown";
+}
+
+absl::string_view ShedReasonName(ShedReason reason) {
+  switch (reason) {
+    case ShedReason::kDeadlineExpired:
+      return "deadline_expired";
+    case ShedReason::kMaxStreams:
+      return "max_streams";
+    case ShedReason::kMaxInflightSteps:
+      return "max_inflight_steps";
   }
   return "unknown";
 }
@@ -138,6 +154,9 @@ Metrics::Metrics() {
   for (auto& per_transport : steps_) {
     for (auto& c : per_transport) c.store(0, std::memory_order_relaxed);
   }
+  for (auto& per_method : shed_) {
+    for (auto& c : per_method) c.store(0, std::memory_order_relaxed);
+  }
 }
 
 void Metrics::RecordRpc(RpcMethod method, grpc::StatusCode code, absl::Duration latency) {
@@ -162,6 +181,9 @@ void Metrics::SetActiveSessions(size_t n) {
 void Metrics::SessionReaped() { sessions_reaped_.fetch_add(1, std::memory_order_relaxed); }
 void Metrics::StreamOpened() { open_streams_.fetch_add(1, std::memory_order_relaxed); }
 void Metrics::StreamClosed() { open_streams_.fetch_sub(1, std::memory_order_relaxed); }
+void Metrics::RecordShed(RpcMethod method, ShedReason reason) {
+  shed_[static_cast<int>(method)][static_cast<int>(reason)].fetch_add(1, std::memory_order_relaxed);
+}
 
 std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   using prometheus::MetricType;
@@ -214,6 +236,21 @@ std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   }
   out.push_back(std::move(steps));
   out.push_back(std::move(step_latency));
+
+  auto shed = Family("shipctl_requests_shed_total",
+                     "Requests refused unprocessed: deadline already expired, or over a limit",
+                     MetricType::Counter);
+  for (int m = 0; m < kRpcMethodCount; ++m) {
+    for (int r = 0; r < kShedReasonCount; ++r) {
+      const uint64_t n = shed_[m][r].load(std::memory_order_relaxed);
+      if (n == 0) continue;
+      auto sample = Sample({{"method", std::string(RpcMethodName(static_cast<RpcMethod>(m)))},
+                            {"reason", std::string(ShedReasonName(static_cast<ShedReason>(r)))}});
+      sample.counter.value = static_cast<double>(n);
+      shed.metric.push_back(std::move(sample));
+    }
+  }
+  out.push_back(std::move(shed));
 
   const auto scalar = [&out](std::string name, std::string help, MetricType type, double value) {
     auto family = Family(std::move(name), std::move(help), type);

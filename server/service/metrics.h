@@ -9,6 +9,10 @@
 //   shipctl_active_sessions                    live sessions
 //   shipctl_open_streams                       open Control streams
 //   shipctl_sessions_reaped_total              sessions closed for idleness
+//   shipctl_requests_shed_total{method,reason} requests refused unprocessed: reason =
+//                                              deadline_expired (DEADLINE_EXCEEDED),
+//                                              max_streams | max_inflight_steps
+//                                              (RESOURCE_EXHAUSTED)
 //
 // The values live in fixed arrays of atomics owned here (a prometheus
 // Collectable), not in prometheus-cpp's metric objects: recording is
@@ -45,12 +49,19 @@ enum class RpcMethod {
   kListSessions,
   kUpdateSession,
   kCloseSession,
+  kExportSession,
+  kImportSession,
 };
-inline constexpr int kRpcMethodCount = 7;
+inline constexpr int kRpcMethodCount = 9;
 absl::string_view RpcMethodName(RpcMethod method);
 
 enum class StepTransport { kUnary, kStream };
 inline constexpr int kStepTransportCount = 2;
+
+// Why a request was refused before any work was done on it (load shedding).
+enum class ShedReason { kDeadlineExpired, kMaxStreams, kMaxInflightSteps };
+inline constexpr int kShedReasonCount = 3;
+absl::string_view ShedReasonName(ShedReason reason);
 
 // Canonical name of a status code ("OK", "INVALID_ARGUMENT", ...), the `code` label.
 absl::string_view StatusCodeName(grpc::StatusCode code);
@@ -93,6 +104,9 @@ class Metrics final : public prometheus::Collectable {
   void SessionReaped();
   void StreamOpened();
   void StreamClosed();
+  // A request refused unprocessed (also counted by RecordRpc/RecordStep
+  // under its status code).
+  void RecordShed(RpcMethod method, ShedReason reason);
 
   // prometheus::Collectable: the current values. Series with a zero count
   // are left out until they first happen.
@@ -112,6 +126,7 @@ class Metrics final : public prometheus::Collectable {
   std::atomic<int64_t> active_sessions_{0};
   std::atomic<int64_t> open_streams_{0};
   std::atomic<uint64_t> sessions_reaped_{0};
+  std::array<std::array<std::atomic<uint64_t>, kShedReasonCount>, kRpcMethodCount> shed_{};
 };
 
 // Serves `collectable` at http://<listen>/metrics. `listen` is HOST:PORT (port

@@ -4,12 +4,15 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdint>
 #include <random>
 #include <utility>
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+
+#include "server/service/state_store.h"
 
 namespace shipctl {
 namespace {
@@ -73,7 +76,7 @@ std::string SessionManager::NewSessionId() {
 }
 
 absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
-    const v1::CreateSessionRequest& request) {
+    const v1::CreateSessionRequest& request, const std::string& owner) {
   const auto limit_error = [this] {
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
@@ -98,7 +101,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   }
   std::string id = NewSessionId();
   while (sessions_.contains(id)) id = NewSessionId();
-  auto entry = std::make_shared<Entry>(id, now);
+  auto entry = std::make_shared<Entry>(id, owner, now);
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);
@@ -111,15 +114,22 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
 }
 
 absl::StatusOr<std::shared_ptr<SessionManager::Entry>> SessionManager::Find(
-    const std::string& session_id) const {
+    const std::string& session_id, const Caller* caller,
+    bool (Caller::*allowed)(const std::string&) const) const {
   std::lock_guard<std::mutex> lock(map_mu_);
   auto it = sessions_.find(session_id);
-  if (it == sessions_.end()) return NotFound(session_id);
+  // Someone else's session answers exactly as an unknown id: its existence
+  // is not revealed.
+  if (it == sessions_.end() || (caller != nullptr && !(caller->*allowed)(it->second->owner))) {
+    return NotFound(session_id);
+  }
   return it->second;
 }
 
-absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& request, bool* replayed) {
-  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(request.session_id());
+absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& request, bool* replayed,
+                                                   const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry =
+      Find(request.session_id(), caller, &Caller::CanSteer);
   if (!entry.ok()) return entry.status();
   Entry& e = **entry;
   std::lock_guard<std::mutex> lock(e.mu);
@@ -128,6 +138,7 @@ absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& reques
   absl::StatusOr<v1::StepReply> reply = e.session->Step(request);
   if (!reply.ok()) return reply.status();
   e.last_active = options_.clock();
+  if (!replay) ++e.changes;
   reply->set_session_id(e.id);
   if (replayed != nullptr) *replayed = replay;
   return reply;
@@ -136,6 +147,7 @@ absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& reques
 v1::SessionInfo SessionManager::InfoLocked(const Entry& entry) const {
   v1::SessionInfo info;
   info.set_session_id(entry.id);
+  info.set_owner(entry.owner);
   *info.mutable_effective_config() = entry.session->effective_config();
   info.set_label(entry.session->create_request().label());
   info.set_last_seq(entry.session->last_seq());
@@ -146,20 +158,23 @@ v1::SessionInfo SessionManager::InfoLocked(const Entry& entry) const {
   return info;
 }
 
-absl::StatusOr<v1::SessionInfo> SessionManager::Get(const std::string& session_id) {
-  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id);
+absl::StatusOr<v1::SessionInfo> SessionManager::Get(const std::string& session_id,
+                                                    const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) return entry.status();
   std::lock_guard<std::mutex> lock((*entry)->mu);
   if ((*entry)->closed) return NotFound(session_id);
   return InfoLocked(**entry);
 }
 
-std::vector<v1::SessionInfo> SessionManager::List() {
+std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
   std::vector<std::shared_ptr<Entry>> entries;
   {
     std::lock_guard<std::mutex> lock(map_mu_);
     entries.reserve(sessions_.size());
-    for (const auto& [id, entry] : sessions_) entries.push_back(entry);
+    for (const auto& [id, entry] : sessions_) {
+      if (caller == nullptr || caller->CanManage(entry->owner)) entries.push_back(entry);
+    }
   }
   std::sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) {
     return a->created != b->created ? a->created < b->created : a->id < b->id;
@@ -173,14 +188,17 @@ std::vector<v1::SessionInfo> SessionManager::List() {
   return infos;
 }
 
-absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRequest& request) {
-  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(request.session_id());
+absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRequest& request,
+                                                       const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry =
+      Find(request.session_id(), caller, &Caller::CanSteer);
   if (!entry.ok()) return entry.status();
   Entry& e = **entry;
   std::lock_guard<std::mutex> lock(e.mu);
   if (e.closed) return NotFound(request.session_id());
   if (absl::Status s = e.session->Update(request); !s.ok()) return s;
   e.last_active = options_.clock();
+  ++e.changes;
   return InfoLocked(e);
 }
 
@@ -193,14 +211,17 @@ bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
   return true;
 }
 
-absl::Status SessionManager::Close(const std::string& session_id) {
-  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id);
+absl::Status SessionManager::Close(const std::string& session_id, const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) return entry.status();
   if (!Erase(*entry)) return NotFound(session_id);
   // Waits for a step in progress, then frees the controller.
-  std::lock_guard<std::mutex> lock((*entry)->mu);
-  (*entry)->closed = true;
-  (*entry)->session.reset();
+  {
+    std::lock_guard<std::mutex> lock((*entry)->mu);
+    (*entry)->closed = true;
+    (*entry)->session.reset();
+  }
+  if (options_.on_session_removed) options_.on_session_removed(session_id);
   return absl::OkStatus();
 }
 
@@ -231,9 +252,103 @@ int SessionManager::ReapIdle() {
     if (idle && Erase(entry)) {
       ++reaped;
       if (options_.on_session_reaped) options_.on_session_reaped();
+      if (options_.on_session_removed) options_.on_session_removed(entry->id);
     }
   }
   return reaped;
+}
+
+v1::SessionSnapshot SessionManager::SnapshotLocked(const Entry& entry) const {
+  v1::SessionSnapshot snap = entry.session->Snapshot();
+  snap.set_session_id(entry.id);
+  snap.set_owner(entry.owner);
+  snap.set_created_unix_s(UnixSeconds(entry.created));
+  return snap;
+}
+
+absl::StatusOr<v1::SessionSnapshot> SessionManager::Export(const std::string& session_id,
+                                                           bool close_after, const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
+  if (!entry.ok()) return entry.status();
+  v1::SessionSnapshot snap;
+  {
+    std::lock_guard<std::mutex> lock((*entry)->mu);
+    if ((*entry)->closed) return NotFound(session_id);
+    snap = SnapshotLocked(**entry);
+    if (!close_after) return snap;
+    (*entry)->closed = true;
+    (*entry)->session.reset();
+  }
+  // A concurrent Close may have erased it first; then that Close reports it.
+  if (Erase(*entry) && options_.on_session_removed) options_.on_session_removed(session_id);
+  return snap;
+}
+
+absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot& snapshot,
+                                                       const Caller* caller) {
+  const std::string& id = snapshot.session_id();
+  if (!IsValidSessionId(id)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("snapshot session_id ", QuoteId(id), " is not 32 lowercase hex characters"));
+  }
+  if (caller != nullptr && !caller->admin && caller->principal != snapshot.owner()) {
+    return absl::PermissionDeniedError(
+        "snapshot is owned by another principal; only its owner or an admin may import it");
+  }
+  if (!std::isfinite(snapshot.created_unix_s()) || snapshot.created_unix_s() < 0) {
+    return absl::InvalidArgumentError("snapshot created_unix_s is not a finite time >= 0");
+  }
+  if (snapshot.has_stepped() && !std::isfinite(snapshot.last_t_s())) {
+    return absl::InvalidArgumentError("snapshot last_t_s is not finite");
+  }
+  absl::StatusOr<std::unique_ptr<Session>> session = Session::Restore(snapshot);
+  if (!session.ok()) return session.status();
+
+  const absl::Time now = options_.clock();
+  const absl::Time created = snapshot.created_unix_s() > 0
+                                 ? absl::UnixEpoch() + absl::Seconds(snapshot.created_unix_s())
+                                 : now;
+  std::lock_guard<std::mutex> lock(map_mu_);
+  if (sessions_.contains(id)) {
+    return absl::AlreadyExistsError(absl::StrCat("session ", QuoteId(id), " already exists"));
+  }
+  if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
+  }
+  auto entry = std::make_shared<Entry>(id, snapshot.owner(), created);
+  v1::SessionInfo info;
+  {
+    std::lock_guard<std::mutex> entry_lock(entry->mu);
+    entry->session = *std::move(session);
+    entry->last_active = now;
+    info = InfoLocked(*entry);
+  }
+  sessions_.emplace(id, std::move(entry));
+  if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
+  return info;
+}
+
+bool SessionManager::Contains(const std::string& session_id) const {
+  std::lock_guard<std::mutex> lock(map_mu_);
+  return sessions_.contains(session_id);
+}
+
+std::vector<v1::SessionSnapshot> SessionManager::SnapshotsToSave(bool all) {
+  std::vector<std::shared_ptr<Entry>> entries;
+  {
+    std::lock_guard<std::mutex> lock(map_mu_);
+    entries.reserve(sessions_.size());
+    for (const auto& [id, entry] : sessions_) entries.push_back(entry);
+  }
+  std::vector<v1::SessionSnapshot> out;
+  for (const auto& entry : entries) {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    if (entry->closed || (!all && entry->changes == entry->saved_changes)) continue;
+    out.push_back(SnapshotLocked(*entry));
+    entry->saved_changes = entry->changes;
+  }
+  return out;
 }
 
 void SessionManager::ReaperLoop() {

@@ -6,6 +6,7 @@
 
 #include <condition_variable>
 #include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -43,6 +44,26 @@ struct SessionManagerOptions {
   std::function<void(size_t)> on_active_sessions;
   // Called once per session the reaper closes.
   std::function<void()> on_session_reaped;
+  // Called with the id of every session that goes away (Close, the reaper,
+  // Export with close_after), once it has left the map, outside the
+  // manager's locks (the state directory deletes its file here).
+  std::function<void(const std::string& session_id)> on_session_removed;
+};
+
+// Who a call is made for. A session belongs to the principal that created it
+// (SessionInfo.owner). To any other caller it does not exist: NOT_FOUND with
+// the same message as an unknown id, and it is left out of List. An admin may
+// also read (Get, List) and close any session, but only the owner may steer
+// it (Step, Update). Without authentication every caller is the anonymous
+// principal "" and sees every session.
+struct Caller {
+  std::string principal;
+  bool admin = false;
+
+  // May see (Get, List) and close a session owned by `owner`.
+  bool CanManage(const std::string& owner) const { return admin || principal == owner; }
+  // May step or update it.
+  bool CanSteer(const std::string& owner) const { return principal == owner; }
 };
 
 // Thread-safe. The map of sessions has its own mutex, held only to look up,
@@ -58,26 +79,63 @@ class SessionManager {
   SessionManager(const SessionManager&) = delete;
   SessionManager& operator=(const SessionManager&) = delete;
 
+  // Access control: the per-session calls below take an optional `caller`;
+  // null means a trusted in-process call (tests, persistence) that skips the
+  // ownership check. The service always passes one.
+
   // Validates the request (Session::Create) and adds a session under a fresh
-  // id. RESOURCE_EXHAUSTED at the session limit, INVALID_ARGUMENT for a bad
-  // configuration.
-  absl::StatusOr<v1::CreateSessionResponse> Create(const v1::CreateSessionRequest& request);
+  // id, owned by `owner` (a principal name; "" = anonymous). RESOURCE_EXHAUSTED
+  // at the session limit, INVALID_ARGUMENT for a bad configuration.
+  absl::StatusOr<v1::CreateSessionResponse> Create(const v1::CreateSessionRequest& request,
+                                                   const std::string& owner = "");
 
   // Session::Step on request.session_id, serialised with other calls on that
   // session. The reply's session_id is set. NOT_FOUND for an unknown id; the
   // session's own codes otherwise (a rejected step changes nothing).
   // `replayed` (optional) tells whether the reply was the cached one (a retry).
-  absl::StatusOr<v1::StepReply> Step(const v1::StepRequest& request, bool* replayed = nullptr);
+  // NOT_FOUND also when `caller` may not steer the session (Caller::CanSteer).
+  absl::StatusOr<v1::StepReply> Step(const v1::StepRequest& request, bool* replayed = nullptr,
+                                     const Caller* caller = nullptr);
 
-  absl::StatusOr<v1::SessionInfo> Get(const std::string& session_id);
-  // Every live session, oldest first.
-  std::vector<v1::SessionInfo> List();
-  // Session::Update; returns the session's info after the change.
-  absl::StatusOr<v1::SessionInfo> Update(const v1::UpdateSessionRequest& request);
-  // Removes the session; a step running on it finishes first. NOT_FOUND if unknown.
-  absl::Status Close(const std::string& session_id);
+  // NOT_FOUND also when !caller->CanManage(owner).
+  absl::StatusOr<v1::SessionInfo> Get(const std::string& session_id,
+                                      const Caller* caller = nullptr);
+  // Every live session `caller` may manage (all when null), oldest first.
+  std::vector<v1::SessionInfo> List(const Caller* caller = nullptr);
+  // Session::Update; returns the session's info after the change. NOT_FOUND
+  // also when `caller` may not steer the session.
+  absl::StatusOr<v1::SessionInfo> Update(const v1::UpdateSessionRequest& request,
+                                         const Caller* caller = nullptr);
+  // Removes the session; a step running on it finishes first. NOT_FOUND if
+  // unknown or when !caller->CanManage(owner).
+  absl::Status Close(const std::string& session_id, const Caller* caller = nullptr);
 
   size_t size() const;
+
+  // --- Persistence and migration (ExportSession / ImportSession, --state_dir).
+
+  // The session's complete state, with its id, owner and creation time.
+  // NOT_FOUND as for Get (`caller` must be able to manage it). With
+  // `close_after` the session is closed under the same lock as the snapshot,
+  // so no step lands between the two.
+  absl::StatusOr<v1::SessionSnapshot> Export(const std::string& session_id, bool close_after,
+                                             const Caller* caller = nullptr);
+  // Installs a snapshot under its own id; the next Step continues it exactly
+  // (a repeat of its last seq returns the cached reply). INVALID_ARGUMENT for
+  // an id not of the NewSessionId form or a snapshot Session::Restore rejects
+  // (format version, configuration validated as by Create, state size) or
+  // with a non-finite time; PERMISSION_DENIED when `caller` is set, is not an
+  // admin and is not the snapshot's owner; ALREADY_EXISTS if the id is live;
+  // RESOURCE_EXHAUSTED at the session limit. The session keeps the
+  // snapshot's owner and creation time and counts as active now.
+  absl::StatusOr<v1::SessionInfo> Import(const v1::SessionSnapshot& snapshot,
+                                         const Caller* caller = nullptr);
+  // Snapshots (as Export) for the state directory: of every live session
+  // when `all`, else of those created, imported, stepped (a replayed step
+  // does not count) or updated since they were last returned here.
+  std::vector<v1::SessionSnapshot> SnapshotsToSave(bool all);
+  // Whether `session_id` is live (no ownership check; for the state dir).
+  bool Contains(const std::string& session_id) const;
 
   // One reaper pass: closes sessions idle for longer than idle_timeout (a
   // session busy in a Step is never idle). Returns how many were closed.
@@ -92,8 +150,12 @@ class SessionManager {
 
  private:
   struct Entry {
-    Entry(std::string id, absl::Time created) : id(std::move(id)), created(created) {}
+    Entry(std::string id, std::string owner, absl::Time created)
+        : id(std::move(id)), owner(std::move(owner)), created(created) {}
     const std::string id;
+    // The principal that created the session (Caller::principal); immutable,
+    // so readable without mu. Snapshots/exports must carry it.
+    const std::string owner;
     const absl::Time created;
     std::mutex mu;
     std::unique_ptr<Session> session ABSL_GUARDED_BY(mu);
@@ -101,11 +163,21 @@ class SessionManager {
     // just before sees NOT_FOUND once it gets the lock.
     bool closed ABSL_GUARDED_BY(mu) = false;
     absl::Time last_active ABSL_GUARDED_BY(mu);
+    // Changes so far, and how many of them SnapshotsToSave has handed out.
+    uint64_t changes ABSL_GUARDED_BY(mu) = 1;
+    uint64_t saved_changes ABSL_GUARDED_BY(mu) = 0;
   };
 
-  absl::StatusOr<std::shared_ptr<Entry>> Find(const std::string& session_id) const;
+  // NOT_FOUND for an unknown id, and (same message) when `caller` is set and
+  // `allowed(*caller, owner)` is false.
+  absl::StatusOr<std::shared_ptr<Entry>> Find(const std::string& session_id,
+                                              const Caller* caller = nullptr,
+                                              bool (Caller::*allowed)(const std::string&)
+                                                  const = &Caller::CanManage) const;
   // Requires entry.mu held.
   v1::SessionInfo InfoLocked(const Entry& entry) const;
+  // Requires entry.mu held and the session open.
+  v1::SessionSnapshot SnapshotLocked(const Entry& entry) const;
   bool Erase(const std::shared_ptr<Entry>& entry);
   void ReaperLoop();
 

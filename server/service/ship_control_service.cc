@@ -1,9 +1,12 @@
 #include "server/service/ship_control_service.h"
 
+#include <atomic>
+#include <chrono>
 #include <string>
 #include <utility>
 
 #include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 
@@ -20,6 +23,27 @@ absl::Status RequireSessionId(const std::string& session_id) {
 grpc::Status ShuttingDown() {
   return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down");
 }
+
+// One of `limit` counted slots (an open stream, a step in flight), held for
+// the object's life; not acquired when `limit` (> 0) are taken already.
+class Slot {
+ public:
+  Slot(std::atomic<int>* count, int limit) : count_(count) {
+    const int taken = count_->fetch_add(1, std::memory_order_acq_rel) + 1;
+    if (limit > 0 && taken > limit) Release();
+  }
+  ~Slot() { Release(); }
+  Slot(const Slot&) = delete;
+  Slot& operator=(const Slot&) = delete;
+  bool acquired() const { return count_ != nullptr; }
+
+ private:
+  void Release() {
+    if (count_ != nullptr) count_->fetch_sub(1, std::memory_order_acq_rel);
+    count_ = nullptr;
+  }
+  std::atomic<int>* count_;
+};
 
 // Times one unary RPC and counts it by its final code.
 class RpcScope {
@@ -46,25 +70,60 @@ ShipControlService::ShipControlService(SessionManager* sessions, Metrics* metric
 
 void ShipControlService::BeginShutdown() { shutting_down_.store(true, std::memory_order_release); }
 
+grpc::Status ShipControlService::Admit(const grpc::ServerContext& context, RpcMethod method) const {
+  // gRPC cancels an expired call, but a request can still reach its handler
+  // after its deadline (it waited for a thread or a busy server): working on
+  // it would only add load for an answer nobody waits for.
+  const auto deadline = context.deadline();
+  if (deadline == std::chrono::system_clock::time_point::max() ||
+      absl::FromChrono(deadline) > limits_.clock()) {
+    return grpc::Status::OK;
+  }
+  if (metrics_ != nullptr) metrics_->RecordShed(method, ShedReason::kDeadlineExpired);
+  return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
+                      "deadline passed before the request was handled; not processed");
+}
+
+absl::StatusOr<Caller> ShipControlService::Authenticate(const grpc::ServerContext& context) const {
+  if (authenticator_ == nullptr) return Caller();
+  return authenticator_->Authenticate(context);
+}
+
 grpc::Status ShipControlService::CreateSession(grpc::ServerContext* context,
                                                const v1::CreateSessionRequest* request,
                                                v1::CreateSessionResponse* response) {
   RpcScope rpc(metrics_, RpcMethod::kCreateSession);
-  absl::StatusOr<v1::CreateSessionResponse> created = sessions_->Create(*request);
+  if (grpc::Status s = Admit(*context, RpcMethod::kCreateSession); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
+  absl::StatusOr<v1::CreateSessionResponse> created =
+      sessions_->Create(*request, caller->principal);
   if (!created.ok()) return rpc.Done(created.status());
   *response = *std::move(created);
   return rpc.Done(absl::OkStatus());
 }
 
 absl::StatusOr<v1::StepReply> ShipControlService::RunStep(const v1::StepRequest& request,
-                                                          StepTransport transport) {
+                                                          StepTransport transport,
+                                                          const Caller& caller) {
   const absl::Time start = absl::Now();
   absl::StatusOr<v1::StepReply> reply;
   bool replayed = false;
-  if (absl::Status s = RequireSessionId(request.session_id()); !s.ok()) {
+  // Shed rather than queue: a step that cannot start now would only be late.
+  Slot inflight(&inflight_steps_, limits_.max_inflight_steps);
+  if (!inflight.acquired()) {
+    if (metrics_ != nullptr) {
+      metrics_->RecordShed(
+          transport == StepTransport::kUnary ? RpcMethod::kStep : RpcMethod::kControl,
+          ShedReason::kMaxInflightSteps);
+    }
+    reply = absl::ResourceExhaustedError(absl::StrCat(
+        "server overloaded: ", limits_.max_inflight_steps, " steps in flight; retry later"));
+  } else if (absl::Status s = RequireSessionId(request.session_id()); !s.ok()) {
     reply = s;
   } else {
-    reply = sessions_->Step(request, &replayed);
+    if (limits_.before_step) limits_.before_step();
+    reply = sessions_->Step(request, &replayed, &caller);
   }
   if (metrics_ != nullptr) {
     metrics_->RecordStep(transport, ToGrpcStatus(reply.status()).error_code(), absl::Now() - start);
@@ -76,7 +135,10 @@ absl::StatusOr<v1::StepReply> ShipControlService::RunStep(const v1::StepRequest&
 grpc::Status ShipControlService::Step(grpc::ServerContext* context, const v1::StepRequest* request,
                                       v1::StepReply* response) {
   RpcScope rpc(metrics_, RpcMethod::kStep);
-  absl::StatusOr<v1::StepReply> reply = RunStep(*request, StepTransport::kUnary);
+  if (grpc::Status s = Admit(*context, RpcMethod::kStep); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
+  absl::StatusOr<v1::StepReply> reply = RunStep(*request, StepTransport::kUnary, *caller);
   if (!reply.ok()) return rpc.Done(reply.status());
   *response = *std::move(reply);
   return rpc.Done(absl::OkStatus());
@@ -86,15 +148,26 @@ grpc::Status ShipControlService::Control(
     grpc::ServerContext* context,
     grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream) {
   RpcScope rpc(metrics_, RpcMethod::kControl);
+  if (grpc::Status s = Admit(*context, RpcMethod::kControl); !s.ok()) return rpc.Done(s);
+  // Once per stream: every step on it acts for this caller.
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
+  Slot stream_slot(&open_streams_, limits_.max_streams);
+  if (!stream_slot.acquired()) {
+    if (metrics_ != nullptr) metrics_->RecordShed(RpcMethod::kControl, ShedReason::kMaxStreams);
+    return rpc.Done(grpc::Status(
+        grpc::StatusCode::RESOURCE_EXHAUSTED,
+        absl::StrCat("server overloaded: ", limits_.max_streams, " Control streams open")));
+  }
   if (metrics_ != nullptr) metrics_->StreamOpened();
-  grpc::Status status = RunControl(context, stream);
+  grpc::Status status = RunControl(context, stream, *caller);
   if (metrics_ != nullptr) metrics_->StreamClosed();
   return rpc.Done(std::move(status));
 }
 
 grpc::Status ShipControlService::RunControl(
-    grpc::ServerContext* context,
-    grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream) {
+    grpc::ServerContext* context, grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream,
+    const Caller& caller) {
   v1::StepRequest request;
   while (true) {
     if (shutting_down()) return ShuttingDown();
@@ -109,7 +182,8 @@ grpc::Status ShipControlService::RunControl(
     // arrives during shutdown is not processed, so UNAVAILABLE means "not
     // applied" and the client may retry the same seq elsewhere.
     if (shutting_down()) return ShuttingDown();
-    absl::StatusOr<v1::StepReply> reply = RunStep(request, StepTransport::kStream);
+    if (grpc::Status s = Admit(*context, RpcMethod::kControl); !s.ok()) return s;
+    absl::StatusOr<v1::StepReply> reply = RunStep(request, StepTransport::kStream, caller);
     if (!reply.ok()) return ToGrpcStatus(reply.status());
     if (!stream->Write(*reply)) {
       return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
@@ -121,8 +195,11 @@ grpc::Status ShipControlService::GetSession(grpc::ServerContext* context,
                                             const v1::GetSessionRequest* request,
                                             v1::SessionInfo* response) {
   RpcScope rpc(metrics_, RpcMethod::kGetSession);
+  if (grpc::Status s = Admit(*context, RpcMethod::kGetSession); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
   if (absl::Status s = RequireSessionId(request->session_id()); !s.ok()) return rpc.Done(s);
-  absl::StatusOr<v1::SessionInfo> info = sessions_->Get(request->session_id());
+  absl::StatusOr<v1::SessionInfo> info = sessions_->Get(request->session_id(), &*caller);
   if (!info.ok()) return rpc.Done(info.status());
   *response = *std::move(info);
   return rpc.Done(absl::OkStatus());
@@ -132,7 +209,12 @@ grpc::Status ShipControlService::ListSessions(grpc::ServerContext* context,
                                               const v1::ListSessionsRequest* request,
                                               v1::ListSessionsResponse* response) {
   RpcScope rpc(metrics_, RpcMethod::kListSessions);
-  for (v1::SessionInfo& info : sessions_->List()) *response->add_sessions() = std::move(info);
+  if (grpc::Status s = Admit(*context, RpcMethod::kListSessions); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
+  for (v1::SessionInfo& info : sessions_->List(&*caller)) {
+    *response->add_sessions() = std::move(info);
+  }
   return rpc.Done(absl::OkStatus());
 }
 
@@ -140,8 +222,11 @@ grpc::Status ShipControlService::UpdateSession(grpc::ServerContext* context,
                                                const v1::UpdateSessionRequest* request,
                                                v1::SessionInfo* response) {
   RpcScope rpc(metrics_, RpcMethod::kUpdateSession);
+  if (grpc::Status s = Admit(*context, RpcMethod::kUpdateSession); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
   if (absl::Status s = RequireSessionId(request->session_id()); !s.ok()) return rpc.Done(s);
-  absl::StatusOr<v1::SessionInfo> info = sessions_->Update(*request);
+  absl::StatusOr<v1::SessionInfo> info = sessions_->Update(*request, &*caller);
   if (!info.ok()) return rpc.Done(info.status());
   *response = *std::move(info);
   return rpc.Done(absl::OkStatus());
@@ -151,8 +236,42 @@ grpc::Status ShipControlService::CloseSession(grpc::ServerContext* context,
                                               const v1::CloseSessionRequest* request,
                                               v1::CloseSessionResponse* response) {
   RpcScope rpc(metrics_, RpcMethod::kCloseSession);
+  if (grpc::Status s = Admit(*context, RpcMethod::kCloseSession); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
   if (absl::Status s = RequireSessionId(request->session_id()); !s.ok()) return rpc.Done(s);
-  return rpc.Done(sessions_->Close(request->session_id()));
+  return rpc.Done(sessions_->Close(request->session_id(), &*caller));
+}
+
+grpc::Status ShipControlService::ExportSession(grpc::ServerContext* context,
+                                               const v1::ExportSessionRequest* request,
+                                               v1::ExportSessionResponse* response) {
+  RpcScope rpc(metrics_, RpcMethod::kExportSession);
+  if (grpc::Status s = Admit(*context, RpcMethod::kExportSession); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
+  if (absl::Status s = RequireSessionId(request->session_id()); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<v1::SessionSnapshot> snapshot =
+      sessions_->Export(request->session_id(), request->close_after_export(), &*caller);
+  if (!snapshot.ok()) return rpc.Done(snapshot.status());
+  *response->mutable_snapshot() = *std::move(snapshot);
+  return rpc.Done(absl::OkStatus());
+}
+
+grpc::Status ShipControlService::ImportSession(grpc::ServerContext* context,
+                                               const v1::ImportSessionRequest* request,
+                                               v1::ImportSessionResponse* response) {
+  RpcScope rpc(metrics_, RpcMethod::kImportSession);
+  if (grpc::Status s = Admit(*context, RpcMethod::kImportSession); !s.ok()) return rpc.Done(s);
+  absl::StatusOr<Caller> caller = Authenticate(*context);
+  if (!caller.ok()) return rpc.Done(caller.status());
+  if (!request->has_snapshot()) {
+    return rpc.Done(absl::InvalidArgumentError("snapshot is required"));
+  }
+  absl::StatusOr<v1::SessionInfo> info = sessions_->Import(request->snapshot(), &*caller);
+  if (!info.ok()) return rpc.Done(info.status());
+  *response->mutable_session() = *std::move(info);
+  return rpc.Done(absl::OkStatus());
 }
 
 }  // namespace shipctl

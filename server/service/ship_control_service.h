@@ -3,15 +3,39 @@
 #define SHIPCTL_SERVER_SERVICE_SHIP_CONTROL_SERVICE_H_
 
 #include <atomic>
+#include <functional>
+#include <memory>
 
 #include "absl/status/statusor.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include <grpcpp/grpcpp.h>
 
+#include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/session_manager.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
 
 namespace shipctl {
+
+// Load shedding: work beyond these bounds is refused at once with
+// RESOURCE_EXHAUSTED instead of queueing (a client should back off and
+// retry), and a request whose deadline has passed by the time its handler
+// runs is dropped unprocessed with DEADLINE_EXCEEDED. Each refusal is
+// counted in shipctl_requests_shed_total. (ShipServerOptions::threads caps
+// the RPCs handled at once below this, in gRPC itself.)
+struct OverloadLimits {
+  // Open Control streams; one more is refused when it starts. 0: no cap.
+  int max_streams = 0;
+  // Steps being computed at once, unary and stream together (a step waiting
+  // for its session's lock counts). 0: no cap. A refused stream step ends
+  // its stream, as any rejected step does; the session is unchanged.
+  int max_inflight_steps = 0;
+  // Compared with call deadlines (injectable for tests).
+  std::function<absl::Time()> clock = [] { return absl::Now(); };
+  // Test hook: runs in every step's in-flight slot, before the step.
+  std::function<void()> before_step;
+};
 
 // Each RPC checks the request's shape (a session id where one is needed),
 // delegates to the SessionManager and maps its absl::Status code for code
@@ -30,6 +54,17 @@ class ShipControlService final : public v1::ShipControl::Service {
   void BeginShutdown();
   bool shutting_down() const { return shutting_down_.load(std::memory_order_acquire); }
 
+  // Who may call, and as whom (see auth.h). Set before serving; null (the
+  // default): every call is the anonymous principal "", who sees every
+  // session. Every ShipControl RPC authenticates first (UNAUTHENTICATED
+  // otherwise) and acts for the resulting Caller: sessions are owned by
+  // their creator, others get NOT_FOUND (SessionManager::Caller).
+  void set_authenticator(std::shared_ptr<const Authenticator> authenticator) {
+    authenticator_ = std::move(authenticator);
+  }
+  // Set before serving; the default sheds nothing but expired requests.
+  void set_overload_limits(OverloadLimits limits) { limits_ = std::move(limits); }
+
   grpc::Status CreateSession(grpc::ServerContext* context, const v1::CreateSessionRequest* request,
                              v1::CreateSessionResponse* response) override;
   grpc::Status Step(grpc::ServerContext* context, const v1::StepRequest* request,
@@ -44,15 +79,30 @@ class ShipControlService final : public v1::ShipControl::Service {
                              v1::SessionInfo* response) override;
   grpc::Status CloseSession(grpc::ServerContext* context, const v1::CloseSessionRequest* request,
                             v1::CloseSessionResponse* response) override;
+  grpc::Status ExportSession(grpc::ServerContext* context, const v1::ExportSessionRequest* request,
+                             v1::ExportSessionResponse* response) override;
+  grpc::Status ImportSession(grpc::ServerContext* context, const v1::ImportSessionRequest* request,
+                             v1::ImportSessionResponse* response) override;
 
  private:
+  // The caller of an RPC, or UNAUTHENTICATED. Call first in every RPC.
+  absl::StatusOr<Caller> Authenticate(const grpc::ServerContext& context) const;
+  // DEADLINE_EXCEEDED (counted) when the call's deadline has already passed.
+  grpc::Status Admit(const grpc::ServerContext& context, RpcMethod method) const;
+
   // One control cycle, validated and counted.
-  absl::StatusOr<v1::StepReply> RunStep(const v1::StepRequest& request, StepTransport transport);
+  absl::StatusOr<v1::StepReply> RunStep(const v1::StepRequest& request, StepTransport transport,
+                                        const Caller& caller);
   grpc::Status RunControl(grpc::ServerContext* context,
-                          grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream);
+                          grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream,
+                          const Caller& caller);
 
   SessionManager* const sessions_;
   Metrics* const metrics_;
+  std::shared_ptr<const Authenticator> authenticator_;
+  OverloadLimits limits_;
+  std::atomic<int> open_streams_{0};
+  std::atomic<int> inflight_steps_{0};
   std::atomic<bool> shutting_down_{false};
 };
 

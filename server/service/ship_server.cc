@@ -5,6 +5,7 @@
 #include <chrono>
 #include <climits>
 #include <cstdint>
+#include <cstdio>
 #include <utility>
 #include <vector>
 
@@ -38,8 +39,17 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
   if (o.keepalive_time <= absl::ZeroDuration() || o.keepalive_timeout <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("keepalive time and timeout must be > 0");
   }
+  if (o.max_streams < 0 || o.max_inflight_steps < 0) {
+    return absl::InvalidArgumentError("max_streams and max_inflight_steps must be >= 0");
+  }
+  if (!o.state_dir.empty() && o.snapshot_interval <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("snapshot_interval must be > 0");
+  }
   return absl::OkStatus();
 }
+
+// Persistence problems are not fatal to serving; they go to stderr.
+void LogLine(const std::string& line) { std::fprintf(stderr, "ship_server: %s\n", line.c_str()); }
 
 }  // namespace
 
@@ -105,13 +115,54 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   server->metrics_ = std::make_shared<Metrics>();
   Metrics* metrics = server->metrics_.get();
 
+  if (!options.state_dir.empty()) {
+    absl::StatusOr<std::unique_ptr<StateStore>> store = StateStore::Open(options.state_dir);
+    if (!store.ok()) return store.status();
+    server->state_store_ = *std::move(store);
+  }
+
   SessionManagerOptions session_options;
   session_options.max_sessions = options.max_sessions;
   session_options.idle_timeout = options.idle_timeout;
   session_options.on_active_sessions = [metrics](size_t n) { metrics->SetActiveSessions(n); };
   session_options.on_session_reaped = [metrics] { metrics->SessionReaped(); };
+  if (StateStore* store = server->state_store_.get()) {
+    session_options.on_session_removed = [store](const std::string& id) {
+      if (absl::Status s = store->Remove(id); !s.ok()) LogLine(std::string(s.message()));
+    };
+  }
   server->sessions_ = std::make_unique<SessionManager>(std::move(session_options));
+  if (StateStore* store = server->state_store_.get()) {
+    // Restored before serving, so no client ever sees a session missing.
+    StateStore::Loaded loaded = store->Load();
+    server->state_problems_ = std::move(loaded.problems);
+    for (const v1::SessionSnapshot& snap : loaded.snapshots) {
+      absl::StatusOr<v1::SessionInfo> info = server->sessions_->Import(snap);
+      if (info.ok()) {
+        ++server->restored_sessions_;
+        continue;
+      }
+      std::string problem = absl::StrCat(snap.session_id(), ".snapshot: ", info.status().message());
+      if (info.status().code() == absl::StatusCode::kInvalidArgument &&
+          store->Quarantine(snap.session_id()).ok()) {
+        absl::StrAppend(&problem, " (quarantined as ", snap.session_id(), ".snapshot.corrupt)");
+      } else {
+        absl::StrAppend(&problem, " (not restored; file kept)");
+      }
+      server->state_problems_.push_back(std::move(problem));
+    }
+    for (const std::string& problem : server->state_problems_) LogLine(problem);
+    // What is on disk is what was just loaded: nothing to write yet.
+    server->sessions_->SnapshotsToSave(/*all=*/false);
+  }
   server->service_ = std::make_unique<ShipControlService>(server->sessions_.get(), metrics);
+  server->service_->set_authenticator(options.authenticator);
+  OverloadLimits limits;
+  limits.max_streams = options.max_streams;
+  limits.max_inflight_steps = options.max_inflight_steps;
+  if (options.deadline_clock) limits.clock = options.deadline_clock;
+  limits.before_step = options.before_step;
+  server->service_->set_overload_limits(std::move(limits));
 
   if (!options.metrics_listen.empty()) {
     std::string metrics_host;
@@ -180,6 +231,15 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     health->SetServingStatus(true);
     health->SetServingStatus(v1::ShipControl::service_full_name(), true);
   }
+  if (server->state_store_ != nullptr) {
+    SessionManager* sessions = server->sessions_.get();
+    server->snapshot_writer_ = std::make_unique<SnapshotWriter>(
+        server->state_store_.get(), options.snapshot_interval,
+        [sessions](bool all) { return sessions->SnapshotsToSave(all); },
+        // A session closed while its snapshot was being written stays
+        // deleted: Close takes it out of the map before removing its file.
+        [sessions](const std::string& id) { return sessions->Contains(id); }, LogLine);
+  }
   return server;
 }
 
@@ -200,6 +260,11 @@ void ShipServer::Shutdown(absl::Duration drain_deadline) {
     server_->Wait();
   }
   if (sessions_ != nullptr) sessions_->StopReaper();
+  if (snapshot_writer_ != nullptr) {
+    // After the drain: every step that was answered is in the files.
+    snapshot_writer_->Stop();
+    snapshot_writer_->Flush().IgnoreError();  // logged
+  }
   exposer_.reset();
 }
 

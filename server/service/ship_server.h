@@ -5,9 +5,11 @@
 #ifndef SHIPCTL_SERVER_SERVICE_SHIP_SERVER_H_
 #define SHIPCTL_SERVER_SERVICE_SHIP_SERVER_H_
 
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <vector>
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
@@ -16,9 +18,11 @@
 #include "prometheus/exposer.h"
 #include <grpcpp/grpcpp.h>
 
+#include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/session_manager.h"
 #include "server/service/ship_control_service.h"
+#include "server/service/state_store.h"
 
 namespace shipctl {
 
@@ -27,8 +31,12 @@ struct ShipServerOptions {
   std::string listen = "127.0.0.1:50051";
   // Transport credentials; null means plaintext, which is only allowed on a
   // loopback or unix address unless allow_insecure_remote is set.
+  // (auth.h MakeServerTlsCredentials builds TLS / mTLS ones.)
   std::shared_ptr<grpc::ServerCredentials> credentials;
   bool allow_insecure_remote = false;
+  // Authentication of ShipControl calls (auth.h); null: everyone is the
+  // anonymous principal. Health and reflection are never authenticated.
+  std::shared_ptr<const Authenticator> authenticator;
 
   int max_sessions = 1000;
   absl::Duration idle_timeout = absl::Seconds(600);  // <= 0: sessions never expire
@@ -37,6 +45,30 @@ struct ShipServerOptions {
   // lifetime); one more gets RESOURCE_EXHAUSTED at once. 0: no cap.
   int threads = 0;
   int max_message_bytes = 4 << 20;
+
+  // Load shedding (OverloadLimits): at most max_streams open Control streams
+  // and max_inflight_steps steps being computed at once; beyond them
+  // RESOURCE_EXHAUSTED at once, not queueing. 0: no cap. Requests whose
+  // deadline has passed when their handler runs are dropped unprocessed
+  // (DEADLINE_EXCEEDED). With `threads` set, keep max_streams below it so
+  // that unary calls (health, CloseSession, ExportSession) still get a thread.
+  // The default in-flight bound is about what two cores finish in a quarter
+  // of a 0.5 s sample (~0.25 ms a step): a step queued behind more would
+  // come back too late to be applied.
+  int max_streams = 2000;
+  int max_inflight_steps = 1024;
+  // Test hooks (OverloadLimits::clock, ::before_step); null: the defaults.
+  std::function<absl::Time()> deadline_clock;
+  std::function<void()> before_step;
+
+  // Persistence (state_store.h); empty: none. One file per session in this
+  // directory: loaded at Start (a bad file is logged and quarantined, never
+  // fatal), written every snapshot_interval for the sessions that changed
+  // and for all of them at Shutdown once drained, deleted when a session is
+  // closed, reaped or exported with close_after_export. The directory is
+  // locked: a second server on it fails to start (FailedPrecondition).
+  std::string state_dir;
+  absl::Duration snapshot_interval = absl::Seconds(1);
 
   // Keepalive: the server pings an idle connection every keepalive_time and
   // drops it if no ack arrives within keepalive_timeout (so a vanished
@@ -79,13 +111,18 @@ class ShipServer {
   bool plaintext_remote() const { return plaintext_remote_; }
 
   SessionManager& sessions() { return *sessions_; }
+  // Sessions restored from state_dir at Start, and one line per snapshot
+  // file that was not (also logged on stderr).
+  int restored_sessions() const { return restored_sessions_; }
+  const std::vector<std::string>& state_problems() const { return state_problems_; }
   Metrics& metrics() { return *metrics_; }
   grpc::Server& grpc_server() { return *server_; }
 
   // Health -> NOT_SERVING, open Control streams end with UNAVAILABLE at their
   // next message, stops accepting connections and waits for in-flight calls
   // up to `drain_deadline`, after which gRPC cancels what is left. Then stops
-  // the reaper and the metrics endpoint. Idempotent; blocks until done.
+  // the reaper, writes every session to state_dir (if set), and stops the
+  // metrics endpoint. Idempotent; blocks until done.
   void Shutdown(absl::Duration drain_deadline);
 
  private:
@@ -96,9 +133,14 @@ class ShipServer {
   std::string metrics_address_;
   bool plaintext_remote_ = false;
   std::shared_ptr<Metrics> metrics_;  // shared with the Exposer (weakly)
+  // Before sessions_: the manager's on_session_removed uses it.
+  std::unique_ptr<StateStore> state_store_;
+  int restored_sessions_ = 0;
+  std::vector<std::string> state_problems_;
   std::unique_ptr<SessionManager> sessions_;
   std::unique_ptr<ShipControlService> service_;
   std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<SnapshotWriter> snapshot_writer_;
   std::unique_ptr<prometheus::Exposer> exposer_;
 
   std::mutex shutdown_mu_;

@@ -1,14 +1,18 @@
 #include "server/session/config_convert.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 #include "absl/strings/str_cat.h"
 
 #include "server/control/direct_observer.h"
+#include "server/control/discretization.h"
 #include "server/control/disturbance_estimator.h"
 #include "server/control/ekf_observer.h"
 #include "server/control/los_pid_controller.h"
 #include "server/control/path.h"
+#include "server/control/qp_solver.h"
 #include "server/session/session.h"
 
 namespace shipctl {
@@ -39,6 +43,18 @@ absl::StatusOr<double> OrDefault(double value, double def, const char* name) {
     absl::StatusOr<double> _v = OrDefault((msg).field(), def, name); \
     if (!_v.ok()) return _v.status();                                \
     (msg).set_##field(*_v);                                          \
+  } while (0)
+
+// An optional field: when present it must be finite and >= 0 (0 is kept);
+// when absent it takes `def`.
+#define SHIPCTL_OPTIONAL_DEFAULT(msg, field, def, name)                         \
+  do {                                                                          \
+    if (!(msg).has_##field()) {                                                 \
+      (msg).set_##field(def);                                                   \
+    } else if (!std::isfinite((msg).field()) || (msg).field() < 0) {            \
+      return absl::InvalidArgumentError(                                        \
+          absl::StrCat(name, " must be finite and >= 0, got ", (msg).field())); \
+    }                                                                           \
   } while (0)
 
 absl::Status CheckFinite(double v, const char* name) {
@@ -151,6 +167,14 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
 
   SHIPCTL_DEFAULT(c, sample_time_s, 0.5, "sample_time_s");
   if (c.sample_time_s() > 60) return absl::InvalidArgumentError("sample_time_s must be <= 60 s");
+  // The library integrates at most kMaxIntegrationSpanS in one step.
+  SHIPCTL_DEFAULT(c, max_step_gap_s, std::max(60.0, 4.0 * c.sample_time_s()), "max_step_gap_s");
+  if (c.max_step_gap_s() < c.sample_time_s() ||
+      c.max_step_gap_s() > control::kMaxIntegrationSpanS) {
+    return absl::InvalidArgumentError(absl::StrCat("max_step_gap_s must be in [sample_time_s, ",
+                                                   control::kMaxIntegrationSpanS, "] s, got ",
+                                                   c.max_step_gap_s()));
+  }
 
   absl::StatusOr<control::InputBounds> bounds = ToInputBounds(c.bounds());
   if (!bounds.ok()) return bounds.status();
@@ -194,8 +218,12 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
     return absl::InvalidArgumentError(absl::StrCat("unknown solver ", m.solver()));
   }
   if (m.solver() == v1::SOLVER_KIND_UNSPECIFIED) m.set_solver(v1::SOLVER_KIND_QP);
-  const control::QpSolverSettings qd;
-  if (m.qp().max_iterations() == 0) m.mutable_qp()->set_max_iterations(qd.max_iterations);
+  // The solver's automatic cap for the largest problem of this size: 2 Nc
+  // inputs, and 2 Nc rate rows (rate bounds may be switched on by an update).
+  if (m.qp().max_iterations() == 0) {
+    const int nv = 2 * static_cast<int>(m.control_horizon());
+    m.mutable_qp()->set_max_iterations(control::QpIterationCap(nv, nv));
+  }
   if (m.qp().max_iterations() > 100000) {
     return absl::InvalidArgumentError("mpc.qp.max_iterations must be <= 100000");
   }
@@ -206,6 +234,12 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   if (m.ga().population() < 4 || m.ga().population() > 10000 || m.ga().generations() > 100000) {
     return absl::InvalidArgumentError(
         "mpc.ga: population must be in 4..10000, generations <= 100000");
+  }
+  // Each evaluation is a prediction over the horizon: bound the work per step.
+  if (uint64_t{m.ga().population()} * m.ga().generations() > kMaxGaEvaluations) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mpc.ga: population x generations must be <= ", kMaxGaEvaluations, ", got ",
+                     m.ga().population(), " x ", m.ga().generations()));
   }
 
   // Observers and estimator.
@@ -229,6 +263,16 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
                   "ekf.disturbance_process_sigma");
   SHIPCTL_DEFAULT(e, current_process_sigma, ed.current_process_sigma, "ekf.current_process_sigma");
   if (!e.has_estimate_current()) e.set_estimate_current(ed.estimate_current);
+  SHIPCTL_DEFAULT(e, surge_disturbance_process_sigma, ed.surge_disturbance_process_sigma,
+                  "ekf.surge_disturbance_process_sigma");
+  SHIPCTL_DEFAULT(e, initial_velocity_sigma_mps, ed.initial_velocity_sigma,
+                  "ekf.initial_velocity_sigma_mps");
+  SHIPCTL_DEFAULT(e, initial_yaw_rate_sigma_radps, ed.initial_yaw_rate_sigma,
+                  "ekf.initial_yaw_rate_sigma_radps");
+  SHIPCTL_DEFAULT(e, initial_disturbance_sigma, ed.initial_disturbance_sigma,
+                  "ekf.initial_disturbance_sigma");
+  SHIPCTL_OPTIONAL_DEFAULT(e, initial_current_sigma_mps, ed.initial_current_sigma,
+                           "ekf.initial_current_sigma_mps");
   v1::EstimatorConfig& est = *c.mutable_estimator();
   SHIPCTL_DEFAULT(est, lowpass_time_constant_s, 0.0, "estimator.lowpass_time_constant_s");
   if (!est.has_compensate()) est.set_compensate(true);
@@ -246,6 +290,13 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   SHIPCTL_DEFAULT(l, surge_kp, ld.surge_kp, "los_pid.surge_kp");
   SHIPCTL_DEFAULT(l, surge_ki, ld.surge_ki, "los_pid.surge_ki");
   SHIPCTL_DEFAULT(l, along_track_gain, ld.along_track_gain, "los_pid.along_track_gain");
+  SHIPCTL_OPTIONAL_DEFAULT(l, max_speed_correction_mps, ld.max_speed_correction,
+                           "los_pid.max_speed_correction_mps");
+  SHIPCTL_OPTIONAL_DEFAULT(l, feedforward_lead_s, ld.feedforward_lead_s,
+                           "los_pid.feedforward_lead_s");
+  SHIPCTL_DEFAULT(l, cross_track_integral_gain, ld.cross_track_integral_gain,
+                  "los_pid.cross_track_integral_gain");
+  if (!l.has_compensate_current()) l.set_compensate_current(ld.compensate_current);
 
   // Whatever the control library checks on top (weights, ranges).
   if (absl::Status s = ToMpcTuning(c).Validate(); !s.ok()) {
@@ -281,6 +332,11 @@ absl::StatusOr<std::unique_ptr<control::StateObserver>> BuildObserver(
     e.disturbance_process_sigma = c.ekf().disturbance_process_sigma();
     e.current_process_sigma = c.ekf().current_process_sigma();
     e.estimate_current = c.ekf().estimate_current();
+    e.surge_disturbance_process_sigma = c.ekf().surge_disturbance_process_sigma();
+    e.initial_velocity_sigma = c.ekf().initial_velocity_sigma_mps();
+    e.initial_yaw_rate_sigma = c.ekf().initial_yaw_rate_sigma_radps();
+    e.initial_disturbance_sigma = c.ekf().initial_disturbance_sigma();
+    e.initial_current_sigma = c.ekf().initial_current_sigma_mps();
     auto o = control::EkfObserver::Create(e);
     if (!o.ok()) return o.status();
     return std::unique_ptr<control::StateObserver>(std::move(*o));
@@ -317,6 +373,10 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
     l.surge_kp = c.los_pid().surge_kp();
     l.surge_ki = c.los_pid().surge_ki();
     l.along_track_gain = c.los_pid().along_track_gain();
+    l.max_speed_correction = c.los_pid().max_speed_correction_mps();
+    l.feedforward_lead_s = c.los_pid().feedforward_lead_s();
+    l.cross_track_integral_gain = c.los_pid().cross_track_integral_gain();
+    l.compensate_current = c.los_pid().compensate_current();
     auto ctl = control::LosPidController::Create(l, std::move(*observer), std::move(reference));
     if (!ctl.ok()) return ctl.status();
     return std::unique_ptr<control::Controller>(std::move(*ctl));

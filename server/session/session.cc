@@ -91,6 +91,14 @@ absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
     return absl::InvalidArgumentError(absl::StrCat("time going backwards: t_s = ", req.t_s(),
                                                    " s, previous step at ", s.last_t_s, " s"));
   }
+  // A gap the session's estimates cannot bridge; in double, so an absurd
+  // t_s (1e300) is an ordinary rejection.
+  const double max_gap = s.request.config().max_step_gap_s();
+  if (s.has_stepped && req.t_s() - s.last_t_s > max_gap) {
+    return absl::InvalidArgumentError(absl::StrCat("t_s jumps ", req.t_s() - s.last_t_s,
+                                                   " s ahead of the last step (at most ", max_gap,
+                                                   " s)"));
+  }
   if (!req.pose_missing() && !Finite(req.pose())) {
     return absl::InvalidArgumentError("pose is not finite");
   }
@@ -214,6 +222,9 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   if (snap.format_version() != kSnapshotFormatVersion) {
     return absl::InvalidArgumentError(absl::StrCat(
         "snapshot format version ", snap.format_version(), " is not ", kSnapshotFormatVersion));
+  }
+  if (!std::isfinite(snap.last_t_s())) {
+    return absl::InvalidArgumentError("snapshot last_t_s is not finite");
   }
   absl::StatusOr<std::unique_ptr<Session>> session = Create(snap.create_request());
   if (!session.ok()) return session.status();

@@ -22,6 +22,8 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
 
 // Limits that validation enforces.
 inline constexpr int kMaxHorizon = 200;
+// GA fitness evaluations per step (population x generations): a CPU bound.
+inline constexpr uint64_t kMaxGaEvaluations = 200000;
 
 class Session {
  public:
@@ -36,6 +38,10 @@ class Session {
   //  - seq < last seq: FailedPrecondition, no state change;
   //  - t_s not greater than the previous step's t_s (or below start_time_s):
   //    InvalidArgument ("time going backwards"), no state change;
+  //  - t_s more than the config's max_step_gap_s after the previous step:
+  //    InvalidArgument ("t_s jumps X s ahead of the last step (at most Y s)"),
+  //    no state change. InvalidArgument like "time going backwards": the
+  //    request's time is wrong for this session; retrying it cannot succeed;
   //  - NaN/Inf pose, wrong preview size: InvalidArgument, no state change.
   // request.session_id is not checked here (the service routes by it).
   absl::StatusOr<v1::StepReply> Step(const v1::StepRequest& request);
@@ -48,7 +54,9 @@ class Session {
   v1::SessionSnapshot Snapshot() const;
   // Rebuilds a session from a snapshot: the next Step behaves exactly as it
   // would have on the original. InvalidArgument for a snapshot of another
-  // format version or whose state does not fit its configuration.
+  // format version, whose state does not fit its configuration or is not
+  // valid (non-finite values, inconsistent times: see RestoreState of the
+  // control library), or whose last_t_s is not finite.
   static absl::StatusOr<std::unique_ptr<Session>> Restore(const v1::SessionSnapshot& snapshot);
   static constexpr uint32_t kSnapshotFormatVersion = 1;
 

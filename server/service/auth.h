@@ -1,0 +1,103 @@
+// Who is calling ship_server: bearer tokens from a tokens file, the client
+// certificate of an mTLS connection, or nobody in particular (anonymous).
+// The ShipControl service authenticates each call at its top (health and
+// reflection stay open, so probes work without a token), then passes the
+// resulting Caller to the SessionManager, which enforces session ownership.
+#ifndef SHIPCTL_SERVER_SERVICE_AUTH_H_
+#define SHIPCTL_SERVER_SERVICE_AUTH_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include <grpcpp/grpcpp.h>
+
+#include "server/service/session_manager.h"
+
+namespace shipctl {
+
+// True iff a == b. Runs in time that depends on the sizes only, not on where
+// the contents differ (no early exit), so a mismatch timing does not reveal
+// how much of a guessed token was right.
+bool ConstantTimeEquals(absl::string_view a, absl::string_view b);
+
+// The tokens file: one token a line,
+//
+//   TOKEN PRINCIPAL [admin]
+//
+// separated by spaces or tabs; '#' starts a comment line; blank lines are
+// skipped. Tokens are printable ASCII, at least kMinTokenLength characters,
+// unique; principals are printable ASCII without spaces, and one principal may
+// have several tokens (rotation: add the new one, restart, drop the old one).
+class TokenTable {
+ public:
+  static constexpr size_t kMinTokenLength = 16;
+
+  // Parses the file's text. `source` names it in errors, which are
+  // INVALID_ARGUMENT "SOURCE:LINE: what is wrong" (the token itself is never
+  // quoted). A table without tokens is an error: nobody could call.
+  static absl::StatusOr<TokenTable> Parse(absl::string_view text, absl::string_view source);
+  // Reads and parses `path`; NOT_FOUND when it cannot be read.
+  static absl::StatusOr<TokenTable> Load(const std::string& path);
+
+  // The caller a presented token stands for, or null. Compares against every
+  // entry in constant time (ConstantTimeEquals, no early exit), so the time
+  // taken does not depend on which entry, if any, matched.
+  const Caller* Lookup(absl::string_view token) const;
+
+  size_t size() const { return entries_.size(); }
+
+ private:
+  struct Entry {
+    std::string token;
+    Caller caller;
+  };
+  std::vector<Entry> entries_;
+};
+
+// Builds the server's TLS credentials from PEM files: the certificate chain
+// and its private key, and optionally the CA that client certificates must
+// chain to (then a client certificate is required and verified: mTLS).
+// NOT_FOUND for an unreadable file, INVALID_ARGUMENT for one that holds no
+// PEM block or a missing cert/key half.
+absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerTlsCredentials(
+    const std::string& cert_file, const std::string& key_file, const std::string& client_ca_file);
+
+struct AuthenticatorOptions {
+  // Null: no tokens; every call is allowed.
+  std::shared_ptr<const TokenTable> tokens;
+  // Without tokens, use the verified client certificate's common name (mTLS)
+  // as the principal; calls without one stay anonymous.
+  bool client_cert_principal = false;
+};
+
+// Turns a call's metadata and transport into a Caller. Thread-safe, immutable.
+class Authenticator {
+ public:
+  explicit Authenticator(AuthenticatorOptions options);
+
+  // With a token table: the call must carry exactly one
+  // "authorization: Bearer <token>" metadata entry naming a known token,
+  // else UNAUTHENTICATED (the message never echoes the token). Without one:
+  // the client certificate's CN (if enabled and present), else the anonymous
+  // principal "".
+  absl::StatusOr<Caller> Authenticate(const grpc::ServerContext& context) const;
+
+  // The same, from the parts (unit tests): the values of the call's
+  // "authorization" metadata, and the verified client certificate's common
+  // name ("" when none).
+  absl::StatusOr<Caller> Authenticate(const std::vector<absl::string_view>& authorization,
+                                      absl::string_view client_cn) const;
+
+  bool requires_token() const { return options_.tokens != nullptr; }
+
+ private:
+  const AuthenticatorOptions options_;
+};
+
+}  // namespace shipctl
+
+#endif  // SHIPCTL_SERVER_SERVICE_AUTH_H_
