@@ -2,7 +2,8 @@
 # ship_sim --server --realtime_factor=100 (tests/run_restart_test.sh): a
 # graceful restart (SIGTERM + a new server on the same port and --state_dir)
 # must be bumpless (the report equals an uninterrupted run's to 1e-9), and
-# after kill -9 the run must complete with a position RMS within 2x.
+# after kill -9 (snapshots every 0.1 s: see the script) the run must complete
+# with a position RMS within 2x.
 if(TARGET ship_server AND TARGET ship_sim)
   foreach(mode graceful kill)
     add_test(NAME server_restart_${mode}
