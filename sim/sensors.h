@@ -26,7 +26,8 @@ struct PoseSensorParams {
   double compass_bias_time_constant_s = 0.0;  // 0 with sigma > 0: a constant random bias
   double dropout_probability = 0.0;           // in [0, 1]
 
-  // OK when every field is finite and >= 0 and the dropout probability <= 1.
+  // OK when every field is finite and >= 0, every sigma <= 1e6 (a larger one can turn a finite
+  // pose into an infinite measurement) and the dropout probability <= 1.
   absl::Status Validate() const;
 };
 
