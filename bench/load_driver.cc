@@ -9,6 +9,7 @@
 #include <thread>
 #include <utility>
 
+#include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include <grpcpp/grpcpp.h>
 
@@ -20,24 +21,10 @@ namespace shipctl::bench {
 using Clock = std::chrono::steady_clock;
 
 std::string StatusCodeName(int code) {
-  static const char* const kNames[] = {"OK",
-                                       "CANCELLED",
-                                       "UNKNOWN",
-                                       "INVALID_ARGUMENT",
-                                       "DEADLINE_EXCEEDED",
-                                       "NOT_FOUND",
-                                       "ALREADY_EXISTS",
-                                       "PERMISSION_DENIED",
-                                       "RESOURCE_EXHAUSTED",
-                                       "FAILED_PRECONDITION",
-                                       "ABORTED",
-                                       "OUT_OF_RANGE",
-                                       "UNIMPLEMENTED",
-                                       "INTERNAL",
-                                       "UNAVAILABLE",
-                                       "DATA_LOSS",
-                                       "UNAUTHENTICATED"};
-  if (code >= 0 && code < static_cast<int>(std::size(kNames))) return kNames[code];
+  // gRPC's codes are absl's, number for number (0..16); absl names them.
+  if (code >= 0 && code <= static_cast<int>(absl::StatusCode::kUnauthenticated)) {
+    return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));
+  }
   return absl::StrCat("CODE_", code);
 }
 
