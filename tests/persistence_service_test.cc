@@ -27,6 +27,7 @@
 #include "server/service/session_manager.h"
 #include "server/service/ship_server.h"
 #include "server/service/state_store.h"
+#include "tests/temp_dir.h"
 
 namespace shipctl {
 namespace {
@@ -36,24 +37,8 @@ using google::protobuf::util::MessageDifferencer;
 
 constexpr double kTa = 0.5;
 
-class TempDir {
- public:
-  TempDir() {
-    const char* base = std::getenv("TMPDIR");
-    std::string tmpl = absl::StrCat(base != nullptr ? base : "/tmp", "/persistence_test.XXXXXX");
-    path_ = mkdtemp(tmpl.data());
-  }
-  ~TempDir() { std::system(absl::StrCat("rm -rf '", path_, "'").c_str()); }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
-
-bool Exists(const std::string& path) {
-  struct stat st;
-  return ::stat(path.c_str(), &st) == 0;
-}
+using ::shipctl::test_support::Exists;
+using ::shipctl::test_support::TempDir;
 
 ino_t Inode(const std::string& path) {
   struct stat st;
@@ -366,7 +351,7 @@ TEST_F(PersistenceTest, ImportedSessionKeepsItsOwnerAndOnlyTheOwnerOrAnAdminMayI
 }
 
 TEST_F(PersistenceTest, GracefulRestartWithStateDirIsBumpless) {
-  TempDir dir;
+  TempDir dir("persistence_test");
   ShipServerOptions persisted;
   persisted.state_dir = dir.path();
   auto reference = Start();  // never restarted
@@ -417,7 +402,7 @@ TEST_F(PersistenceTest, GracefulRestartWithStateDirIsBumpless) {
 }
 
 TEST_F(PersistenceTest, SnapshotsAreWrittenPeriodicallyForChangedSessionsOnly) {
-  TempDir dir;
+  TempDir dir("persistence_test");
   ShipServerOptions options;
   options.state_dir = dir.path();
   options.snapshot_interval = absl::Milliseconds(20);
@@ -457,7 +442,7 @@ TEST_F(PersistenceTest, SnapshotsAreWrittenPeriodicallyForChangedSessionsOnly) {
 }
 
 TEST_F(PersistenceTest, ClosedExportedAndReapedSessionsLoseTheirFiles) {
-  TempDir dir;
+  TempDir dir("persistence_test");
   ShipServerOptions options;
   options.state_dir = dir.path();
   options.snapshot_interval = absl::Milliseconds(20);
@@ -502,7 +487,7 @@ TEST_F(PersistenceTest, ClosedExportedAndReapedSessionsLoseTheirFiles) {
 }
 
 TEST_F(PersistenceTest, BadStateFilesAreSkippedNotFatal) {
-  TempDir dir;
+  TempDir dir("persistence_test");
   ShipServerOptions options;
   options.state_dir = dir.path();
   std::string good;

@@ -23,30 +23,15 @@
 #include <google/protobuf/util/message_differencer.h>
 
 #include "server/service/session_manager.h"
+#include "tests/temp_dir.h"
 
 namespace shipctl {
 namespace {
 
 using google::protobuf::util::MessageDifferencer;
 
-class TempDir {
- public:
-  TempDir() {
-    const char* base = std::getenv("TMPDIR");
-    std::string tmpl = absl::StrCat(base != nullptr ? base : "/tmp", "/state_store_test.XXXXXX");
-    path_ = mkdtemp(tmpl.data());
-  }
-  ~TempDir() { std::system(absl::StrCat("rm -rf '", path_, "'").c_str()); }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
-
-bool Exists(const std::string& path) {
-  struct stat st;
-  return ::stat(path.c_str(), &st) == 0;
-}
+using ::shipctl::test_support::Exists;
+using ::shipctl::test_support::TempDir;
 
 std::vector<std::string> Files(const std::string& dir) {
   std::vector<std::string> out;
@@ -97,7 +82,7 @@ TEST(StateStoreTest, SessionIdForm) {
 }
 
 TEST(StateStoreTest, WriteThenLoadRoundTrips) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   const std::string dir = tmp.path() + "/state";  // created by Open
   const std::string a = SessionManager::NewSessionId(), b = SessionManager::NewSessionId();
   {
@@ -120,7 +105,7 @@ TEST(StateStoreTest, WriteThenLoadRoundTrips) {
 }
 
 TEST(StateStoreTest, RewriteReplacesAndABigBatchIsDurableToo) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto store = MustOpen(tmp.path());
   ASSERT_NE(store, nullptr);
   std::vector<v1::SessionSnapshot> batch;
@@ -135,7 +120,7 @@ TEST(StateStoreTest, RewriteReplacesAndABigBatchIsDurableToo) {
 }
 
 TEST(StateStoreTest, FailedWriteLeavesTheOldFileIntact) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto store = MustOpen(tmp.path());
   ASSERT_NE(store, nullptr);
   const std::string id = SessionManager::NewSessionId();
@@ -155,7 +140,7 @@ TEST(StateStoreTest, FailedWriteLeavesTheOldFileIntact) {
 }
 
 TEST(StateStoreTest, InvalidIdIsRejectedAndOthersStillWritten) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto store = MustOpen(tmp.path());
   ASSERT_NE(store, nullptr);
   const std::string good = SessionManager::NewSessionId();
@@ -169,7 +154,7 @@ TEST(StateStoreTest, InvalidIdIsRejectedAndOthersStillWritten) {
 }
 
 TEST(StateStoreTest, CorruptAndMisnamedFilesAreQuarantinedNotFatal) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   const std::string good = SessionManager::NewSessionId();
   const std::string garbage = SessionManager::NewSessionId();
   const std::string empty = SessionManager::NewSessionId();
@@ -218,7 +203,7 @@ TEST(StateStoreTest, CorruptAndMisnamedFilesAreQuarantinedNotFatal) {
 }
 
 TEST(StateStoreTest, RemoveDeletesTheFile) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto store = MustOpen(tmp.path());
   ASSERT_NE(store, nullptr);
   const std::string a = SessionManager::NewSessionId(), b = SessionManager::NewSessionId();
@@ -233,7 +218,7 @@ TEST(StateStoreTest, RemoveDeletesTheFile) {
 }
 
 TEST(StateStoreTest, ASessionGoneBeforeTheRenameIsNotWritten) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto store = MustOpen(tmp.path());
   ASSERT_NE(store, nullptr);
   const std::string live = SessionManager::NewSessionId(), gone = SessionManager::NewSessionId();
@@ -252,7 +237,7 @@ TEST(StateStoreTest, ASessionGoneBeforeTheRenameIsNotWritten) {
 }
 
 TEST(StateStoreTest, OneProcessPerDirectory) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto first = MustOpen(tmp.path());
   ASSERT_NE(first, nullptr);
   absl::StatusOr<std::unique_ptr<StateStore>> second = StateStore::Open(tmp.path());
@@ -266,7 +251,7 @@ TEST(StateStoreTest, OneProcessPerDirectory) {
 }
 
 TEST(StateStoreTest, SnapshotWriterWritesPeriodicallyAndRewritesAllAfterAFailure) {
-  TempDir tmp;
+  TempDir tmp("state_store_test");
   auto store = MustOpen(tmp.path());
   ASSERT_NE(store, nullptr);
   const std::string id = SessionManager::NewSessionId();
