@@ -75,6 +75,16 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
   return contents.str();
 }
 
+// Whether a failed call may be sent again (idempotent calls only): the server
+// was unreachable (UNAVAILABLE), or it cancelled the call itself (CANCELLED;
+// this client cancels only calls it does not retry). A server that is shutting
+// down cancels the calls that reach it after its drain began, and these calls
+// were never served.
+bool IsRetriable(const absl::Status& status) {
+  return status.code() == absl::StatusCode::kUnavailable ||
+         status.code() == absl::StatusCode::kCancelled;
+}
+
 // Adds context to the message of a status, keeping its code.
 absl::Status Annotate(const absl::Status& status, absl::string_view note) {
   return absl::Status(status.code(), absl::StrCat(status.message(), " (", note, ")"));
@@ -256,7 +266,7 @@ absl::Status ShipControlClient::Invoke(bool idempotent, const std::string& sessi
     grpc::ClientContext context;
     PrepareContext(&context, options_.call_timeout, session_id);
     status = GrpcToAbslStatus(call(&context));
-    if (status.code() != absl::StatusCode::kUnavailable) return status;
+    if (!IsRetriable(status)) return status;
   }
   if (attempts > 1) return Annotate(status, absl::StrCat("gave up after ", attempts, " attempts"));
   return status;
@@ -427,11 +437,14 @@ struct ControlStream::Call {
   }
 
   // Finishes the call (no operation may be pending) and shuts the queue
-  // down. Cancels the call if the server does not end it by `deadline`.
-  grpc::Status Finish(absl::Time deadline) {
+  // down. Cancels the call if the server does not end it by `deadline`; then
+  // the status is the local CANCELLED and `*cancelled_here` (if given) is set.
+  grpc::Status Finish(absl::Time deadline, bool* cancelled_here = nullptr) {
     grpc::Status status;
     stream->Finish(&status, /*tag=*/this);
-    if (Wait(deadline) == Result::kTimeout) CancelPending();
+    const bool timed_out = Wait(deadline) == Result::kTimeout;
+    if (timed_out) CancelPending();
+    if (cancelled_here != nullptr) *cancelled_here = timed_out;
     cq.Shutdown();
     void* tag = nullptr;
     bool ok = false;
@@ -487,14 +500,28 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
     return absl::DeadlineExceededError(absl::StrCat("no reply to Control seq ", request.seq(),
                                                     " within ", absl::FormatDuration(timeout)));
   }
-  // The stream is over: its status says why.
-  absl::Status status = GrpcToAbslStatus(call_->Finish(deadline));
+  // The stream is over: its status says why. The status normally follows
+  // the failed operation at once, but the operation may have failed just
+  // before the reply's deadline (a stream opened while the channel was still
+  // connecting to a restarting server), so the wait for it gets its own
+  // call_timeout rather than what is left of the reply's. If even then no
+  // status comes, the stream is as good as broken: nothing was answered, and
+  // a re-sent seq is replayed, not applied twice.
+  bool cancelled_here = false;
+  absl::Status status =
+      GrpcToAbslStatus(call_->Finish(absl::Now() + timeout, &cancelled_here));
   call_.reset();
+  if (cancelled_here) {
+    *broken = true;
+    return absl::UnavailableError(absl::StrCat("the Control stream failed at seq ", request.seq(),
+                                               " and the server sent no status within ",
+                                               absl::FormatDuration(timeout)));
+  }
   if (status.ok()) {
     *broken = true;
     return absl::UnavailableError("the server ended the Control stream without a reply");
   }
-  *broken = status.code() == absl::StatusCode::kUnavailable;
+  *broken = IsRetriable(status);
   return status;
 }
 

@@ -1,5 +1,6 @@
 // C++ client of the shipctl.v1.ShipControl service: channel set-up, a deadline
-// per call, retries of UNAVAILABLE for idempotent calls, and a Control stream
+// per call, retries of UNAVAILABLE (and of calls the server itself cancelled)
+// for idempotent calls, and a Control stream
 // that survives reconnects. Used by ship_client, ship_sim --server, ship_load
 // and the tests.
 #ifndef SHIPCTL_CLIENT_SHIP_CONTROL_CLIENT_H_
@@ -29,7 +30,8 @@ struct ClientOptions {
   // Deadline of each unary attempt, and how long ControlStream::Step waits
   // for one reply.
   absl::Duration call_timeout = absl::Seconds(5);
-  // Retries of an idempotent unary call that failed with UNAVAILABLE
+  // Retries of an idempotent unary call that failed with UNAVAILABLE or that
+  // the server cancelled (a draining server cancels late calls)
   // (so at most max_retries + 1 attempts). >= 0.
   int max_retries = 5;
   // Exponential back-off between attempts: initial_backoff, doubling, capped
@@ -153,7 +155,8 @@ class ControlStream {
   ControlStream& operator=(const ControlStream&) = delete;
 
   // Sends one request and waits (up to call_timeout) for its reply.
-  //  - On a broken stream (UNAVAILABLE, connection lost, server restart, the
+  //  - On a broken stream (UNAVAILABLE, connection lost, server restart, a
+  //    call the server cancelled (CANCELLED), the
   //    server ending the stream without a reply) re-opens the stream with
   //    back-off and re-sends the same request (Step is idempotent on seq)
   //    until reconnect_window elapses; then UNAVAILABLE.

@@ -365,6 +365,19 @@ TEST(UnaryTest, StepRetriesUnavailableThenSucceeds) {
   for (const auto& seen : service.steps()) EXPECT_EQ(seen.seq, 1u);
 }
 
+TEST(UnaryTest, StepCancelledByTheServerIsRetried) {
+  FakeShipControl service;
+  service.step_failures = 1;
+  service.step_failure = grpc::Status(grpc::StatusCode::CANCELLED, "server shutting down");
+  FakeServer server(&service);
+  ASSERT_TRUE(server.ok());
+  auto client = MustConnect(FastOptions(server.target()));
+
+  auto reply = client->Step(MakeStep(1));
+  ASSERT_TRUE(reply.ok()) << reply.status();
+  EXPECT_EQ(service.step_calls(), 2);
+}
+
 TEST(UnaryTest, StepGivesUpAfterMaxRetries) {
   FakeShipControl service;
   service.step_failures = 100;
@@ -535,6 +548,25 @@ TEST(ControlStreamTest, StreamEndedByServerWithoutReplyIsReopened) {
   FakeShipControl service;
   service.break_after = 2;
   service.break_status = grpc::Status::OK;  // the server just hangs up
+  FakeServer server(&service);
+  ASSERT_TRUE(server.ok());
+  auto client = MustConnect(FastOptions(server.target()));
+  auto stream = client->OpenStream();
+  for (uint64_t seq = 1; seq <= 4; ++seq) {
+    auto reply = stream->Step(MakeStep(seq));
+    ASSERT_TRUE(reply.ok()) << reply.status();
+    EXPECT_EQ(reply->seq(), seq);
+  }
+  EXPECT_EQ(stream->streams_opened(), 2);
+}
+
+// A draining ship_server cancels the calls that reach it after its drain
+// began (a stream re-opened on the old connection during a restart): the
+// client must treat that as a broken stream, not as the end of the run.
+TEST(ControlStreamTest, StreamCancelledByTheServerIsReopened) {
+  FakeShipControl service;
+  service.break_after = 2;
+  service.break_status = grpc::Status(grpc::StatusCode::CANCELLED, "server shutting down");
   FakeServer server(&service);
   ASSERT_TRUE(server.ok());
   auto client = MustConnect(FastOptions(server.target()));

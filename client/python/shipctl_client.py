@@ -127,11 +127,18 @@ def _read_varint(data, i):
         shift += 7
 
 
+# A failed call that may be sent again (idempotent calls only): the server was
+# unreachable, or it cancelled the call itself (a draining server cancels the
+# calls that reach it after its drain began; this client cancels only calls it
+# abandons).
+_RETRIABLE = (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED)
+
+
 class ShipControlClient:
     """Client of one ship_server.
 
     Unary calls have a deadline of ``timeout_s``; idempotent ones (step, get,
-    list, health) are retried on UNAVAILABLE up to ``max_retries`` times with
+    list, health) are retried on UNAVAILABLE (or CANCELLED by the server) up to ``max_retries`` times with
     exponential back-off. Errors are raised as ``grpc.RpcError`` (``.code()``,
     ``.details()``).
 
@@ -215,7 +222,7 @@ class ShipControlClient:
             try:
                 return method(request, timeout=self.timeout_s, metadata=metadata)
             except grpc.RpcError as e:
-                if e.code() != grpc.StatusCode.UNAVAILABLE or attempt + 1 == attempts:
+                if e.code() not in _RETRIABLE or attempt + 1 == attempts:
                     raise
             time.sleep(self.backoff_s(attempt))
 
@@ -279,8 +286,8 @@ class ShipControlClient:
 class ControlStream:
     """A Control stream used in lock step (one request, then its reply).
 
-    On a broken stream (UNAVAILABLE, or the server ending the stream without a
-    reply) it re-opens the stream with back-off and re-sends the same request
+    On a broken stream (UNAVAILABLE, CANCELLED by the server, or the server
+    ending the stream without a reply) it re-opens the stream with back-off and re-sends the same request
     (Step is idempotent on seq) until ``reconnect_window_s`` elapses. Other
     errors are raised as grpc.RpcError; the next step() opens a new stream.
     """
@@ -334,7 +341,7 @@ class ControlStream:
             except StopIteration:
                 error = None  # the server ended the stream without a reply
             except grpc.RpcError as e:
-                if e.code() != grpc.StatusCode.UNAVAILABLE:
+                if e.code() not in _RETRIABLE:
                     self._abandon()
                     raise
                 error = e
