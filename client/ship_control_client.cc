@@ -508,8 +508,7 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
   // status comes, the stream is as good as broken: nothing was answered, and
   // a re-sent seq is replayed, not applied twice.
   bool cancelled_here = false;
-  absl::Status status =
-      GrpcToAbslStatus(call_->Finish(absl::Now() + timeout, &cancelled_here));
+  absl::Status status = GrpcToAbslStatus(call_->Finish(absl::Now() + timeout, &cancelled_here));
   call_.reset();
   if (cancelled_here) {
     *broken = true;
