@@ -24,10 +24,30 @@ constexpr int kDirectAttempts = 3;
 
 using RefMat = Eigen::Ref<Eigen::MatrixXd>;
 
+// Up to this order the factorisation and the triangular solves are plain loops: the MPC's usual
+// QPs (2 Nc = 2..20 variables) are so small that the set-up of Eigen's kernels would dominate
+// (measured: the hot-started N = 20, Nc = 5 solve spent a third of its time there).
+constexpr Eigen::Index kSmallOrder = 24;
+
 // In-place Cholesky A = L L' of the lower triangle (left-looking, one matrix-vector product per
 // column; for n <= ~200 this beats Eigen's blocked LLT). False when a pivot is not positive.
 bool CholeskyInPlace(RefMat a) {
   const Eigen::Index n = a.rows();
+  if (n <= kSmallOrder) {
+    for (Eigen::Index k = 0; k < n; ++k) {
+      double pivot = a(k, k);
+      for (Eigen::Index j = 0; j < k; ++j) pivot -= a(k, j) * a(k, j);
+      if (!(pivot > 0.0)) return false;
+      pivot = std::sqrt(pivot);
+      a(k, k) = pivot;
+      for (Eigen::Index i = k + 1; i < n; ++i) {
+        double s = a(i, k);
+        for (Eigen::Index j = 0; j < k; ++j) s -= a(i, j) * a(k, j);
+        a(i, k) = s / pivot;
+      }
+    }
+    return true;
+  }
   for (Eigen::Index k = 0; k < n; ++k) {
     const Eigen::Index rs = n - k - 1;
     double pivot = a(k, k) - a.row(k).head(k).squaredNorm();
@@ -47,11 +67,29 @@ bool CholeskyInPlace(RefMat a) {
 // Solves L y = b (lower) and L' y = b in place, L from CholeskyInPlace.
 template <typename Vec>
 void SolveL(const RefMat& l, Vec&& b) {
-  l.triangularView<Eigen::Lower>().solveInPlace(b);
+  const Eigen::Index n = l.rows();
+  if (n > kSmallOrder) {
+    l.triangularView<Eigen::Lower>().solveInPlace(b);
+    return;
+  }
+  for (Eigen::Index i = 0; i < n; ++i) {
+    double s = b(i);
+    for (Eigen::Index j = 0; j < i; ++j) s -= l(i, j) * b(j);
+    b(i) = s / l(i, i);
+  }
 }
 template <typename Vec>
 void SolveLt(const RefMat& l, Vec&& b) {
-  l.transpose().triangularView<Eigen::Upper>().solveInPlace(b);
+  const Eigen::Index n = l.rows();
+  if (n > kSmallOrder) {
+    l.transpose().triangularView<Eigen::Upper>().solveInPlace(b);
+    return;
+  }
+  for (Eigen::Index i = n - 1; i >= 0; --i) {
+    double s = b(i);
+    for (Eigen::Index j = i + 1; j < n; ++j) s -= l(j, i) * b(j);
+    b(i) = s / l(i, i);
+  }
 }
 
 bool PivotsOk(const RefMat& l) {
@@ -692,10 +730,14 @@ absl::Status QpSolver::Solve(const QpProblem& problem) {
     WriteSolution(problem);
     return absl::OkStatus();
   }
-  const bool warm = warm_start_ && ws_size_ > 0 && ws_n_ == n && ws_m_ == m;
+  // A previous optimum of the same dimensions is a hot start even when its working set was
+  // empty: then the direct solve is one Cholesky of P and a feasibility check, the common case
+  // of an MPC tracking inside its bounds, where the full factorisation (J = U^-T) and the dual
+  // method would only confirm the unconstrained minimiser.
+  const bool warm = warm_start_ && ws_n_ == n && ws_m_ == m;
   if (warm) PruneWorkingSet();
   bool done = false;
-  if (warm && ws_pruned_size_ > 0) {
+  if (warm) {
     done = TryWorkingSet();
     if (done) status_ = QpStatus::kOptimal;
   }

@@ -13,7 +13,8 @@
 //    constraint is added or dropped. The Cholesky is taken in a variable order that puts the
 //    hot-start working set's bounds first, so that they enter the factorisation without any
 //    rotation. The final point and multipliers get a step of iterative refinement.
-//  - Hot start (the previous optimal working set, pruned of constraints that no longer exist):
+//  - Hot start (the previous optimal working set, possibly empty, pruned of constraints that no
+//    longer exist):
 //    first solved directly on the reduced system (Cholesky of the free variables' Hessian plus
 //    a Schur complement for the active rows); if that point is not optimal, up to 3
 //    primal-dual active-set steps (drop negative multipliers, add violated constraints) are
@@ -81,7 +82,11 @@ class QpSolver {
   void set_warm_start(bool on) { warm_start_ = on; }
   bool warm_start() const { return warm_start_; }
   // Forgets the stored working set: the next Solve starts cold.
-  void ResetWorkingSet() { ws_size_ = 0; }
+  void ResetWorkingSet() {
+    ws_size_ = 0;
+    ws_n_ = -1;
+    ws_m_ = -1;
+  }
   // Size of the stored working set (active bounds and rows of the last optimal solve).
   int working_set_size() const { return ws_size_; }
 
