@@ -17,10 +17,12 @@
 //   BM_GaSolve/20[/start|/nc1]               the paper's GA on the same QPs
 //   BM_EkfUpdate, BM_DirectObserverUpdate
 //   BM_Step{Request,Reply}{Serialize,Parse}
+//   BM_PacedSocketPingPong/{0,100}           the OS floor of a (paced) round trip
 //
 // Counters: p50_us / p99_us are per-iteration percentiles (two steady_clock
 // reads per iteration, see BM_SteadyClockNow for their cost); GA counters give
 // the cost gap to the exact optimum.
+#include <sys/socket.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -31,6 +33,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -625,6 +628,49 @@ void BM_SteadyClockNow(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(Clock::now());
 }
 
+// The operating system's floor under a paced round trip: two threads ping-pong
+// one byte over a unix socketpair (blocking reads, as gRPC's pollers block in
+// epoll), the pinging thread sleeping 1/rate between round trips (rate 0: back
+// to back). A loopback gRPC step is at least two such wake-ups (server, then
+// client), so when the machine's idle wake-up is slow no RPC path can be fast
+// at a low rate. Manual time = the round trip only.
+void BM_PacedSocketPingPong(benchmark::State& state) {
+  const int rate_hz = static_cast<int>(state.range(0));
+  int fds[2];
+  if (socketpair(AF_UNIX, SOCK_STREAM, 0, fds) != 0) return state.SkipWithError("socketpair");
+  std::thread echo([fd = fds[1]] {
+    char c;
+    while (read(fd, &c, 1) == 1 && c != 'q') {
+      if (write(fd, &c, 1) != 1) break;
+    }
+  });
+  IterationTimes times(state);
+  const auto period =
+      rate_hz > 0 ? std::chrono::microseconds(1'000'000 / rate_hz) : std::chrono::microseconds(0);
+  auto next = Clock::now();
+  bool failed = false;
+  for (auto _ : state) {
+    if (rate_hz > 0) {
+      next += period;
+      std::this_thread::sleep_until(next);
+    }
+    char c = 'p';
+    const Clock::time_point a = Clock::now();
+    failed = write(fds[0], &c, 1) != 1 || read(fds[0], &c, 1) != 1;
+    const Clock::time_point b = Clock::now();
+    if (failed) break;
+    times.Add(a, b);
+    state.SetIterationTime(std::chrono::duration<double>(b - a).count());
+  }
+  const char quit = 'q';
+  if (write(fds[0], &quit, 1) != 1) shutdown(fds[0], SHUT_RDWR);
+  echo.join();
+  close(fds[0]);
+  close(fds[1]);
+  if (failed) return state.SkipWithError("socket ping-pong failed");
+  times.Report(state);
+}
+
 void RegisterAll() {
   using benchmark::RegisterBenchmark;
   for (v1::LinearizationMode mode : {v1::LINEARIZATION_MODE_LTV, v1::LINEARIZATION_MODE_PAPER}) {
@@ -677,6 +723,17 @@ void RegisterAll() {
   RegisterBenchmark("BM_StepReplySerialize", BM_StepReplySerialize);
   RegisterBenchmark("BM_StepReplyParse", BM_StepReplyParse);
   RegisterBenchmark("BM_SteadyClockNow", BM_SteadyClockNow);
+  // Back to back, and at the 100 Hz of the paced stream round trip (300 round
+  // trips: 3 s).
+  RegisterBenchmark("BM_PacedSocketPingPong", BM_PacedSocketPingPong)
+      ->Arg(0)
+      ->UseManualTime()
+      ->Unit(benchmark::kMicrosecond);
+  RegisterBenchmark("BM_PacedSocketPingPong", BM_PacedSocketPingPong)
+      ->Arg(100)
+      ->Iterations(300)
+      ->UseManualTime()
+      ->Unit(benchmark::kMicrosecond);
 }
 
 }  // namespace

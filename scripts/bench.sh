@@ -78,7 +78,7 @@ micro() {
   echo "== ship_bench core set (${REPS} repetitions, medians), load $(load_avg)"
   "$BENCH" --benchmark_min_time="$MIN_TIME" --benchmark_repetitions="$REPS" \
     --benchmark_report_aggregates_only=true \
-    --benchmark_filter='^BM_(ControllerStep(FullNc)?/(ltv|paper)/20|SessionStep/ltv/20|PredictionBuild/(ltv|paper)/20|QpSolve/.*|GaSolve/.*|EkfUpdate|DirectObserverUpdate|Step(Request|Reply)(Serialize|Parse)|SteadyClockNow)$' \
+    --benchmark_filter='^BM_(ControllerStep(FullNc)?/(ltv|paper)/20|SessionStep/ltv/20|PredictionBuild/(ltv|paper)/20|QpSolve/.*|GaSolve/.*|EkfUpdate|DirectObserverUpdate|Step(Request|Reply)(Serialize|Parse)|SteadyClockNow|PacedSocketPingPong/.*)$' \
     --benchmark_out="$OUT/ship_bench_core.json" --benchmark_out_format=json \
     --benchmark_color=false | tee "$OUT/ship_bench_core.txt"
   echo "== ship_bench scaling in N (1 run each), load $(load_avg)"
