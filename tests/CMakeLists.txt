@@ -13,6 +13,12 @@ endforeach()
 # Tests of the gRPC service and of concurrency: also run under TSan (.ci/run).
 set(SHIPCTL_SERVICE_TEST_PATTERN "service|server|concurrency|client|session_manager")
 
+# Heap-allocation counting (interposes malloc): an archive, so only the tests
+# that use it link the interposer in.
+add_library(shipctl_allocation_counter STATIC allocation_counter.cc)
+target_include_directories(shipctl_allocation_counter PUBLIC ${PROJECT_SOURCE_DIR})
+list(APPEND SHIPCTL_TEST_LIBS shipctl_allocation_counter)
+
 file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 foreach(src ${test_srcs})
   get_filename_component(name ${src} NAME_WE)

@@ -2,8 +2,6 @@
 // pose noise, a constant input-channel disturbance and an ocean current.
 #include "server/control/ekf_observer.h"
 
-#include <atomic>
-#include <cerrno>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -18,71 +16,7 @@
 #include "server/control/discretization.h"
 #include "server/control/ship_model.h"
 #include "server/control/state_codec.h"
-
-// Counts heap allocations while armed. Eigen allocates with malloc (not
-// operator new), so the allocation functions themselves are interposed,
-// forwarding to glibc's; operator new goes through malloc and is counted too.
-// Not under sanitizers (they interpose malloc themselves).
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define SHIPCTL_COUNT_ALLOCATIONS 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || \
-    __has_feature(memory_sanitizer)
-#define SHIPCTL_COUNT_ALLOCATIONS 0
-#endif
-#endif
-#if !defined(SHIPCTL_COUNT_ALLOCATIONS) && defined(__GLIBC__)
-#define SHIPCTL_COUNT_ALLOCATIONS 1
-#endif
-#if !defined(SHIPCTL_COUNT_ALLOCATIONS)
-#define SHIPCTL_COUNT_ALLOCATIONS 0
-#endif
-
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long> g_allocations{0};
-inline void CountAllocation() {
-  if (g_count_allocations.load(std::memory_order_relaxed)) {
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-}
-}  // namespace
-
-#if SHIPCTL_COUNT_ALLOCATIONS
-extern "C" {
-void* __libc_malloc(size_t size);
-void* __libc_calloc(size_t n, size_t size);
-void* __libc_realloc(void* p, size_t size);
-void* __libc_memalign(size_t alignment, size_t size);
-void* malloc(size_t size) {
-  CountAllocation();
-  return __libc_malloc(size);
-}
-void* calloc(size_t n, size_t size) {
-  CountAllocation();
-  return __libc_calloc(n, size);
-}
-void* realloc(void* p, size_t size) {
-  CountAllocation();
-  return __libc_realloc(p, size);
-}
-void* aligned_alloc(size_t alignment, size_t size) {
-  CountAllocation();
-  return __libc_memalign(alignment, size);
-}
-void* memalign(size_t alignment, size_t size) {
-  CountAllocation();
-  return __libc_memalign(alignment, size);
-}
-int posix_memalign(void** out, size_t alignment, size_t size) {
-  CountAllocation();
-  void* p = __libc_memalign(alignment, size);
-  if (p == nullptr) return ENOMEM;
-  *out = p;
-  return 0;
-}
-}  // extern "C"
-#endif
+#include "tests/allocation_counter.h"
 
 namespace shipctl::control {
 namespace {
@@ -361,12 +295,13 @@ TEST(EkfObserverTest, CreateValidatesConfig) {
 }
 
 TEST(EkfObserverTest, UpdateDoesNotAllocate) {
-  if (!SHIPCTL_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting unavailable here";
+  if (!test_support::AllocationCountingAvailable()) {
+    GTEST_SKIP() << "allocation counting unavailable here";
+  }
   EkfObserver ekf;
   ekf.Reset(0.0, Vector3d::Zero());
   PoseMeasurement z;
-  g_allocations = 0;
-  g_count_allocations = true;
+  test_support::AllocationCounter counter;
   for (int k = 1; k <= 50; ++k) {
     z.t = 0.5 * k;
     z.valid = k % 7 != 0;
@@ -377,9 +312,9 @@ TEST(EkfObserverTest, UpdateDoesNotAllocate) {
   // A long gap too (many sub-steps).
   z.t += 30.0;
   const absl::Status s = ekf.Update(z, Vector2d(5e4, 1e4));
-  g_count_allocations = false;
+  const long allocations = counter.count();
   ASSERT_TRUE(s.ok());
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(allocations, 0);
 }
 
 TEST(EkfObserverTest, SnapshotRestoresExactly) {

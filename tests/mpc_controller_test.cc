@@ -5,9 +5,6 @@
 // step.
 #include "server/control/mpc_controller.h"
 
-#include <errno.h>
-
-#include <atomic>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -23,74 +20,7 @@
 #include "server/control/discretization.h"
 #include "server/control/disturbance_estimator.h"
 #include "server/control/path.h"
-
-// ---------------------------------------------------------------------------
-// Heap allocation counter: malloc and friends are interposed (glibc) so that
-// every allocation is seen, also Eigen's (which calls malloc directly, not
-// operator new). Disabled under sanitizers, which own malloc.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define SHIPCTL_COUNT_ALLOCATIONS 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || \
-    __has_feature(memory_sanitizer)
-#define SHIPCTL_COUNT_ALLOCATIONS 0
-#endif
-#endif
-#if !defined(SHIPCTL_COUNT_ALLOCATIONS) && defined(__GLIBC__)
-#define SHIPCTL_COUNT_ALLOCATIONS 1
-#endif
-#if !defined(SHIPCTL_COUNT_ALLOCATIONS)
-#define SHIPCTL_COUNT_ALLOCATIONS 0
-#endif
-
-namespace {
-std::atomic<bool> g_count_allocations{false};
-std::atomic<long> g_allocations{0};
-inline void CountAllocation() {
-  if (g_count_allocations.load(std::memory_order_relaxed)) {
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-}
-}  // namespace
-
-#if SHIPCTL_COUNT_ALLOCATIONS
-extern "C" {
-void* __libc_malloc(size_t);
-void* __libc_calloc(size_t, size_t);
-void* __libc_realloc(void*, size_t);
-void* __libc_memalign(size_t, size_t);
-void __libc_free(void*);
-
-void* malloc(size_t n) noexcept {
-  CountAllocation();
-  return __libc_malloc(n);
-}
-void* calloc(size_t n, size_t m) noexcept {
-  CountAllocation();
-  return __libc_calloc(n, m);
-}
-void* realloc(void* p, size_t n) noexcept {
-  CountAllocation();
-  return __libc_realloc(p, n);
-}
-void free(void* p) noexcept { __libc_free(p); }
-void* memalign(size_t a, size_t n) noexcept {
-  CountAllocation();
-  return __libc_memalign(a, n);
-}
-void* aligned_alloc(size_t a, size_t n) noexcept {
-  CountAllocation();
-  return __libc_memalign(a, n);
-}
-int posix_memalign(void** out, size_t a, size_t n) noexcept {
-  CountAllocation();
-  void* p = __libc_memalign(a, n);
-  if (p == nullptr) return ENOMEM;
-  *out = p;
-  return 0;
-}
-}  // extern "C"
-#endif
+#include "tests/allocation_counter.h"
 
 namespace shipctl::control {
 namespace {
@@ -623,11 +553,12 @@ long CountStepAllocations(const AllocCase& c) {
   for (int k = 0; k < 50; ++k) {
     in = loop.Input();
     in.want_prediction = c.want_prediction;
-    g_allocations.store(0);
-    g_count_allocations.store(true);
-    const absl::Status s = loop.ctl().Step(in, &loop.mutable_result());
-    g_count_allocations.store(false);
-    total += g_allocations.load();
+    absl::Status s;
+    {
+      test_support::AllocationCounter counter;
+      s = loop.ctl().Step(in, &loop.mutable_result());
+      total += counter.count();
+    }
     EXPECT_TRUE(s.ok()) << s;
     loop.Advance();  // the plant, outside the counted region
   }
@@ -637,32 +568,35 @@ long CountStepAllocations(const AllocCase& c) {
 class MpcAllocationTest : public ::testing::TestWithParam<AllocCase> {};
 
 TEST_P(MpcAllocationTest, NoHeapAllocationAfterTheFirstStep) {
-  if (!SHIPCTL_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting needs glibc, no sanitizer";
+  if (!test_support::AllocationCountingAvailable()) {
+    GTEST_SKIP() << "allocation counting needs glibc, no sanitizer";
+  }
   // The counter sees allocations at all.
-  g_allocations.store(0);
-  g_count_allocations.store(true);
-  { auto p = std::make_unique<std::vector<double>>(100); }
-  g_count_allocations.store(false);
-  ASSERT_GT(g_allocations.load(), 0);
+  {
+    test_support::AllocationCounter counter;
+    { auto p = std::make_unique<std::vector<double>>(100); }
+    ASSERT_GT(counter.count(), 0);
+  }
 
   const AllocCase& c = GetParam();
   EXPECT_EQ(CountStepAllocations(c), 0) << c.name << ": allocations in 50 steps";
 }
 
 TEST(MpcAllocationCounterTest, SeesAnAllocationInsideStep) {
-  if (!SHIPCTL_COUNT_ALLOCATIONS) GTEST_SKIP() << "allocation counting needs glibc, no sanitizer";
+  if (!test_support::AllocationCountingAvailable()) {
+    GTEST_SKIP() << "allocation counting needs glibc, no sanitizer";
+  }
   // The caller's result vector has to grow when a prediction is first asked
   // for after the first step: the counter must see that allocation.
   Loop loop(MakeController({}));
   ASSERT_TRUE(loop.Step().ok());
   StepInput in = loop.Input();
   in.want_prediction = true;
-  g_allocations.store(0);
-  g_count_allocations.store(true);
+  test_support::AllocationCounter counter;
   const absl::Status s = loop.ctl().Step(in, &loop.mutable_result());
-  g_count_allocations.store(false);
+  const long allocations = counter.count();
   ASSERT_TRUE(s.ok()) << s;
-  EXPECT_GT(g_allocations.load(), 0);
+  EXPECT_GT(allocations, 0);
 }
 
 AllocCase Case(const char* name, LinearizationMode mode, SolverKind solver, Vector2d rate, int nc,

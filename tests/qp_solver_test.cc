@@ -3,14 +3,10 @@
 // enumeration, hot starts, the iteration cap, invalid input and allocation-free re-solves.
 #include "server/control/qp_solver.h"
 
-#include <dlfcn.h>
-
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <limits>
-#include <new>
 #include <random>
 #include <vector>
 
@@ -18,76 +14,12 @@
 #include <Eigen/Dense>
 
 #include "server/control/qp.h"
-
-// ---------------------------------------------------------------------------------------------
-// Allocation counting. Eigen allocates with malloc (not operator new), so the allocation
-// functions themselves are interposed, forwarding to glibc's implementations; operator new goes
-// through malloc and is counted too. Not under sanitizers (they interpose malloc themselves).
-#if !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
-#define SHIPCTL_COUNT_ALLOCATIONS 1
-namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-inline void CountAllocation() {
-  if (g_counting.load(std::memory_order_relaxed)) {
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-}
-}  // namespace
-extern "C" {
-void* __libc_malloc(size_t size);
-void* __libc_calloc(size_t n, size_t size);
-void* __libc_realloc(void* p, size_t size);
-void* __libc_memalign(size_t alignment, size_t size);
-void* malloc(size_t size) {
-  CountAllocation();
-  return __libc_malloc(size);
-}
-void* calloc(size_t n, size_t size) {
-  CountAllocation();
-  return __libc_calloc(n, size);
-}
-void* realloc(void* p, size_t size) {
-  CountAllocation();
-  return __libc_realloc(p, size);
-}
-void* aligned_alloc(size_t alignment, size_t size) {
-  CountAllocation();
-  return __libc_memalign(alignment, size);
-}
-void* memalign(size_t alignment, size_t size) {
-  CountAllocation();
-  return __libc_memalign(alignment, size);
-}
-int posix_memalign(void** out, size_t alignment, size_t size) {
-  CountAllocation();
-  void* p = __libc_memalign(alignment, size);
-  if (p == nullptr) return ENOMEM;
-  *out = p;
-  return 0;
-}
-}  // extern "C"
-#endif
+#include "tests/allocation_counter.h"
 
 namespace shipctl::control {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
-
-// Allocations made while an instance is alive.
-class AllocationCounter {
- public:
-#ifdef SHIPCTL_COUNT_ALLOCATIONS
-  AllocationCounter() {
-    g_allocations = 0;
-    g_counting = true;
-  }
-  ~AllocationCounter() { g_counting = false; }
-  long count() const { return g_allocations.load(); }
-#else
-  long count() const { return 0; }
-#endif
-};
 
 struct RandomSpec {
   int n = 10;
@@ -760,11 +692,11 @@ TEST(QpSolverTest, InvalidProblemsAreRejectedWithoutStateChange) {
   ExpectKkt(no_rows, solver.solution());
 }
 
-#ifdef SHIPCTL_COUNT_ALLOCATIONS
 TEST(QpSolverTest, AllocationCounterWorks) {
+  if (!test_support::AllocationCountingAvailable()) GTEST_SKIP() << "no allocation counting here";
   long count = 0;
   {
-    AllocationCounter counter;
+    test_support::AllocationCounter counter;
     Eigen::VectorXd v(100);
     v.setZero();
     count = counter.count();
@@ -773,6 +705,7 @@ TEST(QpSolverTest, AllocationCounterWorks) {
 }
 
 TEST(QpSolverTest, NoHeapAllocationAfterFirstSolve) {
+  if (!test_support::AllocationCountingAvailable()) GTEST_SKIP() << "no allocation counting here";
   struct Dims {
     int n, m;
   };
@@ -795,7 +728,7 @@ TEST(QpSolverTest, NoHeapAllocationAfterFirstSolve) {
       for (const QpProblem* p : std::vector<const QpProblem*>{&near, &far, &first}) {
         absl::Status s;
         {
-          AllocationCounter counter;
+          test_support::AllocationCounter counter;
           s = solver.Solve(*p);
           allocations += counter.count();
         }
@@ -809,7 +742,7 @@ TEST(QpSolverTest, NoHeapAllocationAfterFirstSolve) {
         infeasible.A.row(0).setZero();
         infeasible.lbA(0) = 1.0;
         infeasible.ubA(0) = kInf;
-        AllocationCounter counter;
+        test_support::AllocationCounter counter;
         ASSERT_TRUE(solver.Solve(infeasible).ok());
         EXPECT_EQ(counter.count(), 0);
         EXPECT_EQ(solver.solution().status, QpStatus::kInfeasible);
@@ -817,7 +750,6 @@ TEST(QpSolverTest, NoHeapAllocationAfterFirstSolve) {
     }
   }
 }
-#endif
 
 }  // namespace
 }  // namespace shipctl::control
