@@ -218,7 +218,9 @@ class LoadDriver::Worker {
       ctx->set_deadline(std::chrono::system_clock::now() +
                         absl::ToChronoNanoseconds(options_.call_timeout));
     }
-    if (!options_.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options_.token);
+    if (!options_.client.token.empty()) {
+      ctx->AddMetadata("authorization", "Bearer " + options_.client.token);
+    }
     if (!session_id.empty()) ctx->AddMetadata(kSessionHeader, session_id);
     return ctx;
   }
@@ -455,14 +457,9 @@ void LoadDriver::CountError(const std::string& code, int64_t n) { result_.errors
 
 absl::Status LoadDriver::Connect() {
   for (int c = 0; c < options_.channels; ++c) {
-    ClientOptions co;
+    ClientOptions co = options_.client;
     co.target = options_.target;
     co.call_timeout = options_.call_timeout;
-    co.token = options_.token;
-    co.tls_ca_file = options_.tls_ca_file;
-    co.tls_cert_file = options_.tls_cert_file;
-    co.tls_key_file = options_.tls_key_file;
-    co.tls_server_name = options_.tls_server_name;
     absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(co);
     if (!client.ok()) return client.status();
     stubs_.push_back(v1::ShipControl::NewStub((*client)->channel()));

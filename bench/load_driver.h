@@ -51,10 +51,9 @@ struct LoadOptions {
   int channels = 0;       // gRPC channels (TCP connections); 0 = threads
   v1::Scenario scenario;  // effective; controller + path + world per session
   absl::Duration call_timeout = absl::Seconds(5);  // unary deadline, end-of-run grace
-  std::string token;                               // bearer token, if the server wants one
   bool idle = false;                               // create sessions, never step
-  // TLS (ClientOptions): roots (empty: plaintext), mTLS cert/key, server name.
-  std::string tls_ca_file, tls_cert_file, tls_key_file, tls_server_name;
+  // Token and TLS of every channel (its target and call_timeout are the fields above).
+  ClientOptions client;
 };
 
 struct LoadResult {

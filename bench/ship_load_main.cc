@@ -45,6 +45,7 @@
 #include "bench/closed_loop.h"
 #include "bench/load_driver.h"
 #include "bench/proc_stats.h"
+#include "client/client_flags.h"
 
 ABSL_FLAG(std::string, server, "", "ship_server address HOST:PORT (loopback only)");
 ABSL_FLAG(int, sessions, 1, "Number of sessions");
@@ -59,12 +60,6 @@ ABSL_FLAG(std::string, report_json, "", "Write the report as JSON here");
 ABSL_FLAG(std::string, scenario, "", "Scenario file (default: sim/scenarios/paper.textproto)");
 ABSL_FLAG(bool, idle, false, "Create the sessions, hold them for --duration_s, never step");
 ABSL_FLAG(double, timeout_s, 5, "Deadline of unary calls and end-of-run grace, s");
-ABSL_FLAG(std::string, token, "", "Bearer token, if the server requires one");
-ABSL_FLAG(std::string, tls_ca, "", "PEM root certificates: use TLS instead of plaintext");
-ABSL_FLAG(std::string, tls_cert, "", "mTLS: PEM client certificate chain (with --tls_key)");
-ABSL_FLAG(std::string, tls_key, "", "mTLS: PEM private key of --tls_cert");
-ABSL_FLAG(std::string, tls_server_name, "",
-          "Name expected in the server's certificate (default: the --server host)");
 ABSL_FLAG(std::string, spawn_server, "",
           "Start this ship_server binary on 127.0.0.1:0 for the run (overrides --server and "
           "--server_pid) and stop it (SIGTERM) at the end");
@@ -193,11 +188,7 @@ int main(int argc, char** argv) {
   o.threads = absl::GetFlag(FLAGS_threads);
   o.channels = absl::GetFlag(FLAGS_channels);
   o.idle = absl::GetFlag(FLAGS_idle);
-  o.token = absl::GetFlag(FLAGS_token);
-  o.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
-  o.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
-  o.tls_key_file = absl::GetFlag(FLAGS_tls_key);
-  o.tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
+  shipctl::ApplyClientSecurityFlags(&o.client);  // --token, --tls_*
   const double timeout_s = absl::GetFlag(FLAGS_timeout_s);
   const std::string mode = absl::GetFlag(FLAGS_mode);
   if (mode == "stream") {

@@ -46,16 +46,11 @@
 #include "google/protobuf/message.h"
 #include "google/protobuf/text_format.h"
 
+#include "client/client_flags.h"
 #include "client/ship_control_client.h"
 #include "shipctl/v1/scenario.pb.h"
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "ship_server address, HOST:PORT");
-ABSL_FLAG(std::string, token, "", "bearer token sent as 'authorization' metadata");
-ABSL_FLAG(std::string, tls_ca, "", "PEM root certificates: use TLS instead of plaintext");
-ABSL_FLAG(std::string, tls_cert, "", "mTLS: PEM client certificate chain (with --tls_key)");
-ABSL_FLAG(std::string, tls_key, "", "mTLS: PEM private key of --tls_cert");
-ABSL_FLAG(std::string, tls_server_name, "",
-          "name expected in the server's certificate (default: the --server host)");
 ABSL_FLAG(double, timeout_s, 5.0, "deadline of each call, s");
 ABSL_FLAG(std::string, service, "", "health: service name ('' = the whole server)");
 ABSL_FLAG(std::string, scenario, "", "create: shipctl.v1.Scenario textproto file");
@@ -96,29 +91,17 @@ constexpr char kUsage[] =
     "exit codes: 0 ok, 1 RPC error, 2 bad usage or input file\n";
 
 const std::vector<std::string>& FlagNames() {
-  static const auto* names = new std::vector<std::string>{"server",
-                                                          "token",
-                                                          "tls_ca",
-                                                          "tls_cert",
-                                                          "tls_key",
-                                                          "tls_server_name",
-                                                          "timeout_s",
-                                                          "service",
-                                                          "scenario",
-                                                          "label",
-                                                          "start_time_s",
-                                                          "session",
-                                                          "seq",
-                                                          "t",
-                                                          "x",
-                                                          "y",
-                                                          "psi",
-                                                          "missing",
-                                                          "prediction",
-                                                          "update",
-                                                          "out",
-                                                          "close_after_export",
-                                                          "in"};
+  static const auto* names = [] {
+    auto* v = new std::vector<std::string>{"server"};
+    const std::vector<std::string>& security = shipctl::ClientSecurityFlagNames();
+    v->insert(v->end(), security.begin(), security.end());
+    for (const char* name :
+         {"timeout_s", "service", "scenario", "label", "start_time_s", "session", "seq", "t", "x",
+          "y", "psi", "missing", "prediction", "update", "out", "close_after_export", "in"}) {
+      v->push_back(name);
+    }
+    return v;
+  }();
   return *names;
 }
 
@@ -300,11 +283,7 @@ int Run(int argc, char** argv) {
 
   shipctl::ClientOptions options;
   options.target = absl::GetFlag(FLAGS_server);
-  options.token = absl::GetFlag(FLAGS_token);
-  options.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
-  options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
-  options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
-  options.tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
+  shipctl::ApplyClientSecurityFlags(&options);
   options.call_timeout = absl::Seconds(timeout_s);
   absl::StatusOr<std::unique_ptr<shipctl::ShipControlClient>> client =
       shipctl::ShipControlClient::Connect(options);

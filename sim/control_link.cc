@@ -69,16 +69,8 @@ class RemoteLink : public ControlLink {
 
 std::unique_ptr<ControlLink> MakeInProcessLink() { return std::make_unique<InProcessLink>(); }
 
-absl::StatusOr<std::unique_ptr<ControlLink>> MakeRemoteLink(const RemoteLinkOptions& options) {
-  ClientOptions o;
-  o.target = options.server;
-  o.reconnect_window = options.reconnect_window;
-  o.token = options.token;
-  o.tls_ca_file = options.tls_ca_file;
-  o.tls_cert_file = options.tls_cert_file;
-  o.tls_key_file = options.tls_key_file;
-  o.tls_server_name = options.tls_server_name;
-  absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(o);
+absl::StatusOr<std::unique_ptr<ControlLink>> MakeRemoteLink(const ClientOptions& options) {
+  absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(options);
   if (!client.ok()) return client.status();
   return std::unique_ptr<ControlLink>(new RemoteLink(*std::move(client)));
 }

@@ -10,6 +10,7 @@
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
 
+#include "client/ship_control_client.h"
 #include "shipctl/v1/control_service.pb.h"
 
 namespace shipctl::sim {
@@ -27,17 +28,10 @@ class ControlLink {
 
 std::unique_ptr<ControlLink> MakeInProcessLink();
 
-struct RemoteLinkOptions {
-  std::string server;  // HOST:PORT
-  absl::Duration reconnect_window = absl::Seconds(30);
-  std::string token;
-  std::string tls_ca_file;
-  // mTLS client certificate and key; expected server certificate name.
-  std::string tls_cert_file;
-  std::string tls_key_file;
-  std::string tls_server_name;
-};
-absl::StatusOr<std::unique_ptr<ControlLink>> MakeRemoteLink(const RemoteLinkOptions& options);
+// A link to a ship_server: options.target (HOST:PORT), reconnect_window, token and TLS as
+// ShipControlClient takes them. The session is stepped over one Control stream that survives
+// reconnects (ControlStream).
+absl::StatusOr<std::unique_ptr<ControlLink>> MakeRemoteLink(const ClientOptions& options);
 
 }  // namespace shipctl::sim
 

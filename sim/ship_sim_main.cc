@@ -17,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
 
+#include "client/client_flags.h"
 #include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
@@ -37,13 +38,6 @@ ABSL_FLAG(std::string, plot_script, "",
           "Plot script (default: sim/plot_run.py of the source tree).");
 ABSL_FLAG(double, realtime_factor, 0, "Pace the run at this multiple of real time (0: flat out).");
 ABSL_FLAG(double, reconnect_s, 30, "With --server: how long to retry a lost connection.");
-ABSL_FLAG(std::string, token, "", "With --server: bearer token.");
-ABSL_FLAG(std::string, tls_ca, "", "With --server: PEM root certificates; enables TLS.");
-ABSL_FLAG(std::string, tls_cert, "",
-          "With --server: mTLS client certificate (PEM, with --tls_key).");
-ABSL_FLAG(std::string, tls_key, "", "With --server: mTLS client private key (PEM).");
-ABSL_FLAG(std::string, tls_server_name, "",
-          "With --server: name expected in the server's certificate (default: its host).");
 ABSL_FLAG(bool, quiet, false, "Do not print the metrics table.");
 
 namespace {
@@ -137,14 +131,10 @@ int main(int argc, char** argv) {
   if (in_process) {
     link = shipctl::sim::MakeInProcessLink();
   } else {
-    shipctl::sim::RemoteLinkOptions o;
-    o.server = server;
+    shipctl::ClientOptions o;
+    o.target = server;
     o.reconnect_window = absl::Seconds(absl::GetFlag(FLAGS_reconnect_s));
-    o.token = absl::GetFlag(FLAGS_token);
-    o.tls_ca_file = absl::GetFlag(FLAGS_tls_ca);
-    o.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
-    o.tls_key_file = absl::GetFlag(FLAGS_tls_key);
-    o.tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
+    shipctl::ApplyClientSecurityFlags(&o);  // --token, --tls_*
     auto remote = shipctl::sim::MakeRemoteLink(o);
     if (!remote.ok()) return Fail(std::string(remote.status().message()));
     link = *std::move(remote);
