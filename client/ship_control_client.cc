@@ -92,47 +92,17 @@ absl::Status Annotate(const absl::Status& status, absl::string_view note) {
 
 }  // namespace
 
+// absl::StatusCode and grpc::StatusCode are both the canonical gRPC codes, 0..16.
+static_assert(static_cast<int>(absl::StatusCode::kUnauthenticated) ==
+              static_cast<int>(grpc::StatusCode::UNAUTHENTICATED));
+
 absl::Status GrpcToAbslStatus(const grpc::Status& status) {
-  const std::string& message = status.error_message();
-  switch (status.error_code()) {
-    case grpc::StatusCode::OK:
-      return absl::OkStatus();
-    case grpc::StatusCode::CANCELLED:
-      return absl::CancelledError(message);
-    case grpc::StatusCode::UNKNOWN:
-      return absl::UnknownError(message);
-    case grpc::StatusCode::INVALID_ARGUMENT:
-      return absl::InvalidArgumentError(message);
-    case grpc::StatusCode::DEADLINE_EXCEEDED:
-      return absl::DeadlineExceededError(message);
-    case grpc::StatusCode::NOT_FOUND:
-      return absl::NotFoundError(message);
-    case grpc::StatusCode::ALREADY_EXISTS:
-      return absl::AlreadyExistsError(message);
-    case grpc::StatusCode::PERMISSION_DENIED:
-      return absl::PermissionDeniedError(message);
-    case grpc::StatusCode::RESOURCE_EXHAUSTED:
-      return absl::ResourceExhaustedError(message);
-    case grpc::StatusCode::FAILED_PRECONDITION:
-      return absl::FailedPreconditionError(message);
-    case grpc::StatusCode::ABORTED:
-      return absl::AbortedError(message);
-    case grpc::StatusCode::OUT_OF_RANGE:
-      return absl::OutOfRangeError(message);
-    case grpc::StatusCode::UNIMPLEMENTED:
-      return absl::UnimplementedError(message);
-    case grpc::StatusCode::INTERNAL:
-      return absl::InternalError(message);
-    case grpc::StatusCode::UNAVAILABLE:
-      return absl::UnavailableError(message);
-    case grpc::StatusCode::DATA_LOSS:
-      return absl::DataLossError(message);
-    case grpc::StatusCode::UNAUTHENTICATED:
-      return absl::UnauthenticatedError(message);
-    default:
-      return absl::UnknownError(
-          absl::StrCat("gRPC status ", static_cast<int>(status.error_code()), ": ", message));
+  if (status.ok()) return absl::OkStatus();
+  const int code = static_cast<int>(status.error_code());
+  if (code < 0 || code > static_cast<int>(grpc::StatusCode::UNAUTHENTICATED)) {
+    return absl::UnknownError(absl::StrCat("gRPC status ", code, ": ", status.error_message()));
   }
+  return absl::Status(static_cast<absl::StatusCode>(code), status.error_message());
 }
 
 // ---------------------------------------------------------------------------
