@@ -524,6 +524,47 @@ TEST(QpSolverTest, WarmStartMatchesColdWithFewerIterations) {
   }
 }
 
+// After an optimum with no active constraint the next solve is hot-started from the empty
+// working set: exact when the new minimiser is inside the bounds (0 iterations), and when it is
+// not (the violated bounds join the working set) the result is still the optimum.
+TEST(QpSolverTest, WarmStartFromAnEmptyWorkingSet) {
+  std::mt19937_64 rng(7);
+  for (int n : {2, 10, 40}) {
+    SCOPED_TRACE(testing::Message() << "n=" << n);
+    QpProblem p = RandomProblem({n, 0, 2.0, 0.0, 0.0}, rng);
+    // Bounds far away: the unconstrained minimiser is the optimum.
+    const Eigen::VectorXd free_min = -p.P.ldlt().solve(p.q);
+    p.lb = free_min.array() - 10.0 * (1.0 + free_min.array().abs());
+    p.ub = free_min.array() + 10.0 * (1.0 + free_min.array().abs());
+    QpSolver warm;
+    QpSolver cold;
+    cold.set_warm_start(false);
+    ASSERT_TRUE(warm.Solve(p).ok());
+    ASSERT_EQ(warm.working_set_size(), 0);
+
+    QpProblem inside = p;
+    inside.q *= 1.01;
+    ASSERT_TRUE(warm.Solve(inside).ok());
+    ASSERT_TRUE(cold.Solve(inside).ok());
+    ExpectKkt(inside, warm.solution());
+    EXPECT_EQ(warm.solution().iterations, 0);
+    EXPECT_LE((warm.solution().x - cold.solution().x).lpNorm<Eigen::Infinity>(),
+              1e-10 * (1.0 + cold.solution().x.lpNorm<Eigen::Infinity>()));
+
+    // Now the box cuts the minimiser off on every variable.
+    QpProblem outside = inside;
+    const Eigen::VectorXd m2 = -inside.P.ldlt().solve(inside.q);
+    outside.lb = m2.array() + 0.1 * (1.0 + m2.array().abs());
+    outside.ub = outside.lb.array() + 1.0;
+    ASSERT_TRUE(warm.Solve(outside).ok());
+    ASSERT_TRUE(cold.Solve(outside).ok());
+    ExpectKkt(outside, warm.solution());
+    EXPECT_GT(warm.solution().iterations, 0);
+    EXPECT_NEAR(warm.solution().objective, cold.solution().objective,
+                1e-10 * (1.0 + std::abs(cold.solution().objective)));
+  }
+}
+
 TEST(QpSolverTest, WarmStartSurvivesChangedStructure) {
   // The stored working set refers to bounds that become infinite and to a row whose sides swap.
   std::mt19937_64 rng(3);
