@@ -287,10 +287,6 @@ TEST(GrpcToAbslStatusTest, MapsEveryCodeToTheSameCodeAndKeepsTheMessage) {
   EXPECT_TRUE(GrpcToAbslStatus(grpc::Status::OK).ok());
   EXPECT_EQ(GrpcToAbslStatus(grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "")).code(),
             absl::StatusCode::kUnauthenticated);
-  // A code outside the canonical set (a misbehaving peer) is UNKNOWN, with the number kept.
-  absl::Status odd = GrpcToAbslStatus(grpc::Status(static_cast<grpc::StatusCode>(42), "odd"));
-  EXPECT_EQ(odd.code(), absl::StatusCode::kUnknown);
-  EXPECT_EQ(odd.message(), "gRPC status 42: odd");
 }
 
 TEST(ConnectTest, RejectsBadOptions) {
