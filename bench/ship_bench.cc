@@ -26,6 +26,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -628,6 +629,21 @@ void BM_SteadyClockNow(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(Clock::now());
 }
 
+bool ReadByte(int fd, char* c) {
+  ssize_t n;
+  do {
+    n = read(fd, c, 1);
+  } while (n < 0 && errno == EINTR);
+  return n == 1;
+}
+bool WriteByte(int fd, char c) {
+  ssize_t n;
+  do {
+    n = write(fd, &c, 1);
+  } while (n < 0 && errno == EINTR);
+  return n == 1;
+}
+
 // The operating system's floor under a paced round trip: two threads ping-pong
 // one byte over a unix socketpair (blocking reads, as gRPC's pollers block in
 // epoll), the pinging thread sleeping 1/rate between round trips (rate 0: back
@@ -638,11 +654,13 @@ void BM_PacedSocketPingPong(benchmark::State& state) {
   const int rate_hz = static_cast<int>(state.range(0));
   int fds[2];
   if (socketpair(AF_UNIX, SOCK_STREAM, 0, fds) != 0) return state.SkipWithError("socketpair");
+  // Whichever side fails shuts the pair down, so the other's read returns.
   std::thread echo([fd = fds[1]] {
     char c;
-    while (read(fd, &c, 1) == 1 && c != 'q') {
-      if (write(fd, &c, 1) != 1) break;
+    while (ReadByte(fd, &c) && c != 'q') {
+      if (!WriteByte(fd, c)) break;
     }
+    shutdown(fd, SHUT_RDWR);
   });
   IterationTimes times(state);
   const auto period =
@@ -656,14 +674,13 @@ void BM_PacedSocketPingPong(benchmark::State& state) {
     }
     char c = 'p';
     const Clock::time_point a = Clock::now();
-    failed = write(fds[0], &c, 1) != 1 || read(fds[0], &c, 1) != 1;
+    failed = !WriteByte(fds[0], c) || !ReadByte(fds[0], &c);
     const Clock::time_point b = Clock::now();
     if (failed) break;
     times.Add(a, b);
     state.SetIterationTime(std::chrono::duration<double>(b - a).count());
   }
-  const char quit = 'q';
-  if (write(fds[0], &quit, 1) != 1) shutdown(fds[0], SHUT_RDWR);
+  if (!WriteByte(fds[0], 'q')) shutdown(fds[0], SHUT_RDWR);
   echo.join();
   close(fds[0]);
   close(fds[1]);

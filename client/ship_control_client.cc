@@ -414,7 +414,10 @@ struct ControlStream::Call {
     stream->Finish(&status, /*tag=*/this);
     const bool timed_out = Wait(deadline) == Result::kTimeout;
     if (timed_out) CancelPending();
-    if (cancelled_here != nullptr) *cancelled_here = timed_out;
+    // The server's status may still have won the race with the cancel.
+    if (cancelled_here != nullptr) {
+      *cancelled_here = timed_out && status.error_code() == grpc::StatusCode::CANCELLED;
+    }
     cq.Shutdown();
     void* tag = nullptr;
     bool ok = false;
@@ -473,12 +476,14 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
   // The stream is over: its status says why. The status normally follows
   // the failed operation at once, but the operation may have failed just
   // before the reply's deadline (a stream opened while the channel was still
-  // connecting to a restarting server), so the wait for it gets its own
-  // call_timeout rather than what is left of the reply's. If even then no
-  // status comes, the stream is as good as broken: nothing was answered, and
-  // a re-sent seq is replayed, not applied twice.
+  // connecting to a restarting server), so the wait for it is at least
+  // kStatusGrace, not only what is left of the reply's deadline. If even then
+  // no status comes, the stream is as good as broken: nothing was answered,
+  // and a re-sent seq is replayed, not applied twice.
+  constexpr absl::Duration kStatusGrace = absl::Seconds(1);
   bool cancelled_here = false;
-  absl::Status status = GrpcToAbslStatus(call_->Finish(absl::Now() + timeout, &cancelled_here));
+  absl::Status status = GrpcToAbslStatus(call_->Finish(
+      std::max(deadline, absl::Now() + std::min(timeout, kStatusGrace)), &cancelled_here));
   call_.reset();
   if (cancelled_here) {
     *broken = true;

@@ -87,21 +87,23 @@ class ShipControlClient {
   // (DEADLINE_EXCEEDED).
   absl::Status WaitForConnected(absl::Duration timeout);
 
+  // "Retried" below: on UNAVAILABLE or CANCELLED by the server, up to
+  // max_retries times with back-off (see ClientOptions).
   // Not retried (a retry could create a second session).
   absl::StatusOr<v1::CreateSessionResponse> CreateSession(const v1::CreateSessionRequest& request);
-  // Retried on UNAVAILABLE: the server treats a repeat of the last seq as a
-  // retry and returns the cached reply.
+  // Retried: the server treats a repeat of the last seq as a retry and
+  // returns the cached reply.
   absl::StatusOr<v1::StepReply> Step(const v1::StepRequest& request);
-  // Retried on UNAVAILABLE.
+  // Retried.
   absl::StatusOr<v1::SessionInfo> GetSession(const std::string& session_id);
-  // Retried on UNAVAILABLE.
+  // Retried.
   absl::StatusOr<v1::ListSessionsResponse> ListSessions();
   // Not retried.
   absl::StatusOr<v1::SessionInfo> UpdateSession(const v1::UpdateSessionRequest& request);
   // Not retried (a second close would be NOT_FOUND).
   absl::Status CloseSession(const std::string& session_id);
-  // The session's complete state (ExportSession). Retried on UNAVAILABLE
-  // unless close_after_export: a retry of an export that closed the session
+  // The session's complete state (ExportSession). Retried unless
+  // close_after_export: a retry of an export that closed the session
   // but lost its reply would find nothing (NOT_FOUND), so that one is tried
   // once.
   absl::StatusOr<v1::SessionSnapshot> ExportSession(const std::string& session_id,
@@ -113,7 +115,7 @@ class ShipControlClient {
   // grpc.health.v1.Health/Check of `service` ("" = the whole server).
   // Returns "SERVING", "NOT_SERVING", "SERVICE_UNKNOWN" or "UNKNOWN"; RPC
   // errors (NOT_FOUND for a service the server does not know, UNIMPLEMENTED
-  // without a health service) as a status. Retried on UNAVAILABLE.
+  // without a health service) as a status. Retried.
   absl::StatusOr<std::string> HealthCheck(const std::string& service = "");
 
   // A Control stream; opened lazily by its first Step. The client must
@@ -159,7 +161,8 @@ class ControlStream {
   //    call the server cancelled (CANCELLED), the
   //    server ending the stream without a reply) re-opens the stream with
   //    back-off and re-sends the same request (Step is idempotent on seq)
-  //    until reconnect_window elapses; then UNAVAILABLE.
+  //    until reconnect_window elapses (an attempt under way then finishes:
+  //    up to call_timeout + 1 s later); then the last error.
   //  - No reply within call_timeout: the stream is cancelled and
   //    DEADLINE_EXCEEDED returned.
   //  - Other errors (INVALID_ARGUMENT, NOT_FOUND, FAILED_PRECONDITION...)

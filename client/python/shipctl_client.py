@@ -128,9 +128,9 @@ def _read_varint(data, i):
 
 
 # A failed call that may be sent again (idempotent calls only): the server was
-# unreachable, or it cancelled the call itself (a draining server cancels the
-# calls that reach it after its drain began; this client cancels only calls it
-# abandons).
+# unreachable, or it cancelled the call (a draining server cancels the calls
+# that reach it after its drain began). Calls cancelled here (an abandoned
+# stream, a closed channel) are not retried: see ShipControlClient._retriable.
 _RETRIABLE = (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED)
 
 
@@ -138,9 +138,9 @@ class ShipControlClient:
     """Client of one ship_server.
 
     Unary calls have a deadline of ``timeout_s``; idempotent ones (step, get,
-    list, health) are retried on UNAVAILABLE (or CANCELLED by the server) up to ``max_retries`` times with
-    exponential back-off. Errors are raised as ``grpc.RpcError`` (``.code()``,
-    ``.details()``).
+    list, health) are retried on UNAVAILABLE (or CANCELLED by the server) up
+    to ``max_retries`` times with exponential back-off. Errors are raised as
+    ``grpc.RpcError`` (``.code()``, ``.details()``).
 
     Security: ``token`` is sent as ``authorization: Bearer <token>`` on every
     call; ``tls_ca_file`` (PEM roots) switches to TLS, ``tls_cert_file`` +
@@ -153,6 +153,7 @@ class ShipControlClient:
                  initial_backoff_s=0.05, max_backoff_s=2.0, reconnect_window_s=30.0,
                  tls_cert_file=None, tls_key_file=None, tls_server_name=None):
         self.target = target
+        self._closed = False
         self.timeout_s = timeout_s
         self.max_retries = max_retries
         self.initial_backoff_s = initial_backoff_s
@@ -198,7 +199,12 @@ class ShipControlClient:
         self.close_channel()
 
     def close_channel(self):
+        self._closed = True
         self._channel.close()
+
+    def _retriable(self, error):
+        # A closed channel cancels its calls locally; that is not the server's.
+        return error.code() in _RETRIABLE and not self._closed
 
     def wait_for_ready(self, timeout_s=10.0):
         """Blocks until the channel is connected; grpc.FutureTimeoutError otherwise."""
@@ -222,7 +228,7 @@ class ShipControlClient:
             try:
                 return method(request, timeout=self.timeout_s, metadata=metadata)
             except grpc.RpcError as e:
-                if e.code() not in _RETRIABLE or attempt + 1 == attempts:
+                if not self._retriable(e) or attempt + 1 == attempts:
                     raise
             time.sleep(self.backoff_s(attempt))
 
@@ -233,7 +239,7 @@ class ShipControlClient:
         return self._call(self._stub.CreateSession, request, idempotent=False)
 
     def step(self, request):
-        """StepRequest -> StepReply. Retried on UNAVAILABLE (idempotent on seq)."""
+        """StepRequest -> StepReply. Retried (idempotent on seq)."""
         return self._call(self._stub.Step, request, idempotent=True,
                           session_id=request.session_id)
 
@@ -259,7 +265,7 @@ class ShipControlClient:
                    idempotent=False, session_id=session_id)
 
     def health(self, service=""):
-        """grpc.health.v1 Check -> "SERVING", "NOT_SERVING", ...; retried on UNAVAILABLE."""
+        """grpc.health.v1 Check -> "SERVING", "NOT_SERVING", ...; retried."""
         return self._call(self._health, service, idempotent=True)
 
     # --- Control stream ---
@@ -287,8 +293,9 @@ class ControlStream:
     """A Control stream used in lock step (one request, then its reply).
 
     On a broken stream (UNAVAILABLE, CANCELLED by the server, or the server
-    ending the stream without a reply) it re-opens the stream with back-off and re-sends the same request
-    (Step is idempotent on seq) until ``reconnect_window_s`` elapses. Other
+    ending the stream without a reply) it re-opens the stream with back-off
+    and re-sends the same request (Step is idempotent on seq) until
+    ``reconnect_window_s`` elapses. Other
     errors are raised as grpc.RpcError; the next step() opens a new stream.
     """
 
@@ -341,7 +348,7 @@ class ControlStream:
             except StopIteration:
                 error = None  # the server ended the stream without a reply
             except grpc.RpcError as e:
-                if e.code() not in _RETRIABLE:
+                if not self._client._retriable(e):
                     self._abandon()
                     raise
                 error = e

@@ -34,16 +34,18 @@ constexpr Eigen::Index kSmallOrder = 24;
 bool CholeskyInPlace(RefMat a) {
   const Eigen::Index n = a.rows();
   if (n <= kSmallOrder) {
+    // Right-looking: every inner loop runs down a column (contiguous).
     for (Eigen::Index k = 0; k < n; ++k) {
-      double pivot = a(k, k);
-      for (Eigen::Index j = 0; j < k; ++j) pivot -= a(k, j) * a(k, j);
-      if (!(pivot > 0.0)) return false;
-      pivot = std::sqrt(pivot);
-      a(k, k) = pivot;
-      for (Eigen::Index i = k + 1; i < n; ++i) {
-        double s = a(i, k);
-        for (Eigen::Index j = 0; j < k; ++j) s -= a(i, j) * a(k, j);
-        a(i, k) = s / pivot;
+      double* ck = &a(0, k);
+      if (!(ck[k] > 0.0)) return false;
+      const double pivot = std::sqrt(ck[k]);
+      ck[k] = pivot;
+      const double inv = 1.0 / pivot;
+      for (Eigen::Index i = k + 1; i < n; ++i) ck[i] *= inv;
+      for (Eigen::Index j = k + 1; j < n; ++j) {
+        double* cj = &a(0, j);
+        const double f = ck[j];
+        for (Eigen::Index i = j; i < n; ++i) cj[i] -= ck[i] * f;
       }
     }
     return true;
@@ -72,10 +74,12 @@ void SolveL(const RefMat& l, Vec&& b) {
     l.triangularView<Eigen::Lower>().solveInPlace(b);
     return;
   }
-  for (Eigen::Index i = 0; i < n; ++i) {
-    double s = b(i);
-    for (Eigen::Index j = 0; j < i; ++j) s -= l(i, j) * b(j);
-    b(i) = s / l(i, i);
+  // Column by column: b(j) is final once divided, then leaves column j of L.
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const double* cj = &l(0, j);
+    const double bj = b(j) / cj[j];
+    b(j) = bj;
+    for (Eigen::Index i = j + 1; i < n; ++i) b(i) -= cj[i] * bj;
   }
 }
 template <typename Vec>
@@ -86,9 +90,10 @@ void SolveLt(const RefMat& l, Vec&& b) {
     return;
   }
   for (Eigen::Index i = n - 1; i >= 0; --i) {
+    const double* ci = &l(0, i);  // row i of L' = column i of L
     double s = b(i);
-    for (Eigen::Index j = i + 1; j < n; ++j) s -= l(j, i) * b(j);
-    b(i) = s / l(i, i);
+    for (Eigen::Index j = i + 1; j < n; ++j) s -= ci[j] * b(j);
+    b(i) = s / ci[i];
   }
 }
 
@@ -434,8 +439,12 @@ bool QpSolver::DirectSolve(int* num_rows, int* num_free) {
   // Without rows the Cholesky solve alone is backward stable; refine only with rows.
   lam_.head(nr).setZero();
   for (int pass = 0; pass < (nr > 0 ? 2 : 1); ++pass) {
-    tmp_n_.noalias() = G_ * x_;
-    tmp_n_ += g_;
+    if (pass == 0 && nf == n) {
+      tmp_n_ = g_;  // x = 0
+    } else {
+      tmp_n_.noalias() = G_ * x_;
+      tmp_n_ += g_;
+    }
     for (int i = 0; i < nr; ++i) tmp_n_.noalias() -= lam_(i) * At_.col(ws_rows_[i].k - n);
     for (int a = 0; a < nf; ++a) w_(a) = tmp_n_(free_idx_[a]);
     for (int i = 0; i < nr; ++i) {
@@ -455,7 +464,9 @@ bool QpSolver::DirectSolve(int* num_rows, int* num_free) {
     for (int a = 0; a < nf; ++a) x_(free_idx_[a]) += tmp_n2_(a);
     lam_.head(nr) += dl;
   }
-  // Stationarity residual: its entries at fixed variables are the bound multipliers.
+  // Stationarity residual: its entries at fixed variables are the bound multipliers (none
+  // without fixed variables and rows: then nothing reads it).
+  if (nf == n && nr == 0) return true;
   tmp_n_.noalias() = G_ * x_;
   tmp_n_ += g_;
   for (int i = 0; i < nr; ++i) tmp_n_.noalias() -= lam_(i) * At_.col(ws_rows_[i].k - n);
