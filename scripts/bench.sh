@@ -103,6 +103,8 @@ run() {
 
 load() {
   echo "== ship_load"
+  # The summary reads every load_*.json: none may be left from an earlier run.
+  rm -f "$OUT"/load_*.json "$OUT"/load_*.txt "$OUT"/load_*.log
   local short=(--duration_s="$SHORT_S" --warmup_s=1)
   local sweep=(--duration_s="$SWEEP_S" --warmup_s=2)
   # One session: one client thread (a second, idle, CompletionQueue thread
