@@ -63,6 +63,12 @@ MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObser
       predictor_(config.prediction),
       qp_solver_(config.qp),
       ga_solver_(config.ga) {
+  // Each QP is solved from scratch, not hot-started from the previous step's working set: the
+  // solution is then a function of the problem alone, so a session restored from a snapshot
+  // (which holds no working set) continues bit for bit like the uninterrupted one. With a hot
+  // start, a nearly singular QP (the step fuzzer found one after an UpdateSession) reached
+  // different later moves of u_plan from the two starting points.
+  qp_solver_.set_warm_start(false);
   const int n = config_.prediction.horizon, nc = config_.prediction.control_horizon;
   u_plan_.assign(n, Vector2d::Zero());
   u_nominal_.assign(n, Vector2d::Zero());
