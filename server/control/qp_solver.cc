@@ -473,10 +473,10 @@ bool QpSolver::DirectSolve(int* num_rows, int* num_free) {
   return true;
 }
 
-bool QpSolver::TryWorkingSet() {
+bool QpSolver::TryWorkingSet(int max_attempts) {
   const int n = n_;
   const double dual_tol = settings_.tolerance * (1.0 + g_.lpNorm<Eigen::Infinity>());
-  for (int attempt = 0; attempt < kDirectAttempts; ++attempt) {
+  for (int attempt = 0; attempt < max_attempts; ++attempt) {
     int nr = 0;
     int nf = 0;
     if (!DirectSolve(&nr, &nf)) return false;
@@ -745,12 +745,21 @@ absl::Status QpSolver::Solve(const QpProblem& problem) {
   // empty: then the direct solve is one Cholesky of P and a feasibility check, the common case
   // of an MPC tracking inside its bounds, where the full factorisation (J = U^-T) and the dual
   // method would only confirm the unconstrained minimiser.
+  // A cold solve tries the empty working set once, the same check, and nothing more: its
+  // outcome must not depend on earlier problems (a restored MPC session solves cold and has to
+  // continue exactly like the uninterrupted one), so it never takes the primal-dual steps.
   const bool warm = warm_start_ && ws_n_ == n && ws_m_ == m;
-  if (warm) PruneWorkingSet();
-  bool done = false;
   if (warm) {
-    done = TryWorkingSet();
-    if (done) status_ = QpStatus::kOptimal;
+    PruneWorkingSet();
+  } else {
+    ws_pruned_size_ = 0;
+  }
+  bool done = TryWorkingSet(warm ? kDirectAttempts : 1);
+  if (done) {
+    status_ = QpStatus::kOptimal;
+  } else if (!warm) {
+    iterations_ = 0;  // the dual method starts over from the unconstrained minimiser
+    ws_pruned_size_ = 0;
   }
   if (!done) {
     const bool hot = warm && ws_pruned_size_ > 0;

@@ -78,7 +78,9 @@ class QpSolver {
 
   // Hot start (default on): when the dimensions equal those of the last optimal solve, start
   // from its working set; iterations then count only the changes to it. Turning it off does
-  // not forget the working set.
+  // not forget the working set. A cold solve depends on the problem alone: it first checks
+  // the unconstrained minimiser (one Cholesky of P; optimal, with 0 iterations, when it
+  // satisfies every constraint) and otherwise runs the dual method from it.
   void set_warm_start(bool on) { warm_start_ = on; }
   bool warm_start() const { return warm_start_; }
   // Forgets the stored working set: the next Solve starts cold.
@@ -107,8 +109,9 @@ class QpSolver {
   // Hot start: solves on the working set's equalities directly (reduced Cholesky) and, while
   // that point is not optimal, takes up to a few primal-dual active-set steps (drop members
   // with negative multipliers, add violated constraints). True when optimal; otherwise the
-  // dual method starts from the last working set tried.
-  bool TryWorkingSet();
+  // dual method starts from the last working set tried. `max_attempts` bounds the direct
+  // solves (1: only the working set as given).
+  bool TryWorkingSet(int max_attempts);
   // Equality-constrained minimum on ws_pruned_: x_, lam_ (rows), tmp_n_ (stationarity
   // residual; at fixed variables the bound multipliers). False when singular.
   bool DirectSolve(int* num_rows, int* num_free);
