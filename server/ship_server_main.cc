@@ -58,8 +58,8 @@ ABSL_FLAG(double, keepalive_timeout_s, 10, "Drop a connection whose ping is not 
 ABSL_FLAG(std::string, metrics_listen, "",
           "HOST:PORT for Prometheus /metrics over HTTP; empty: no metrics endpoint");
 ABSL_FLAG(int, max_streams, 2000,
-          "Max open Control streams; one more is refused at once with RESOURCE_EXHAUSTED. "
-          "With --threads keep it below --threads so unary calls still get a thread; 0: no cap");
+          "Max open Control streams; one more is refused at once with RESOURCE_EXHAUSTED; "
+          "0: no cap");
 ABSL_FLAG(int, max_inflight_steps, 1024,
           "Max steps (unary + stream) being computed at once (a step waiting for its session or "
           "for a CPU counts); beyond it RESOURCE_EXHAUSTED at once instead of queueing; 0: no cap");
@@ -107,8 +107,8 @@ int main(int argc, char** argv) {
       "  ship_server --listen=127.0.0.1:50051 [--metrics_listen=127.0.0.1:9464]\n"
       "      [--state_dir=DIR [--snapshot_interval_s=1]]\n"
       "      [--max_streams=2000] [--max_inflight_steps=1024] [--threads=0]\n"
-      "Overload: --threads caps the RPCs handled at once (gRPC refuses one more with\n"
-      "RESOURCE_EXHAUSTED; an open stream holds a thread for its life), --max_streams the open\n"
+      "Overload: --threads caps the unary RPCs handled at once (gRPC refuses one more with\n"
+      "RESOURCE_EXHAUSTED; streams hold no thread), --max_streams the open\n"
       "Control streams and --max_inflight_steps the steps being computed, each refused at once\n"
       "with RESOURCE_EXHAUSTED rather than queued; a request whose deadline has passed when\n"
       "its handler runs is dropped unprocessed (DEADLINE_EXCEEDED). All are counted in\n"

@@ -6,10 +6,13 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <limits>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -290,54 +293,97 @@ TEST_F(ServiceTest, SessionLimitIsResourceExhausted) {
   EXPECT_TRUE(Create(ValidCreate(), &resp).ok());
 }
 
-TEST_F(ServiceTest, ThreadCapRefusesTheExtraStreamWithResourceExhausted) {
+TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsButNotStreams) {
+  // While `hold` is set, a step waits in the step hook until released, so
+  // that unary steps occupy the handler threads. Shared with the hook, so
+  // that it outlives the server's threads.
+  struct Gate {
+    std::mutex mu;
+    std::condition_variable cv;
+    bool hold = false;
+    int arrived = 0;
+  };
+  auto gate = std::make_shared<Gate>();
   ShipServerOptions options;
   options.threads = 2;
+  options.before_step = [gate] {
+    std::unique_lock<std::mutex> lock(gate->mu);
+    if (!gate->hold) return;
+    ++gate->arrived;
+    gate->cv.notify_all();
+    gate->cv.wait(lock, [&] { return !gate->hold; });
+  };
   Start(options);
-  const std::string a = MustCreate();
-  const std::string b = MustCreate();
-  // Two open streams hold both handler threads. (A thread that has just
-  // answered an RPC rejoins the pool a moment after its reply, so opening a
-  // stream right after another call may be refused: retry, bounded.)
+  const std::string id[3] = {MustCreate(), MustCreate(), MustCreate()};
+
+  // Control streams are callback-driven and hold no handler thread: more
+  // streams than threads step side by side (with the sync API the third
+  // would have been refused).
   using Stream = grpc::ClientReaderWriter<v1::StepRequest, v1::StepReply>;
-  const auto open = [this](const std::string& id, std::unique_ptr<grpc::ClientContext>* ctx,
-                           std::unique_ptr<Stream>* stream) {
+  std::unique_ptr<grpc::ClientContext> ctx[3];
+  std::unique_ptr<Stream> stream[3];
+  v1::StepReply reply;
+  for (int i = 0; i < 3; ++i) {
+    ctx[i] = Ctx();
+    stream[i] = stub_->Control(ctx[i].get());
+    ASSERT_TRUE(stream[i]->Write(StepAt(id[i], 1)));
+    ASSERT_TRUE(stream[i]->Read(&reply)) << "stream " << i;
+    EXPECT_EQ(reply.seq(), 1u);
+  }
+  // Unary calls still find a thread while the streams are open. (A thread
+  // that has just answered rejoins the pool a moment after its reply, hence
+  // the bounded retry.)
+  const auto get_with_retry = [&](v1::SessionInfo* info) {
+    grpc::Status s;
     for (int i = 0; i < 500; ++i) {
-      *ctx = Ctx();
-      *stream = stub_->Control(ctx->get());
-      v1::StepReply reply;
-      if ((*stream)->Write(StepAt(id, 1)) && (*stream)->Read(&reply)) return true;
-      EXPECT_EQ((*stream)->Finish().error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+      s = Get(id[0], info);
+      if (s.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
-    return false;
+    return s;
   };
-  std::unique_ptr<grpc::ClientContext> ctx_a, ctx_b;
-  std::unique_ptr<Stream> stream_a, stream_b;
-  ASSERT_TRUE(open(a, &ctx_a, &stream_a));
-  ASSERT_TRUE(open(b, &ctx_b, &stream_b));
-  v1::StepReply reply;
-  // A third call is refused at once rather than queued behind them.
   v1::SessionInfo info;
-  grpc::Status s = Get(a, &info);
-  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
-  // The open streams are unaffected.
-  ASSERT_TRUE(stream_a->Write(StepAt(a, 2)));
-  ASSERT_TRUE(stream_a->Read(&reply));
-  EXPECT_EQ(reply.seq(), 2u);
-  stream_a->WritesDone();
-  EXPECT_TRUE(stream_a->Finish().ok());
-  // Once a thread is free again calls go through (it returns to the pool
-  // just after the stream's status is sent, hence the bounded retry).
-  for (int i = 0; i < 500; ++i) {
-    s = Get(a, &info);
-    if (s.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
+  grpc::Status s = get_with_retry(&info);
   EXPECT_TRUE(s.ok()) << s.error_message();
-  EXPECT_EQ(info.last_seq(), 2u);
-  stream_b->WritesDone();
-  EXPECT_TRUE(stream_b->Finish().ok());
+
+  // Two unary steps held in the hook take both threads: a third unary call
+  // is refused at once rather than queued behind them.
+  {
+    std::lock_guard<std::mutex> lock(gate->mu);
+    gate->hold = true;
+  }
+  std::vector<std::thread> held;
+  std::atomic<int> held_ok{0};
+  for (int i = 1; i < 3; ++i) {
+    held.emplace_back([&, i] {
+      v1::StepReply r;
+      if (Step(StepAt(id[i], 2), &r).ok()) ++held_ok;
+    });
+  }
+  {
+    std::unique_lock<std::mutex> lock(gate->mu);
+    ASSERT_TRUE(
+        gate->cv.wait_for(lock, std::chrono::seconds(20), [&] { return gate->arrived == 2; }));
+  }
+  s = Get(id[0], &info);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  {
+    std::lock_guard<std::mutex> lock(gate->mu);
+    gate->hold = false;
+  }
+  gate->cv.notify_all();
+  for (std::thread& t : held) t.join();
+  EXPECT_EQ(held_ok.load(), 2);
+  // Threads free again: calls go through, and the streams were unaffected.
+  s = get_with_retry(&info);
+  EXPECT_TRUE(s.ok()) << s.error_message();
+  ASSERT_TRUE(stream[0]->Write(StepAt(id[0], 2)));
+  ASSERT_TRUE(stream[0]->Read(&reply));
+  EXPECT_EQ(reply.seq(), 2u);
+  for (int i = 0; i < 3; ++i) {
+    stream[i]->WritesDone();
+    EXPECT_TRUE(stream[i]->Finish().ok()) << "stream " << i;
+  }
 }
 
 // ---------------------------------------------------------------- NOT_FOUND / shape

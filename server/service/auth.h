@@ -84,7 +84,7 @@ class Authenticator {
   // else UNAUTHENTICATED (the message never echoes the token). Without one:
   // the client certificate's CN (if enabled and present), else the anonymous
   // principal "".
-  absl::StatusOr<Caller> Authenticate(const grpc::ServerContext& context) const;
+  absl::StatusOr<Caller> Authenticate(const grpc::ServerContextBase& context) const;
 
   // The same, from the parts (unit tests): the values of the call's
   // "authorization" metadata, and the verified client certificate's common

@@ -2,6 +2,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -70,7 +71,8 @@ ShipControlService::ShipControlService(SessionManager* sessions, Metrics* metric
 
 void ShipControlService::BeginShutdown() { shutting_down_.store(true, std::memory_order_release); }
 
-grpc::Status ShipControlService::Admit(const grpc::ServerContext& context, RpcMethod method) const {
+grpc::Status ShipControlService::Admit(const grpc::ServerContextBase& context,
+                                       RpcMethod method) const {
   // gRPC cancels an expired call, but a request can still reach its handler
   // after its deadline (it waited for a thread or a busy server): working on
   // it would only add load for an answer nobody waits for.
@@ -84,7 +86,8 @@ grpc::Status ShipControlService::Admit(const grpc::ServerContext& context, RpcMe
                       "deadline passed before the request was handled; not processed");
 }
 
-absl::StatusOr<Caller> ShipControlService::Authenticate(const grpc::ServerContext& context) const {
+absl::StatusOr<Caller> ShipControlService::Authenticate(
+    const grpc::ServerContextBase& context) const {
   if (authenticator_ == nullptr) return Caller();
   return authenticator_->Authenticate(context);
 }
@@ -144,51 +147,121 @@ grpc::Status ShipControlService::Step(grpc::ServerContext* context, const v1::St
   return rpc.Done(absl::OkStatus());
 }
 
-grpc::Status ShipControlService::Control(
-    grpc::ServerContext* context,
-    grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream) {
-  RpcScope rpc(metrics_, RpcMethod::kControl);
-  if (grpc::Status s = Admit(*context, RpcMethod::kControl); !s.ok()) return rpc.Done(s);
-  // Once per stream: every step on it acts for this caller.
-  absl::StatusOr<Caller> caller = Authenticate(*context);
-  if (!caller.ok()) return rpc.Done(caller.status());
-  Slot stream_slot(&open_streams_, limits_.max_streams);
-  if (!stream_slot.acquired()) {
-    if (metrics_ != nullptr) metrics_->RecordShed(RpcMethod::kControl, ShedReason::kMaxStreams);
-    return rpc.Done(grpc::Status(
-        grpc::StatusCode::RESOURCE_EXHAUSTED,
-        absl::StrCat("server overloaded: ", limits_.max_streams, " Control streams open")));
+// One Control stream, from the call's start to OnDone, which deletes it.
+// At most one operation is outstanding at a time (a read, or the write of its
+// reply; the next read starts when the write is done), so gRPC runs these
+// reactions one after another and the members need no lock. OnCancel is not
+// overridden: a cancellation completes the outstanding read or write with
+// ok = false, and the stream finishes there.
+class ShipControlService::ControlReactor final
+    : public grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply> {
+ public:
+  ControlReactor(ShipControlService* service, grpc::CallbackServerContext* context)
+      : service_(service), context_(context), start_(absl::Now()) {
+    if (grpc::Status s = service_->Admit(*context_, RpcMethod::kControl); !s.ok()) {
+      End(std::move(s));
+      return;
+    }
+    // Once per stream: every step on it acts for this caller.
+    absl::StatusOr<Caller> caller = service_->Authenticate(*context_);
+    if (!caller.ok()) {
+      End(ToGrpcStatus(caller.status()));
+      return;
+    }
+    caller_ = *std::move(caller);
+    stream_slot_.emplace(&service_->open_streams_, service_->limits_.max_streams);
+    if (!stream_slot_->acquired()) {
+      if (Metrics* metrics = service_->metrics_) {
+        metrics->RecordShed(RpcMethod::kControl, ShedReason::kMaxStreams);
+      }
+      End(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                       absl::StrCat("server overloaded: ", service_->limits_.max_streams,
+                                    " Control streams open")));
+      return;
+    }
+    counted_open_ = true;
+    if (service_->metrics_ != nullptr) service_->metrics_->StreamOpened();
+    ReadNextOrEnd();
   }
-  if (metrics_ != nullptr) metrics_->StreamOpened();
-  grpc::Status status = RunControl(context, stream, *caller);
-  if (metrics_ != nullptr) metrics_->StreamClosed();
-  return rpc.Done(std::move(status));
-}
 
-grpc::Status ShipControlService::RunControl(
-    grpc::ServerContext* context, grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream,
-    const Caller& caller) {
-  v1::StepRequest request;
-  while (true) {
-    if (shutting_down()) return ShuttingDown();
-    if (!stream->Read(&request)) {
+  void OnReadDone(bool ok) override {
+    if (!ok) {
       // Half-close by the client ends the stream normally; a cancelled or
       // broken call has no one left to read the status.
-      if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-      return grpc::Status::OK;
+      End(context_->IsCancelled() ? Cancelled() : grpc::Status::OK);
+      return;
     }
-    if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    // Checked again after the (possibly long) blocking read: a message that
-    // arrives during shutdown is not processed, so UNAVAILABLE means "not
-    // applied" and the client may retry the same seq elsewhere.
-    if (shutting_down()) return ShuttingDown();
-    if (grpc::Status s = Admit(*context, RpcMethod::kControl); !s.ok()) return s;
-    absl::StatusOr<v1::StepReply> reply = RunStep(request, StepTransport::kStream, caller);
-    if (!reply.ok()) return ToGrpcStatus(reply.status());
-    if (!stream->Write(*reply)) {
-      return grpc::Status(grpc::StatusCode::CANCELLED, "client went away");
+    if (context_->IsCancelled()) {
+      End(Cancelled());
+      return;
     }
+    // Checked again after the (possibly long) wait for this message: a
+    // message that arrives during shutdown is not processed, so UNAVAILABLE
+    // means "not applied" and the client may retry the same seq elsewhere.
+    if (service_->shutting_down()) {
+      End(ShuttingDown());
+      return;
+    }
+    if (grpc::Status s = service_->Admit(*context_, RpcMethod::kControl); !s.ok()) {
+      End(std::move(s));
+      return;
+    }
+    absl::StatusOr<v1::StepReply> reply =
+        service_->RunStep(request_, StepTransport::kStream, caller_);
+    if (!reply.ok()) {
+      End(ToGrpcStatus(reply.status()));
+      return;
+    }
+    reply_ = *std::move(reply);
+    StartWrite(&reply_);
   }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) {
+      End(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+      return;
+    }
+    ReadNextOrEnd();
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  static grpc::Status Cancelled() { return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"); }
+
+  void ReadNextOrEnd() {
+    if (service_->shutting_down()) {
+      End(ShuttingDown());
+      return;
+    }
+    StartRead(&request_);
+  }
+
+  // Called once. The stream's slot and metrics are settled before Finish, so
+  // that a client which has its status can count on them (a new stream in
+  // the freed slot, the gauges and counters already updated).
+  void End(grpc::Status status) {
+    stream_slot_.reset();
+    if (Metrics* metrics = service_->metrics_) {
+      if (counted_open_) metrics->StreamClosed();
+      metrics->RecordRpc(RpcMethod::kControl, status.error_code(), absl::Now() - start_);
+    }
+    Finish(std::move(status));
+  }
+
+  ShipControlService* const service_;
+  grpc::CallbackServerContext* const context_;
+  const absl::Time start_;
+  Caller caller_;
+  std::optional<Slot> stream_slot_;  // held until End
+  bool counted_open_ = false;
+  v1::StepRequest request_;
+  v1::StepReply reply_;
+};
+
+grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply>* ShipControlService::Control(
+    grpc::CallbackServerContext* context) {
+  return new ControlReactor(this, context);
 }
 
 grpc::Status ShipControlService::GetSession(grpc::ServerContext* context,

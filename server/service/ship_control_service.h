@@ -1,4 +1,5 @@
-// The shipctl.v1.ShipControl gRPC service (sync API) over a SessionManager.
+// The shipctl.v1.ShipControl gRPC service over a SessionManager: the unary
+// RPCs on gRPC's sync API, the Control stream on its callback API.
 #ifndef SHIPCTL_SERVER_SERVICE_SHIP_CONTROL_SERVICE_H_
 #define SHIPCTL_SERVER_SERVICE_SHIP_CONTROL_SERVICE_H_
 
@@ -23,7 +24,8 @@ namespace shipctl {
 // retry), and a request whose deadline has passed by the time its handler
 // runs is dropped unprocessed with DEADLINE_EXCEEDED. Each refusal is
 // counted in shipctl_requests_shed_total. (ShipServerOptions::threads caps
-// the RPCs handled at once below this, in gRPC itself.)
+// the unary RPCs handled at once, in gRPC itself; Control streams hold no
+// thread, so only max_streams bounds them.)
 struct OverloadLimits {
   // Open Control streams; one more is refused when it starts. 0: no cap.
   int max_streams = 0;
@@ -42,7 +44,15 @@ struct OverloadLimits {
 // (ToGrpcStatus). Control streams carry any number of steps, on any sessions;
 // the first rejected step ends the stream with its status and leaves the
 // session as it was.
-class ShipControlService final : public v1::ShipControl::Service {
+//
+// Control is a callback (reactor) method: a stream holds no thread while it
+// waits for its next message, and each step runs on the gRPC thread that
+// received it, so a step costs no thread hand-off in the server. (With the
+// sync API every open stream held a thread blocked in Read, and each message
+// woke it through gRPC's pollers: about 800 threads at 1,000 streams, and
+// 400 us of server CPU per step at 100 Hz; docs/performance.md.)
+class ShipControlService final
+    : public v1::ShipControl::WithCallbackMethod_Control<v1::ShipControl::Service> {
  public:
   // `sessions` must outlive the service; `metrics` may be null.
   ShipControlService(SessionManager* sessions, Metrics* metrics);
@@ -69,8 +79,8 @@ class ShipControlService final : public v1::ShipControl::Service {
                              v1::CreateSessionResponse* response) override;
   grpc::Status Step(grpc::ServerContext* context, const v1::StepRequest* request,
                     v1::StepReply* response) override;
-  grpc::Status Control(grpc::ServerContext* context,
-                       grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream) override;
+  grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply>* Control(
+      grpc::CallbackServerContext* context) override;
   grpc::Status GetSession(grpc::ServerContext* context, const v1::GetSessionRequest* request,
                           v1::SessionInfo* response) override;
   grpc::Status ListSessions(grpc::ServerContext* context, const v1::ListSessionsRequest* request,
@@ -85,17 +95,16 @@ class ShipControlService final : public v1::ShipControl::Service {
                              v1::ImportSessionResponse* response) override;
 
  private:
+  class ControlReactor;  // one Control stream (ship_control_service.cc)
+
   // The caller of an RPC, or UNAUTHENTICATED. Call first in every RPC.
-  absl::StatusOr<Caller> Authenticate(const grpc::ServerContext& context) const;
+  absl::StatusOr<Caller> Authenticate(const grpc::ServerContextBase& context) const;
   // DEADLINE_EXCEEDED (counted) when the call's deadline has already passed.
-  grpc::Status Admit(const grpc::ServerContext& context, RpcMethod method) const;
+  grpc::Status Admit(const grpc::ServerContextBase& context, RpcMethod method) const;
 
   // One control cycle, validated and counted.
   absl::StatusOr<v1::StepReply> RunStep(const v1::StepRequest& request, StepTransport transport,
                                         const Caller& caller);
-  grpc::Status RunControl(grpc::ServerContext* context,
-                          grpc::ServerReaderWriter<v1::StepReply, v1::StepRequest>* stream,
-                          const Caller& caller);
 
   SessionManager* const sessions_;
   Metrics* const metrics_;

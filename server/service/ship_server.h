@@ -40,9 +40,10 @@ struct ShipServerOptions {
 
   int max_sessions = 1000;
   absl::Duration idle_timeout = absl::Seconds(600);  // <= 0: sessions never expire
-  // At most this many RPCs are handled at once (the sync server runs each
-  // on its own thread, and an open Control stream holds its thread for its
-  // lifetime); one more gets RESOURCE_EXHAUSTED at once. 0: no cap.
+  // At most this many unary RPCs are handled at once (the sync server runs
+  // each on its own thread); one more gets RESOURCE_EXHAUSTED at once. Control
+  // streams are callback-driven and hold no thread: max_streams bounds them.
+  // 0: no cap.
   int threads = 0;
   int max_message_bytes = 4 << 20;
 
@@ -50,8 +51,7 @@ struct ShipServerOptions {
   // and max_inflight_steps steps being computed at once; beyond them
   // RESOURCE_EXHAUSTED at once, not queueing. 0: no cap. Requests whose
   // deadline has passed when their handler runs are dropped unprocessed
-  // (DEADLINE_EXCEEDED). With `threads` set, keep max_streams below it so
-  // that unary calls (health, CloseSession, ExportSession) still get a thread.
+  // (DEADLINE_EXCEEDED).
   // The default in-flight bound is about what two cores finish in a quarter
   // of a 0.5 s sample (~0.25 ms a step): a step queued behind more would
   // come back too late to be applied.
