@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <filesystem>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -291,6 +292,53 @@ TEST_F(ServiceTest, SessionLimitIsResourceExhausted) {
   // Closing one frees a slot.
   ASSERT_TRUE(Close(a).ok());
   EXPECT_TRUE(Create(ValidCreate(), &resp).ok());
+}
+
+// Threads of this process (server and client alike), from /proc.
+int ProcessThreads() {
+  int n = 0;
+  for ([[maybe_unused]] const auto& entry :
+       std::filesystem::directory_iterator("/proc/self/task")) {
+    ++n;
+  }
+  return n;
+}
+
+TEST_F(ServiceTest, OpenStreamsHoldNoThreads) {
+  // With the sync API each open stream held a server thread blocked in
+  // Read; the callback API serves any number from a fixed set.
+  constexpr int kStreams = 64;
+  std::vector<std::string> ids;
+  for (int i = 0; i < kStreams; ++i) ids.push_back(MustCreate());
+  using Stream = grpc::ClientReaderWriter<v1::StepRequest, v1::StepReply>;
+  std::vector<std::unique_ptr<grpc::ClientContext>> ctx;
+  std::vector<std::unique_ptr<Stream>> stream;
+  v1::StepReply reply;
+  // One stream first, so that gRPC's lazily started threads exist already.
+  ctx.push_back(Ctx());
+  stream.push_back(stub_->Control(ctx.back().get()));
+  ASSERT_TRUE(stream.back()->Write(StepAt(ids[0], 1)));
+  ASSERT_TRUE(stream.back()->Read(&reply));
+  const int before = ProcessThreads();
+  for (int i = 1; i < kStreams; ++i) {
+    ctx.push_back(Ctx());
+    stream.push_back(stub_->Control(ctx.back().get()));
+    ASSERT_TRUE(stream.back()->Write(StepAt(ids[i], 1)));
+    ASSERT_TRUE(stream.back()->Read(&reply));
+  }
+  // Every stream is open and idle between messages now.
+  const int after = ProcessThreads();
+  EXPECT_LT(after - before, 8) << before << " threads with one stream open, " << after << " with "
+                               << kStreams;
+  for (int i = 0; i < kStreams; ++i) {
+    ASSERT_TRUE(stream[i]->Write(StepAt(ids[i], 2)));
+    ASSERT_TRUE(stream[i]->Read(&reply));
+    EXPECT_EQ(reply.seq(), 2u);
+  }
+  for (int i = 0; i < kStreams; ++i) {
+    stream[i]->WritesDone();
+    EXPECT_TRUE(stream[i]->Finish().ok());
+  }
 }
 
 TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsButNotStreams) {

@@ -13,6 +13,20 @@
 
 #include "server/service/status_mapping.h"
 
+#if defined(__SANITIZE_THREAD__)
+#define SHIPCTL_TSAN 1
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define SHIPCTL_TSAN 1
+#endif
+#endif
+#ifndef SHIPCTL_TSAN
+#define SHIPCTL_TSAN 0
+#endif
+#if SHIPCTL_TSAN
+#include <sanitizer/tsan_interface.h>
+#endif
+
 namespace shipctl {
 namespace {
 
@@ -63,6 +77,25 @@ class RpcScope {
   const RpcMethod method_;
   const absl::Time start_;
 };
+
+// gRPC orders one stream's reactions inside Debian's uninstrumented libgrpc,
+// where ThreadSanitizer cannot see it. A reaction calls AfterHandOff first and
+// HandOff just before and again just after it starts the next operation
+// (StartRead, StartWrite, Finish), after which it touches no member: that
+// tells TSan about the order, with the stream as the synchronisation object
+// (the second HandOff covers what gRPC's header code did in the Start call;
+// the operation completes a network round trip later). No-ops in other
+// builds.
+inline void AfterHandOff([[maybe_unused]] const void* stream) {
+#if SHIPCTL_TSAN
+  __tsan_acquire(const_cast<void*>(stream));
+#endif
+}
+inline void HandOff([[maybe_unused]] const void* stream) {
+#if SHIPCTL_TSAN
+  __tsan_release(const_cast<void*>(stream));
+#endif
+}
 
 }  // namespace
 
@@ -150,9 +183,10 @@ grpc::Status ShipControlService::Step(grpc::ServerContext* context, const v1::St
 // One Control stream, from the call's start to OnDone, which deletes it.
 // At most one operation is outstanding at a time (a read, or the write of its
 // reply; the next read starts when the write is done), so gRPC runs these
-// reactions one after another and the members need no lock. OnCancel is not
-// overridden: a cancellation completes the outstanding read or write with
-// ok = false, and the stream finishes there.
+// reactions one after another, though not always on the same thread, and the
+// members need no lock. OnCancel is not overridden: a cancellation completes
+// the outstanding read or write with ok = false, and the stream finishes
+// there.
 class ShipControlService::ControlReactor final
     : public grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply> {
  public:
@@ -185,6 +219,7 @@ class ShipControlService::ControlReactor final
   }
 
   void OnReadDone(bool ok) override {
+    AfterHandOff(this);
     if (!ok) {
       // Half-close by the client ends the stream normally; a cancelled or
       // broken call has no one left to read the status.
@@ -213,10 +248,13 @@ class ShipControlService::ControlReactor final
       return;
     }
     reply_ = *std::move(reply);
+    HandOff(this);
     StartWrite(&reply_);
+    HandOff(this);
   }
 
   void OnWriteDone(bool ok) override {
+    AfterHandOff(this);
     if (!ok) {
       End(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
       return;
@@ -224,7 +262,10 @@ class ShipControlService::ControlReactor final
     ReadNextOrEnd();
   }
 
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    AfterHandOff(this);
+    delete this;
+  }
 
  private:
   static grpc::Status Cancelled() { return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"); }
@@ -234,7 +275,9 @@ class ShipControlService::ControlReactor final
       End(ShuttingDown());
       return;
     }
+    HandOff(this);
     StartRead(&request_);
+    HandOff(this);
   }
 
   // Called once. The stream's slot and metrics are settled before Finish, so
@@ -246,6 +289,7 @@ class ShipControlService::ControlReactor final
       if (counted_open_) metrics->StreamClosed();
       metrics->RecordRpc(RpcMethod::kControl, status.error_code(), absl::Now() - start_);
     }
+    HandOff(this);
     Finish(std::move(status));
   }
 

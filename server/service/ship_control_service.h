@@ -47,10 +47,12 @@ struct OverloadLimits {
 //
 // Control is a callback (reactor) method: a stream holds no thread while it
 // waits for its next message, and each step runs on the gRPC thread that
-// received it, so a step costs no thread hand-off in the server. (With the
-// sync API every open stream held a thread blocked in Read, and each message
-// woke it through gRPC's pollers: about 800 threads at 1,000 streams, and
-// 400 us of server CPU per step at 100 Hz; docs/performance.md.)
+// received it (gRPC runs two or more such threads). With the sync API every
+// open stream held a thread blocked in Read (about 800 threads at 1,000
+// streams) and each message was handed to it from a poller thread;
+// docs/performance.md has the before/after figures. A step is CPU work of
+// microseconds to milliseconds (the GA, long horizons) and does no I/O; while
+// it runs, other streams' messages wait for the other callback threads.
 class ShipControlService final
     : public v1::ShipControl::WithCallbackMethod_Control<v1::ShipControl::Service> {
  public:
