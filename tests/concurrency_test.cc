@@ -49,6 +49,10 @@ v1::StepRequest StepAt(const std::string& id, uint64_t k, double offset) {
 std::unique_ptr<grpc::ClientContext> Ctx() {
   auto ctx = std::make_unique<grpc::ClientContext>();
   ctx->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+  // Each client thread opens its own channel. What is tested is concurrency
+  // once connected, so a connection attempt that fails is retried rather than
+  // failing the call (CI saw one fail with "No such file or directory").
+  ctx->set_wait_for_ready(true);
   return ctx;
 }
 

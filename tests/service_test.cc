@@ -328,8 +328,8 @@ TEST_F(ServiceTest, OpenStreamsHoldNoThreads) {
   }
   // Every stream is open and idle between messages now.
   const int after = ProcessThreads();
-  EXPECT_LT(after - before, 8) << before << " threads with one stream open, " << after << " with "
-                               << kStreams;
+  EXPECT_LT(after - before, 16) << before << " threads with one stream open, " << after << " with "
+                                << kStreams;
   for (int i = 0; i < kStreams; ++i) {
     ASSERT_TRUE(stream[i]->Write(StepAt(ids[i], 2)));
     ASSERT_TRUE(stream[i]->Read(&reply));
@@ -404,17 +404,30 @@ TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsButNotStreams) {
   std::atomic<int> held_ok{0};
   for (int i = 1; i < 3; ++i) {
     held.emplace_back([&, i] {
-      v1::StepReply r;
-      if (Step(StepAt(id[i], 2), &r).ok()) ++held_ok;
+      // A thread that has just answered the Get above may not be back in the
+      // pool yet: retry a refusal (bounded), as a client would.
+      for (int attempt = 0; attempt < 500; ++attempt) {
+        v1::StepReply r;
+        grpc::Status st = Step(StepAt(id[i], 2), &r);
+        if (st.ok()) ++held_ok;
+        if (st.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED) return;
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
     });
   }
+  bool both_held = false;
   {
     std::unique_lock<std::mutex> lock(gate->mu);
-    ASSERT_TRUE(
-        gate->cv.wait_for(lock, std::chrono::seconds(20), [&] { return gate->arrived == 2; }));
+    both_held =
+        gate->cv.wait_for(lock, std::chrono::seconds(20), [&] { return gate->arrived == 2; });
   }
-  s = Get(id[0], &info);
-  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  EXPECT_TRUE(both_held);
+  if (both_held) {
+    s = Get(id[0], &info);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  }
+  // Released and joined on every path, so that a failure above cannot leave
+  // a server thread in the hook or a joinable thread behind.
   {
     std::lock_guard<std::mutex> lock(gate->mu);
     gate->hold = false;

@@ -193,8 +193,9 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
   if (options.threads > 0) {
-    // One completion queue with one idle poller thread; every RPC being
-    // handled (a Control stream for its whole life) holds one more thread.
+    // One completion queue with one idle poller thread; every unary RPC
+    // being handled holds one more thread (Control streams are callback-
+    // driven and hold none).
     // The quota counts both, hence +1. A request that finds the pool full is
     // answered RESOURCE_EXHAUSTED ("Server Threadpool Exhausted") at once.
     builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::NUM_CQS, 1);
