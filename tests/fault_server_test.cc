@@ -299,15 +299,19 @@ TEST_F(FaultTest, ASlowReaderBlocksNoOtherSession) {
   // The server answers until the unread replies fill the flow-control
   // windows; then its handler blocks in Write and stops reading requests.
   uint64_t stalled_at = 0;
+  // Stalled: no progress over 2 s (four 500 ms looks). A single 500 ms
+  // pause is not enough: under ThreadSanitizer on a loaded CI box the server
+  // has paused that long mid-way and then carried on.
   ASSERT_TRUE(WaitUntil(
       [&] {
         absl::StatusOr<v1::SessionInfo> a = server_->sessions().Get(slow_id);
-        std::this_thread::sleep_for(std::chrono::milliseconds(500));
-        absl::StatusOr<v1::SessionInfo> b = server_->sessions().Get(slow_id);
-        if (!a.ok() || !b.ok() || a->last_seq() == 0 || a->last_seq() != b->last_seq()) {
-          return false;
+        if (!a.ok() || a->last_seq() == 0) return false;
+        for (int look = 0; look < 4; ++look) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(500));
+          absl::StatusOr<v1::SessionInfo> b = server_->sessions().Get(slow_id);
+          if (!b.ok() || a->last_seq() != b->last_seq()) return false;
         }
-        stalled_at = b->last_seq();
+        stalled_at = a->last_seq();
         return true;
       },
       60))
