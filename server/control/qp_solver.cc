@@ -759,7 +759,6 @@ absl::Status QpSolver::Solve(const QpProblem& problem) {
     status_ = QpStatus::kOptimal;
   } else if (!warm) {
     iterations_ = 0;  // the dual method starts over from the unconstrained minimiser
-    ws_pruned_size_ = 0;
   }
   if (!done) {
     const bool hot = warm && ws_pruned_size_ > 0;

@@ -191,7 +191,7 @@ class ShipControlService::ControlReactor final
     : public grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply> {
  public:
   ControlReactor(ShipControlService* service, grpc::CallbackServerContext* context)
-      : service_(service), context_(context), start_(absl::Now()) {
+      : service_(service), context_(context), rpc_(service->metrics_, RpcMethod::kControl) {
     if (grpc::Status s = service_->Admit(*context_, RpcMethod::kControl); !s.ok()) {
       End(std::move(s));
       return;
@@ -285,17 +285,15 @@ class ShipControlService::ControlReactor final
   // the freed slot, the gauges and counters already updated).
   void End(grpc::Status status) {
     stream_slot_.reset();
-    if (Metrics* metrics = service_->metrics_) {
-      if (counted_open_) metrics->StreamClosed();
-      metrics->RecordRpc(RpcMethod::kControl, status.error_code(), absl::Now() - start_);
-    }
+    if (counted_open_ && service_->metrics_ != nullptr) service_->metrics_->StreamClosed();
+    grpc::Status recorded = rpc_.Done(std::move(status));
     HandOff(this);
-    Finish(std::move(status));
+    Finish(std::move(recorded));
   }
 
   ShipControlService* const service_;
   grpc::CallbackServerContext* const context_;
-  const absl::Time start_;
+  RpcScope rpc_;  // times the stream, counts it by its final code
   Caller caller_;
   std::optional<Slot> stream_slot_;  // held until End
   bool counted_open_ = false;
