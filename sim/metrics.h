@@ -53,6 +53,8 @@ struct TrackingMetrics {
   LatencySamples rtt_us;
   int64_t bound_violations = 0;
   int64_t fallbacks = 0;
+  int64_t pose_rejections = 0;  // replies with pose_rejected (outlier fixes)
+  int64_t estimate_resets = 0;  // replies with estimates_reset
   int64_t steps = 0;
 };
 

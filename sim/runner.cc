@@ -129,6 +129,11 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
       Score(result.window, pos_err, psi_err * kRadToDeg, d_hat - d_true, d_true, nu_err,
             reply->compute_time_us(), rtt_us, link.remote(), violation, reply->fallback());
     }
+    for (TrackingMetrics* m : {&result.all, &result.window}) {
+      if (m == &result.window && t < metrics_start) continue;
+      m->pose_rejections += reply->pose_rejected() ? 1 : 0;
+      m->estimate_resets += reply->estimates_reset() ? 1 : 0;
+    }
     if (csv.is_open()) {
       csv << absl::StrFormat(
           "%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.3f,%.3f,%.3f,%.3f,"
@@ -176,6 +181,8 @@ void AppendWindow(const TrackingMetrics& m, const std::string& suffix, bool remo
                   ",\n");
   absl::StrAppend(out, "  \"bound_violations", suffix, "\": ", m.bound_violations, ",\n");
   absl::StrAppend(out, "  \"fallbacks", suffix, "\": ", m.fallbacks, ",\n");
+  absl::StrAppend(out, "  \"pose_rejections", suffix, "\": ", m.pose_rejections, ",\n");
+  absl::StrAppend(out, "  \"estimate_resets", suffix, "\": ", m.estimate_resets, ",\n");
   absl::StrAppend(out, "  \"disturbance_rms_error", suffix,
                   "\": {\"surge_n\": ", Num(m.disturbance_error[0].rms()),
                   ", \"yaw_nm\": ", Num(m.disturbance_error[1].rms()), "},\n");
@@ -257,6 +264,10 @@ std::string MetricsTable(const RunResult& r) {
   row("bound violations", static_cast<double>(w.bound_violations),
       static_cast<double>(a.bound_violations));
   row("solver fallbacks", static_cast<double>(w.fallbacks), static_cast<double>(a.fallbacks));
+  row("pose fixes rejected", static_cast<double>(w.pose_rejections),
+      static_cast<double>(a.pose_rejections));
+  row("estimate resets", static_cast<double>(w.estimate_resets),
+      static_cast<double>(a.estimate_resets));
   row("steps", static_cast<double>(w.steps), static_cast<double>(a.steps));
   row("step time p50 (us)", w.step_time_us.Compute().p50, a.step_time_us.Compute().p50);
   if (r.remote) row("round trip p50 (us)", w.rtt_us.Compute().p50, a.rtt_us.Compute().p50);

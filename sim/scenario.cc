@@ -1,5 +1,6 @@
 #include "sim/scenario.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <fstream>
@@ -197,6 +198,12 @@ absl::StatusOr<World> BuildWorld(const v1::Scenario& s) {
                       sc.gnss_bias_sigma_m(),      sc.gnss_bias_time_constant_s(),
                       sc.compass_bias_sigma_deg(), sc.compass_bias_time_constant_s(),
                       sc.dropout_probability()};
+  sp.outlier_probability = sc.outlier_probability();
+  sp.outlier_min_m = sc.outlier_min_m();
+  sp.outlier_max_m = sc.outlier_max_m();
+  // 0 (unset) is a burst of one sample; a huge count is left for Validate.
+  sp.outlier_burst_max_samples = static_cast<int>(
+      std::min<uint32_t>(std::max<uint32_t>(sc.outlier_burst_max_samples(), 1), 1u << 30));
   absl::StatusOr<PoseSensor> sensor = PoseSensor::Create(sp, DeriveSeed(s.seed(), 0));
   if (!sensor.ok()) return sensor.status();
   w.sensor = std::make_unique<PoseSensor>(*std::move(sensor));

@@ -1,6 +1,6 @@
-// Pose sensors of the simulated ship (issue 4 item 3), sampled at the
-// control rate: GNSS position and compass heading with white noise, optional
-// first-order Gauss-Markov biases, and dropouts (a missing sample is reported
+// Pose sensors of the simulated ship, sampled at the control rate: GNSS
+// position and compass heading with white noise, optional first-order
+// Gauss-Markov biases, GNSS outlier bursts, and dropouts (a missing sample is reported
 // as missing). Fields as in scenario.proto SensorConfig.
 #ifndef SHIPCTL_SIM_SENSORS_H_
 #define SHIPCTL_SIM_SENSORS_H_
@@ -25,6 +25,13 @@ struct PoseSensorParams {
   double compass_bias_sigma_deg = 0.0;
   double compass_bias_time_constant_s = 0.0;  // 0 with sigma > 0: a constant random bias
   double dropout_probability = 0.0;           // in [0, 1]
+  // GNSS outlier bursts (scenario.proto SensorConfig): start probability per
+  // sample in [0, 1], offset magnitude range (m, 0 <= min <= max <= 1e7) and
+  // the longest burst in samples (>= 1).
+  double outlier_probability = 0.0;
+  double outlier_min_m = 0.0;
+  double outlier_max_m = 0.0;
+  int outlier_burst_max_samples = 1;
 
   // OK when every field is finite and >= 0, every sigma <= 1e6 (a larger one can turn a finite
   // pose into an infinite measurement) and the dropout probability <= 1.
@@ -37,7 +44,8 @@ class PoseSensor {
   static absl::StatusOr<PoseSensor> Create(const PoseSensorParams& params, uint64_t seed);
 
   // One measurement of true_pose ([x, y, psi], psi continuous) at time t:
-  // pose + white noise + bias, heading wrapped to [-pi, pi) as a compass
+  // pose + white noise + bias (+ an outlier offset during a burst), heading
+  // wrapped to [-pi, pi) as a compass
   // reports it. A dropped sample has valid = false and a zero pose. The
   // biases advance by the time since the previous call. Every call draws the
   // same random numbers whether or not the sample drops out, so the noise
@@ -56,6 +64,9 @@ class PoseSensor {
   PoseSensorParams params_;
   Rng noise_rng_;
   Rng dropout_rng_;
+  Rng outlier_rng_;
+  int outlier_left_ = 0;  // samples left in the current burst
+  Vector3d outlier_offset_ = Vector3d::Zero();
   GaussMarkov bias_x_, bias_y_, bias_psi_;
   bool has_previous_ = false;
   double previous_t_ = 0.0;

@@ -279,7 +279,7 @@ TEST_F(PersistenceTest, ImportValidatesTheSnapshotAndChangesNothingOnError) {
     EXPECT_FALSE(r.status().message().empty()) << what;
   };
   v1::SessionSnapshot bad = *good;
-  bad.set_format_version(2);
+  bad.set_format_version(3);
   expect_invalid(bad, "format version");
   bad = *good;
   bad.mutable_create_request()->mutable_config()->mutable_mpc()->set_horizon(kMaxHorizon + 1);

@@ -37,6 +37,10 @@ struct StepResult {
   QpStatus solver_status = QpStatus::kNotRun;
   int solver_iterations = 0;
   bool fallback = false;       // solver failed: previous input kept (clipped)
+  // The measured pose was judged an outlier and not used (pose_gate.h).
+  bool pose_rejected = false;
+  // The observer and the estimators were re-initialised at this step.
+  bool estimates_reset = false;
   double compute_time_us = 0;  // wall time of Step, microseconds
 };
 

@@ -46,13 +46,16 @@ absl::Status LosPidConfig::Validate() const {
       return absl::InvalidArgumentError("los_pid: gains must be finite and >= 0");
     }
   }
-  return absl::OkStatus();
+  return gate.Validate();
 }
 
 LosPidController::LosPidController(const LosPidConfig& config,
                                    std::unique_ptr<StateObserver> observer,
                                    std::shared_ptr<const Reference> reference)
-    : config_(config), observer_(std::move(observer)), reference_(std::move(reference)) {
+    : config_(config),
+      observer_(std::move(observer)),
+      reference_(std::move(reference)),
+      gate_(config.gate) {
   // The snapshot's size is fixed by the configuration: reserve it once, so
   // that the rollback point of Step does not allocate.
   StateWriter w(&rollback_);
@@ -78,6 +81,7 @@ absl::Status LosPidController::SetConfig(const LosPidConfig& config) {
 
 void LosPidController::Reset(double t0, const Vector3d& pose) {
   observer_->Reset(t0, pose);
+  gate_.Reset(t0, pose);
   started_ = true;
   t_ = t0;
   applied_.setZero();
@@ -167,14 +171,22 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
   };
 
   double dt = 0.0;  // time since the previous step; no integration at the start
+  GateOutcome gate;
   if (!started_) {
+    if (!PoseGate::InRange(in.pose)) {
+      return absl::InvalidArgumentError(
+          "los_pid: the first sample must carry a plausible pose (|x|, |y| <= 1e8 m, "
+          "|psi| <= 1e6 rad)");
+    }
     Reset(in.t, in.pose);
   } else {
     PoseMeasurement z;
     z.t = in.t;
     z.valid = in.pose_valid;
     z.pose = in.pose;
-    if (absl::Status s = observer_->Update(z, applied_); !s.ok()) return reject(s);
+    if (absl::Status s = gate_.Observe(z, t_, applied_, *observer_, &gate); !s.ok()) {
+      return reject(s);
+    }
     dt = in.t - t_;
   }
   const ObserverEstimate& est = observer_->estimate();
@@ -261,6 +273,8 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
   out->solver_status = QpStatus::kNotRun;
   out->solver_iterations = 0;
   out->fallback = false;
+  out->pose_rejected = gate.pose_rejected;
+  out->estimates_reset = gate.estimates_reset;
   out->compute_time_us =
       std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
   return absl::OkStatus();
@@ -278,6 +292,7 @@ void LosPidController::SaveState(StateWriter& w) const {
   w.Put(guidance_.desired_heading);
   w.Put(guidance_.desired_speed);
   observer_->SaveState(w);
+  gate_.SaveState(w);  // last: a snapshot from before the gate gets its state appended
 }
 
 absl::Status LosPidController::RestoreState(StateReader& r) {
@@ -313,6 +328,12 @@ absl::Status LosPidController::RestoreState(StateReader& r) {
   StateWriter w(&observer_before);
   observer_->SaveState(w);
   if (absl::Status s = observer_->RestoreState(r); !s.ok()) return s;
+  PoseGate gate = gate_;
+  if (absl::Status s = gate.RestoreState(r); !s.ok()) {
+    StateReader back(observer_before);
+    (void)observer_->RestoreState(back);
+    return s;
+  }
   if (started) {
     // Each step updates (or resets) the observer at its own time.
     const std::optional<double> t_obs = observer_->time();
@@ -329,6 +350,7 @@ absl::Status LosPidController::RestoreState(StateReader& r) {
   heading_integral_ = heading_integral;
   surge_integral_ = surge_integral;
   cross_track_integral_ = cross_track_integral;
+  gate_ = gate;
   guidance_ = g;
   guidance_.heading_integral = heading_integral_;
   guidance_.surge_integral = surge_integral_;

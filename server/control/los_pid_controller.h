@@ -67,6 +67,7 @@
 
 #include "server/control/controller.h"
 #include "server/control/observer.h"
+#include "server/control/pose_gate.h"
 #include "server/control/reference.h"
 #include "server/control/types.h"
 
@@ -98,6 +99,8 @@ struct LosPidConfig {
   // With an observer that estimates the current (ObserverEstimate.has_current),
   // crab into it and correct the water speed for it.
   bool compensate_current = true;
+  // Outlier rejection and recovery in front of the observer (pose_gate.h).
+  PoseGateConfig gate;
 
   // OK when ship and bounds are valid, sample time and lookahead > 0 and the
   // gains finite and >= 0.
@@ -181,6 +184,7 @@ class LosPidController : public Controller {
   double surge_integral_ = 0.0;          // N
   double cross_track_integral_ = 0.0;    // m (integral LOS state)
   Guidance guidance_;
+  PoseGate gate_;
   std::vector<double> rollback_;  // Step's rollback snapshot, capacity reserved once
 };
 

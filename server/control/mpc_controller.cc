@@ -38,6 +38,7 @@ absl::Status MpcTuning::Validate() const {
 
 absl::Status MpcConfig::Validate() const {
   if (absl::Status s = prediction.Validate(); !s.ok()) return s;
+  if (absl::Status s = gate.Validate(); !s.ok()) return s;
   return tuning.Validate();
 }
 
@@ -62,7 +63,8 @@ MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObser
       reference_(std::move(reference)),
       predictor_(config.prediction),
       qp_solver_(config.qp),
-      ga_solver_(config.ga) {
+      ga_solver_(config.ga),
+      gate_(config.gate) {
   // Each QP is solved from scratch, not hot-started from the previous step's working set: the
   // solution is then a function of the problem alone, so a session restored from a snapshot
   // (which holds no working set) continues bit for bit like the uninterrupted one. With a hot
@@ -98,6 +100,7 @@ void MpcController::SaveComponents() {
   observer_->SaveState(w);
   if (estimator_) estimator_->SaveState(w);
   if (delayed_) delayed_->SaveState(w);
+  gate_.SaveState(w);
 }
 
 void MpcController::RestoreComponents() {
@@ -107,6 +110,7 @@ void MpcController::RestoreComponents() {
   (void)observer_->RestoreState(r);
   if (estimator_) (void)estimator_->RestoreState(r);
   if (delayed_) (void)delayed_->RestoreState(r);
+  (void)gate_.RestoreState(r);
 }
 
 absl::Status MpcController::SetTuning(const MpcTuning& tuning) {
@@ -158,6 +162,11 @@ absl::Status MpcController::ValidateInput(const StepInput& in) const {
   }
   if (!initialized_ && !in.pose_valid) {
     return absl::FailedPreconditionError("the first sample of a session must carry a pose");
+  }
+  if (!initialized_ && !PoseGate::InRange(in.pose)) {
+    return absl::InvalidArgumentError(
+        "the first sample of a session must carry a plausible pose (|x|, |y| <= 1e8 m, "
+        "|psi| <= 1e6 rad)");
   }
   return absl::OkStatus();
 }
@@ -219,13 +228,19 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
     RestoreComponents();
     return s;
   };
+  GateOutcome gate{};
   if (first) {
     observer_->Reset(in.t, in.pose);
-    if (estimator_) estimator_->Reset();
-  } else if (absl::Status s = observer_->Update(z, applied_prev_); !s.ok()) {
+    gate_.Reset(in.t, in.pose);
+  } else if (absl::Status s = gate_.Observe(z, t_prev_, applied_prev_, *observer_, &gate);
+             !s.ok()) {
     return reject(s);
   }
-  if (first && delayed_) delayed_->Reset();
+  // The estimators start again with the observer (a reset observer's
+  // velocity has no history to difference against).
+  const bool restart = first || gate.estimates_reset;
+  if (restart && estimator_) estimator_->Reset();
+  if (restart && delayed_) delayed_->Reset();
   const ObserverEstimate& est = observer_->estimate();
   Vector6d x_hat = est.state;
   const Vector3d nu_observed = x_hat.tail<3>();
@@ -235,24 +250,49 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   }
 
   // Step 4: the disturbance estimate d_hat_k.
+  // An estimator failure that the input cannot explain (a span the model
+  // integrates was checked by the session; a non-finite fit after an
+  // extreme sample) restarts the estimator instead of refusing this and
+  // every later step.
   Vector2d d_hat = Vector2d::Zero();
+  const bool used_pose = in.pose_valid && !gate.pose_rejected;
+  bool estimator_restarted = false;
+  const bool span_ok = first || in.t - t_prev_ <= kMaxIntegrationSpanS;
+  if (!span_ok && !est.has_disturbance && (delayed_ != nullptr || estimator_ != nullptr)) {
+    return reject(absl::InvalidArgumentError(absl::StrCat(
+        "estimator: dt ", in.t - t_prev_, " s is above ", kMaxIntegrationSpanS, " s")));
+  }
   if (est.has_disturbance) {
     d_hat = est.disturbance;
-  } else if (delayed_ != nullptr && !first) {
+  } else if (delayed_ != nullptr && !restart) {
     absl::StatusOr<Vector2d> d =
-        delayed_->Update(nu_observed, in.pose_valid, applied_prev_, in.t - t_prev_);
-    if (!d.ok()) return reject(d.status());
-    d_hat = *d;
-    x_hat.tail<3>() = delayed_->velocity();
-  } else if (estimator_ != nullptr && !first) {
+        delayed_->Update(nu_observed, used_pose, applied_prev_, in.t - t_prev_);
+    if (d.ok() && delayed_->velocity().allFinite()) {
+      d_hat = *d;
+      x_hat.tail<3>() = delayed_->velocity();
+    } else {
+      delayed_->Reset();
+      estimator_restarted = true;
+    }
+  } else if (estimator_ != nullptr && !restart) {
     absl::StatusOr<Vector2d> d =
         estimator_->Update(nu_prev_, nu_observed, applied_prev_, in.t - t_prev_);
-    if (!d.ok()) return reject(d.status());
-    d_hat = *d;
+    if (d.ok()) {
+      d_hat = *d;
+    } else {
+      estimator_->Reset();
+      estimator_restarted = true;
+    }
   }
   if (!d_hat.allFinite() || !x_hat.allFinite()) {
     return reject(absl::InvalidArgumentError(
         "measured pose rejected: the disturbance or velocity estimate would not be finite"));
+  }
+  for (int c = 0; c < 2; ++c) {
+    const double limit =
+        kDisturbanceEnvelope *
+        std::max(std::abs(config_.tuning.bounds.min[c]), std::abs(config_.tuning.bounds.max[c]));
+    d_hat[c] = std::clamp(d_hat[c], -limit, limit);
   }
   const Vector3d nu_hat = x_hat.tail<3>();
   const Vector2d current = est.has_current ? est.current : Vector2d::Zero();
@@ -316,7 +356,9 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
     solved = qp_solver_.Solve(qp_);
     sol = &qp_solver_.solution();
   }
-  const bool ok = solved.ok() && sol->status == QpStatus::kOptimal;
+  // A non-finite solution is a failed solve (fallback), not a reason to
+  // refuse the step.
+  const bool ok = solved.ok() && sol->status == QpStatus::kOptimal && sol->x.allFinite();
 
   // Step 6: u_k.
   Vector2d u = u_prev_;
@@ -328,7 +370,7 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   // The tracking error is state too (reference shaping): a snapshot must
   // always restore.
   const Vector3d error = ref_now - y_hat;
-  if (!u.allFinite() || !applied.allFinite() || (ok && !sol->x.allFinite()) || !error.allFinite()) {
+  if (!u.allFinite() || !applied.allFinite() || !error.allFinite()) {
     return reject(absl::InvalidArgumentError("step rejected: the control would not be finite"));
   }
   if (ok) {
@@ -348,6 +390,8 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   out->solver_status = solved.ok() ? sol->status : QpStatus::kNotRun;
   out->solver_iterations = sol->iterations;
   out->fallback = !ok;
+  out->pose_rejected = gate.pose_rejected;
+  out->estimates_reset = gate.estimates_reset || estimator_restarted;
   if (in.want_prediction) {
     y_pred_ = predictor_.b();
     if (ok) y_pred_.noalias() += hs_ * sol->x;
@@ -382,6 +426,7 @@ void MpcController::SaveState(StateWriter& w) const {
   observer_->SaveState(w);
   if (estimator_) estimator_->SaveState(w);
   if (delayed_) delayed_->SaveState(w);
+  gate_.SaveState(w);  // last: a snapshot from before the gate gets its state appended
 }
 
 absl::Status MpcController::RestoreState(StateReader& r) {
@@ -415,6 +460,7 @@ absl::Status MpcController::RestoreState(StateReader& r) {
   absl::Status s = observer_->RestoreState(r);
   if (s.ok() && estimator_) s = estimator_->RestoreState(r);
   if (s.ok() && delayed_) s = delayed_->RestoreState(r);
+  if (s.ok()) s = gate_.RestoreState(r);
   if (s.ok() && initialized) {
     // Each step updates (or resets) the observer at its own time.
     const std::optional<double> t_obs = observer_->time();

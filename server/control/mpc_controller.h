@@ -35,6 +35,17 @@
 // input that is not finite is rejected the same way (defence in depth behind
 // RestoreState, which validates what it reads and changes nothing on error).
 //
+// Outliers: every measured pose passes a PoseGate (pose_gate.h) before the
+// observer; a rejected fix is a missing sample, and when the gate
+// re-initialises the observer the disturbance estimators restart too
+// (StepResult::pose_rejected / estimates_reset). Failures that no input can
+// cure never reject a step forever: a disturbance estimate that would not be
+// finite restarts the estimator (d_hat = 0 for that step), and a QP solution
+// that is not finite counts as a solver failure (fallback). The disturbance
+// estimate used is clamped to kDisturbanceEnvelope times the largest input
+// bound per channel: beyond that no compensation can act on it, and a glitch
+// cannot make it astronomically large.
+//
 // After the first Step, Step() performs no heap allocation (the QP and GA
 // workspaces, prediction buffers, the rollback snapshot and the result's
 // vectors are preallocated).
@@ -51,6 +62,7 @@
 #include "server/control/disturbance_estimator.h"
 #include "server/control/ga_solver.h"
 #include "server/control/observer.h"
+#include "server/control/pose_gate.h"
 #include "server/control/prediction.h"
 #include "server/control/qp.h"
 #include "server/control/qp_solver.h"
@@ -59,6 +71,9 @@
 namespace shipctl::control {
 
 enum class SolverKind { kQp, kGa };
+
+// |d_hat| is clamped to this multiple of the largest |bound| of its channel.
+inline constexpr double kDisturbanceEnvelope = 10.0;
 
 // Weights and bounds that may change during a session (UpdateSession).
 struct MpcTuning {
@@ -79,6 +94,7 @@ struct MpcConfig {
   QpSolverSettings qp;
   GaSolverSettings ga;
   bool compensate = true;  // step 7: apply u - d_hat
+  PoseGateConfig gate;     // outlier rejection and recovery in front of the observer
 
   absl::Status Validate() const;
 };
@@ -129,6 +145,7 @@ class MpcController : public Controller {
   Predictor predictor_;
   QpSolver qp_solver_;
   GaSolver ga_solver_;
+  PoseGate gate_;
 
   // Per-step state.
   bool initialized_ = false;

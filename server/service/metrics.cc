@@ -173,6 +173,8 @@ void Metrics::RecordStep(StepTransport transport, grpc::StatusCode code, absl::D
 
 void Metrics::RecordStepReply(const v1::StepReply& reply) {
   if (IsSolverFailure(reply)) solver_failures_.fetch_add(1, std::memory_order_relaxed);
+  if (reply.pose_rejected()) pose_rejections_.fetch_add(1, std::memory_order_relaxed);
+  if (reply.estimates_reset()) estimate_resets_.fetch_add(1, std::memory_order_relaxed);
 }
 
 void Metrics::SetActiveSessions(size_t n) {
@@ -266,6 +268,12 @@ std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   scalar("shipctl_solver_failures_total",
          "Steps whose solver failed or that kept the previous input", MetricType::Counter,
          static_cast<double>(solver_failures_.load(std::memory_order_relaxed)));
+  scalar("shipctl_pose_rejections_total",
+         "Steps whose measured pose the pose gate rejected as an outlier (dead-reckoned instead)",
+         MetricType::Counter, static_cast<double>(pose_rejections_.load(std::memory_order_relaxed)));
+  scalar("shipctl_estimate_resets_total",
+         "Steps at which a session re-initialised its state and disturbance estimates",
+         MetricType::Counter, static_cast<double>(estimate_resets_.load(std::memory_order_relaxed)));
   scalar("shipctl_active_sessions", "Live controller sessions", MetricType::Gauge,
          static_cast<double>(active_sessions_.load(std::memory_order_relaxed)));
   scalar("shipctl_open_streams", "Open Control streams", MetricType::Gauge,

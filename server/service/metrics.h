@@ -6,6 +6,8 @@
 //   shipctl_steps_total{transport,code}        control cycles, transport = unary | stream
 //   shipctl_step_duration_seconds{transport}   server time per control cycle (histogram)
 //   shipctl_solver_failures_total              fresh replies with fallback or a failed solve
+//   shipctl_pose_rejections_total              fresh replies whose measured pose was an outlier
+//   shipctl_estimate_resets_total              fresh replies whose estimates were re-initialised
 //   shipctl_active_sessions                    live sessions
 //   shipctl_open_streams                       open Control streams
 //   shipctl_sessions_reaped_total              sessions closed for idleness
@@ -123,6 +125,8 @@ class Metrics final : public prometheus::Collectable {
   std::array<CodeCounters, kStepTransportCount> steps_{};
   std::array<LatencyHistogram, kStepTransportCount> step_latency_;
   std::atomic<uint64_t> solver_failures_{0};
+  std::atomic<uint64_t> pose_rejections_{0};
+  std::atomic<uint64_t> estimate_resets_{0};
   std::atomic<int64_t> active_sessions_{0};
   std::atomic<int64_t> open_streams_{0};
   std::atomic<uint64_t> sessions_reaped_{0};

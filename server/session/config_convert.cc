@@ -298,6 +298,36 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
                   "los_pid.cross_track_integral_gain");
   if (!l.has_compensate_current()) l.set_compensate_current(ld.compensate_current);
 
+  // Pose gate; the envelope's defaults scale with the vessel.
+  {
+    const control::PoseGateConfig gd;
+    v1::PoseGateConfig& g = *c.mutable_pose_gate();
+    constexpr double kRadToDeg = 57.29577951308232;
+    const double max_surge = std::max(std::abs(bounds->min[0]), std::abs(bounds->max[0]));
+    const double max_yaw = std::max(std::abs(bounds->min[1]), std::abs(bounds->max[1]));
+    // With the EKF the fixes' noise is known: at least 4 sigma.
+    const bool ekf = c.observer() == v1::OBSERVER_KIND_EKF;
+    SHIPCTL_DEFAULT(g, position_gate_m,
+                    ekf ? std::max(gd.position_gate_m, 4.0 * e.position_sigma_m())
+                        : gd.position_gate_m,
+                    "pose_gate.position_gate_m");
+    SHIPCTL_DEFAULT(g, position_gate_growth_mps, gd.position_gate_growth_mps,
+                    "pose_gate.position_gate_growth_mps");
+    SHIPCTL_DEFAULT(g, heading_gate_deg,
+                    ekf ? std::min(180.0, std::max(gd.heading_gate_rad * kRadToDeg,
+                                                   4.0 * e.heading_sigma_deg()))
+                        : gd.heading_gate_rad * kRadToDeg,
+                    "pose_gate.heading_gate_deg");
+    SHIPCTL_DEFAULT(g, heading_gate_growth_degps, gd.heading_gate_growth_radps * kRadToDeg,
+                    "pose_gate.heading_gate_growth_degps");
+    SHIPCTL_DEFAULT(g, reinitialize_after_s, gd.reinitialize_after_s,
+                    "pose_gate.reinitialize_after_s");
+    SHIPCTL_DEFAULT(g, max_speed_mps, 2.0 * max_surge / ship->d11 + 5.0, "pose_gate.max_speed_mps");
+    SHIPCTL_DEFAULT(g, max_yaw_rate_radps, 2.0 * max_yaw / ship->d33 + 0.5,
+                    "pose_gate.max_yaw_rate_radps");
+    if (absl::Status s = ToPoseGateConfig(c).Validate(); !s.ok()) return s;
+  }
+
   // Whatever the control library checks on top (weights, ranges).
   if (absl::Status s = ToMpcTuning(c).Validate(); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("mpc: ", s.message()));
@@ -316,6 +346,20 @@ control::MpcTuning ToMpcTuning(const v1::ControllerConfig& c) {
   t.bounds.min = ToVector(c.bounds().min());
   t.bounds.max = ToVector(c.bounds().max());
   return t;
+}
+
+control::PoseGateConfig ToPoseGateConfig(const v1::ControllerConfig& c) {
+  constexpr double kDegToRad = 0.017453292519943295;
+  const v1::PoseGateConfig& g = c.pose_gate();
+  control::PoseGateConfig out;
+  out.position_gate_m = g.position_gate_m();
+  out.position_gate_growth_mps = g.position_gate_growth_mps();
+  out.heading_gate_rad = g.heading_gate_deg() * kDegToRad;
+  out.heading_gate_growth_radps = g.heading_gate_growth_degps() * kDegToRad;
+  out.reinitialize_after_s = g.reinitialize_after_s();
+  out.max_speed_mps = g.max_speed_mps();
+  out.max_yaw_rate_radps = g.max_yaw_rate_radps();
+  return out;
 }
 
 namespace {
@@ -377,6 +421,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
     l.feedforward_lead_s = c.los_pid().feedforward_lead_s();
     l.cross_track_integral_gain = c.los_pid().cross_track_integral_gain();
     l.compensate_current = c.los_pid().compensate_current();
+    l.gate = ToPoseGateConfig(c);
     auto ctl = control::LosPidController::Create(l, std::move(*observer), std::move(reference));
     if (!ctl.ok()) return ctl.status();
     return std::unique_ptr<control::Controller>(std::move(*ctl));
@@ -398,6 +443,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   m.ga.generations = static_cast<int>(c.mpc().ga().generations());
   m.ga.seed = c.mpc().ga().seed();
   m.compensate = c.estimator().compensate();
+  m.gate = ToPoseGateConfig(c);
 
   std::unique_ptr<control::DisturbanceEstimator> estimator;
   std::unique_ptr<control::DelayCompensatedEstimator> delayed;

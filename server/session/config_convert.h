@@ -11,6 +11,7 @@
 
 #include "server/control/controller.h"
 #include "server/control/mpc_controller.h"
+#include "server/control/pose_gate.h"
 #include "server/control/reference.h"
 #include "server/control/types.h"
 #include "shipctl/v1/controller.pb.h"
@@ -39,6 +40,9 @@ absl::StatusOr<std::shared_ptr<const control::Reference>> ToReference(const v1::
 
 // The tuning part of an effective config (weights, bounds).
 control::MpcTuning ToMpcTuning(const v1::ControllerConfig& effective);
+
+// The pose gate part of an effective config (degrees converted to radians).
+control::PoseGateConfig ToPoseGateConfig(const v1::ControllerConfig& effective);
 
 // Builds the controller described by an *effective* configuration.
 absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(

@@ -7,6 +7,7 @@
 
 #include "server/control/los_pid_controller.h"
 #include "server/control/mpc_controller.h"
+#include "server/control/pose_gate.h"
 #include "server/session/config_convert.h"
 
 namespace shipctl {
@@ -54,6 +55,10 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
   if (!config.ok()) return config.status();
   if (!Finite(request.initial_pose()))
     return absl::InvalidArgumentError("initial_pose is not finite");
+  if (!control::PoseGate::InRange(ToVector(request.initial_pose()))) {
+    return absl::InvalidArgumentError(
+        "initial_pose is out of range (|x|, |y| <= 1e8 m, |psi| <= 1e6 rad)");
+  }
   if (!std::isfinite(request.start_time_s())) {
     return absl::InvalidArgumentError("start_time_s is not finite");
   }
@@ -140,6 +145,8 @@ absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
   reply.set_compute_time_us(r.compute_time_us);
   reply.set_fallback(r.fallback);
   *reply.mutable_reference() = ToPose(r.reference);
+  reply.set_pose_rejected(r.pose_rejected);
+  reply.set_estimates_reset(r.estimates_reset);
 
   s.has_stepped = true;
   s.last_seq = req.seq();
@@ -219,9 +226,11 @@ v1::SessionSnapshot Session::Snapshot() const {
 }
 
 absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnapshot& snap) {
-  if (snap.format_version() != kSnapshotFormatVersion) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "snapshot format version ", snap.format_version(), " is not ", kSnapshotFormatVersion));
+  if (snap.format_version() != kSnapshotFormatVersion &&
+      snap.format_version() != kSnapshotFormatVersionWithoutPoseGate) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("snapshot format version ", snap.format_version(), " is not ",
+                     kSnapshotFormatVersionWithoutPoseGate, " or ", kSnapshotFormatVersion));
   }
   if (!std::isfinite(snap.last_t_s())) {
     return absl::InvalidArgumentError("snapshot last_t_s is not finite");
@@ -229,8 +238,14 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   absl::StatusOr<std::unique_ptr<Session>> session = Create(snap.create_request());
   if (!session.ok()) return session.status();
   Impl& s = *(*session)->impl_;
-  control::StateReader r(absl::MakeConstSpan(snap.controller_state().data(),
-                                             static_cast<size_t>(snap.controller_state_size())));
+  std::vector<double> state(snap.controller_state().begin(), snap.controller_state().end());
+  if (snap.format_version() == kSnapshotFormatVersionWithoutPoseGate) {
+    // Written before the pose gate existed: its state goes last, as a gate
+    // that has seen no fix yet.
+    control::StateWriter w(&state);
+    control::PoseGate::WriteUnknownStateAt(snap.last_t_s(), w);
+  }
+  control::StateReader r(state);
   if (absl::Status st = s.controller->RestoreState(r); !st.ok()) return st;
   if (absl::Status st = r.Finish(); !st.ok()) return st;
   s.has_stepped = snap.has_stepped();

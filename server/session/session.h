@@ -58,7 +58,11 @@ class Session {
   // valid (non-finite values, inconsistent times: see RestoreState of the
   // control library), or whose last_t_s is not finite.
   static absl::StatusOr<std::unique_ptr<Session>> Restore(const v1::SessionSnapshot& snapshot);
-  static constexpr uint32_t kSnapshotFormatVersion = 1;
+  // Version 2 appends the pose gate's state to controller_state; version 1
+  // snapshots are still read (the gate restarts as if it had accepted the
+  // last step's fix).
+  static constexpr uint32_t kSnapshotFormatVersion = 2;
+  static constexpr uint32_t kSnapshotFormatVersionWithoutPoseGate = 1;
 
   const v1::ControllerConfig& effective_config() const;
   const v1::CreateSessionRequest& create_request() const;

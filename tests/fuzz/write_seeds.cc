@@ -136,6 +136,37 @@ StepFuzzInput ImportScript(const v1::CreateSessionRequest& create, const v1::Sce
   return in;
 }
 
+// Outlier shapes: an established session hit by GNSS glitches 1 ms, 20 ms
+// and 0.5 s after a sample (5 m, 1 km, 1e155 m, DBL_MAX), a burst, and a
+// persistent 1 km shift long enough to re-initialise the estimates.
+StepFuzzInput OutlierScript(const v1::CreateSessionRequest& create, const v1::Scenario& scenario) {
+  const Steps steps(create, scenario, false);
+  StepFuzzInput in;
+  *in.mutable_create() = create;
+  uint64_t seq = 0;
+  const auto step = [&](v1::StepRequest r, double dt, double dx) {
+    r.set_seq(seq++);
+    r.set_t_s(r.t_s() + dt);
+    r.mutable_pose()->set_x_m(r.pose().x_m() + dx);
+    AddStep(in, r);
+  };
+  int k = 0;
+  for (; k <= 12; ++k) step(steps.At(k), 0, 0);
+  for (double glitch : {5.0, 1e3, 1e155, 1.7976931348623157e308}) {
+    for (double dt : {0.001, 0.02}) {
+      step(steps.At(k - 1), dt, glitch);
+      step(steps.At(k++), 0, 0);
+    }
+    step(steps.At(k++), 0, glitch);  // in place of a sample
+    step(steps.At(k++), 0, 0);
+  }
+  for (int b = 0; b < 4; ++b) step(steps.At(k++), 0, 30.0 + 5 * b);  // a burst
+  for (int b = 0; b < 14; ++b) step(steps.At(k++), 0, 1e3);          // a persistent shift
+  in.add_actions()->set_restart(true);
+  for (int b = 0; b < 4; ++b) step(steps.At(k++), 0, 0);
+  return in;
+}
+
 // Field and enum value names reachable from `d`, into `names`.
 void CollectNames(const google::protobuf::Descriptor* d, std::set<std::string>& names,
                   std::set<const google::protobuf::Descriptor*>& seen) {
@@ -240,6 +271,14 @@ int Main(int argc, char** argv) {
       write(stem + "-" + v.name, Script(c, *scenario, v.preview));
     }
     write(stem + "-import", ImportScript(create, *scenario));
+    if (stem == "paper") {
+      for (const Variant& v : variants) {
+        if (v.preview) continue;
+        v1::CreateSessionRequest c = create;
+        v.apply(c);
+        write(stem + "-outliers-" + v.name, OutlierScript(c, *scenario));
+      }
+    }
   }
   return written > 0 ? 0 : 1;
 }
