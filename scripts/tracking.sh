@@ -49,6 +49,9 @@ row los_pid paper_noisy --controller=los_pid
 row ltv_ekf current_mismatch
 row paper_qp current_mismatch --controller=paper --observer=direct
 row los_pid current_mismatch --controller=los_pid
+row ltv_direct gnss_outliers
+row ltv_ekf gnss_outliers --observer=ekf
+row los_pid gnss_outliers --controller=los_pid
 
 if [[ ${DOCS_PLOTS:-0} == 1 ]]; then
   for run in ltv_direct ltv_ekf paper_qp paper_ga_nc1 los_pid; do

@@ -530,22 +530,17 @@ TEST(LosPidControllerTest, NonFiniteEstimatesAndTimeJumpsAreRejectedUnchanged) {
       ASSERT_TRUE(a->Step(in, &ra).ok());
       ASSERT_TRUE(b->Step(in, &rb).ok());
     }
-    const std::vector<double> before = Save(*a);
     StepInput bad = in;
     bad.t += 0.5;
-    // Finite, but its difference quotient overflows (direct observer) or it
-    // is gated (EKF: then OK, treated as missing).
+    // Finite, but its difference quotient would overflow: the pose gate
+    // never uses it (the step dead-reckons, like a missing sample).
     bad.pose[0] = 1.7e308;
     const absl::Status s = a->Step(bad, &ra);
-    if (ekf) {
-      ASSERT_TRUE(s.ok()) << s;
-      EXPECT_TRUE(ra.applied.allFinite());
-      EXPECT_EQ(static_cast<const EkfObserver&>(a->observer()).gated_samples(), 1);
-      ASSERT_TRUE(b->Step(bad, &rb).ok());  // the twin takes it too
-    } else {
-      EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
-      EXPECT_EQ(Save(*a), before);
-    }
+    ASSERT_TRUE(s.ok()) << s;
+    EXPECT_TRUE(ra.pose_rejected);
+    EXPECT_TRUE(ra.applied.allFinite());
+    ASSERT_TRUE(b->Step(bad, &rb).ok());  // the twin takes it too
+    EXPECT_EQ(ra.applied, rb.applied);
     const std::vector<double> after = Save(*a);
     // Time jumps the EKF cannot integrate over (1e300 was UB). The direct
     // observer integrates nothing, so it has no such limit.

@@ -274,10 +274,11 @@ TEST(MpcControllerTest, RejectedInputsChangeNothing) {
   }
 }
 
-TEST(MpcControllerTest, AFiniteButOverflowingPoseIsRejectedAndChangesNothing) {
-  // A finite pose whose difference quotient overflows (a garbage GNSS fix).
-  // The step is rejected, and by the Controller contract a rejected step
-  // changes nothing: the next valid steps equal the untouched twin's.
+TEST(MpcControllerTest, AFiniteButAbsurdPoseIsDeadReckonedLikeAMissingSample) {
+  // A finite pose whose difference quotient overflows (a garbage GNSS fix):
+  // the pose gate never uses it, so the step is answered as if the sample
+  // were missing (a twin that is told so gives the same result), flagged,
+  // and the session goes on as the twin does.
   Loop a(MakeController({})), b(MakeController({}));
   for (int k = 0; k < 20; ++k) {
     ASSERT_TRUE(a.Step().ok());
@@ -285,16 +286,19 @@ TEST(MpcControllerTest, AFiniteButOverflowingPoseIsRejectedAndChangesNothing) {
   }
   StepInput in = a.Input();
   in.pose[0] = 1.7e308;
-  const absl::Status s = a.ctl().Step(in, &a.mutable_result());
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
-  // The observer takes the sample (its time and pose) and produces an
-  // infinite velocity; the step restores the observer before rejecting, so a
-  // valid step at the same t is accepted and matches the twin's.
-  for (int k = 0; k < 3; ++k) {
-    const absl::Status sa = a.Step();
+  ASSERT_TRUE(a.Step(in).ok());
+  EXPECT_TRUE(a.result().pose_rejected);
+  EXPECT_FALSE(a.result().estimates_reset);
+  StepInput missing = b.Input();
+  missing.pose_valid = false;
+  ASSERT_TRUE(b.Step(missing).ok());
+  EXPECT_FALSE(b.result().pose_rejected);
+  ExpectSameResult(a.result(), b.result(), "the absurd pose against a missing one");
+  for (int k = 0; k < 10; ++k) {
+    ASSERT_TRUE(a.Step().ok());
     ASSERT_TRUE(b.Step().ok());
-    ASSERT_TRUE(sa.ok()) << "valid step " << k << " after the rejected one: " << sa;
-    ExpectSameResult(a.result(), b.result(), "step after a rejected overflowing pose");
+    ExpectSameResult(a.result(), b.result(), "after the absurd pose, step " + std::to_string(k));
+    EXPECT_FALSE(a.result().pose_rejected);
   }
 }
 
@@ -668,7 +672,8 @@ TEST(MpcControllerTest, RestoreRejectsBadStateAndChangesNothing) {
   const std::vector<double> good = Save(a.ctl());
   // Layout: initialized, t_prev, u_prev (2), applied_prev (2), d_hat_prev
   // (2), nu_prev (3), error_prev (3), plan (2N); then the direct observer
-  // (initialized, t, ...), then the delay-compensated estimator (gap last).
+  // (initialized, t, ...), then the delay-compensated estimator (gap last),
+  // then the pose gate.
   constexpr size_t kTPrev = 1, kUPrev = 2, kPlan = 14, kObserverT = 14 + 40 + 1;
   auto rejected = [&](size_t i, double v, const char* what) {
     std::vector<double> bad = good;
@@ -693,8 +698,15 @@ TEST(MpcControllerTest, RestoreRejectsBadStateAndChangesNothing) {
   rejected(kPlan + 5, kNaN, "NaN plan");
   rejected(0, 0.25, "flag not 0/1");
   rejected(kObserverT, good[kTPrev] + 1.0, "observer time != last step's");
-  rejected(good.size() - 1, 1e300, "estimator gap (the step-restored-gap-ub reproducer)");
-  rejected(good.size() - 1, kNaN, "NaN estimator gap");
+  // The pose gate's state comes last.
+  std::vector<double> gate_state;
+  StateWriter gw(&gate_state);
+  PoseGate::WriteUnknownStateAt(0, gw);
+  const size_t gap = good.size() - 1 - gate_state.size();
+  rejected(gap, 1e300, "estimator gap (the step-restored-gap-ub reproducer)");
+  rejected(gap, kNaN, "NaN estimator gap");
+  rejected(good.size() - gate_state.size(), 3, "pose gate phase out of range");
+  rejected(good.size() - 1, kNaN, "NaN pose gate state");
 
   Loop c(MakeController({}));
   StateReader r(good);

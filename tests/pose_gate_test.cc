@@ -34,7 +34,7 @@ class GatedDirect {
   GateOutcome Observe(double t, const Vector3d& pose, bool valid = true) {
     PoseMeasurement z{t, valid, pose};
     GateOutcome out;
-    const absl::Status s = gate_.Observe(z, t_, Vector2d::Zero(), observer_, &out);
+    const absl::Status s = gate_.Observe(z, Vector2d::Zero(), observer_, &out);
     EXPECT_TRUE(s.ok()) << s;
     t_ = t;
     return out;
@@ -90,6 +90,67 @@ TEST(PoseGateTest, AcceptsOrdinaryNoiseAndRejectsHeadingGlitches) {
   t += kTa;
   EXPECT_FALSE(
       g.Observe(t, GatedDirect::Truth(t) + Vector3d(0, 0, 2 * std::numbers::pi)).pose_rejected);
+}
+
+// A fast boat (10 m/s) in a steady 0.3 rad/s turn, then accelerating at
+// 1 m/s^2, exact fixes at 2 Hz: the gate's body-frame tracker follows it
+// and no fix is rejected.
+TEST(PoseGateTest, FollowsAFastTurningAndAcceleratingBoat) {
+  DirectObserver obs;
+  PoseGate gate;
+  const double v = 10, r = 0.3;
+  auto turn = [&](double t) {
+    return Vector3d(v / r * std::sin(r * t), v / r * (1 - std::cos(r * t)), r * t);
+  };
+  obs.Reset(0, turn(0));
+  gate.Reset(0, turn(0));
+  GateOutcome out;
+  double t = 0;
+  for (int k = 1; k <= 200; ++k, t += kTa) {
+    ASSERT_TRUE(gate.Observe({t + kTa, true, turn(t + kTa)}, Vector2d::Zero(), obs, &out).ok());
+    EXPECT_FALSE(out.pose_rejected) << t;
+    EXPECT_FALSE(out.estimates_reset) << t;
+  }
+  // Straight on, accelerating from 10 m/s at 1 m/s^2 for 10 s.
+  const Vector3d p0 = turn(t);
+  const double psi = p0[2];
+  const double t0 = t;
+  for (int k = 1; k <= 20; ++k, t += kTa) {
+    const double s = t + kTa - t0;
+    const double d = v * s + 0.5 * s * s;
+    const Vector3d p(p0[0] + d * std::cos(psi), p0[1] + d * std::sin(psi), psi);
+    ASSERT_TRUE(gate.Observe({t + kTa, true, p}, Vector2d::Zero(), obs, &out).ok());
+    EXPECT_FALSE(out.pose_rejected) << t;
+  }
+}
+
+// 1 m (per axis) and 0.5 deg of white noise at 2 Hz, straight at 4 m/s:
+// under 1 % of the fixes rejected, and never a reset.
+TEST(PoseGateTest, RarelyRejectsNoisyFixesAndNeverResets) {
+  DirectObserver obs;
+  PoseGate gate;
+  uint64_t state = 42;
+  auto normal = [&]() {  // Box-Muller over a small LCG: deterministic
+    auto uniform = [&]() {
+      state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+      return (static_cast<double>(state >> 11) + 0.5) / 9007199254740992.0;
+    };
+    return std::sqrt(-2 * std::log(uniform())) * std::cos(2 * std::numbers::pi * uniform());
+  };
+  obs.Reset(0, Vector3d::Zero());
+  gate.Reset(0, Vector3d::Zero());
+  GateOutcome out;
+  int rejected = 0;
+  const int n = 4000;
+  for (int k = 1; k <= n; ++k) {
+    const double t = k * kTa;
+    const Vector3d z(4 * t + normal(), normal(), 0.5 * std::numbers::pi / 180 * normal());
+    ASSERT_TRUE(gate.Observe({t, true, z}, Vector2d::Zero(), obs, &out).ok());
+    rejected += out.pose_rejected ? 1 : 0;
+    ASSERT_FALSE(out.estimates_reset) << t;
+  }
+  std::printf("rejected %d of %d noisy fixes\n", rejected, n);
+  EXPECT_LT(rejected, n / 100);
 }
 
 TEST(PoseGateTest, OutOfRangePosesAreNeverUsed) {
@@ -166,13 +227,13 @@ TEST(PoseGateTest, AnImplausibleEstimateReinitialisesAtTheFix) {
   obs.Reset(0, Vector3d::Zero());
   gate.Reset(0, Vector3d::Zero());
   GateOutcome out;
-  ASSERT_TRUE(gate.Observe({0.02, true, Vector3d(4, 0, 0)}, 0, Vector2d::Zero(), obs, &out).ok());
+  ASSERT_TRUE(gate.Observe({0.02, true, Vector3d(4, 0, 0)}, Vector2d::Zero(), obs, &out).ok());
   EXPECT_FALSE(out.pose_rejected);
   EXPECT_TRUE(out.estimates_reset);
   EXPECT_EQ(obs.estimate().state.tail<3>(), Vector3d::Zero());
   EXPECT_EQ(obs.estimate().state.head<3>(), Vector3d(4, 0, 0));
   // 50 m in 20 ms is not plausible even then.
-  ASSERT_TRUE(gate.Observe({0.04, true, Vector3d(54, 0, 0)}, 0.02, Vector2d::Zero(), obs, &out).ok());
+  ASSERT_TRUE(gate.Observe({0.04, true, Vector3d(54, 0, 0)}, Vector2d::Zero(), obs, &out).ok());
   EXPECT_TRUE(out.pose_rejected);
 }
 
@@ -186,11 +247,11 @@ TEST(PoseGateTest, WorksInFrontOfTheEkf) {
   for (int k = 1; k <= 14; ++k) {
     t = k * kTa;
     ASSERT_TRUE(
-        gate.Observe({t, true, Vector3d::Zero()}, t - kTa, Vector2d::Zero(), ekf, &out).ok());
+        gate.Observe({t, true, Vector3d::Zero()}, Vector2d::Zero(), ekf, &out).ok());
     EXPECT_FALSE(out.pose_rejected);
   }
   ASSERT_TRUE(
-      gate.Observe({t + 0.02, true, Vector3d(1e3, 0, 0)}, t, Vector2d::Zero(), ekf, &out).ok());
+      gate.Observe({t + 0.02, true, Vector3d(1e3, 0, 0)}, Vector2d::Zero(), ekf, &out).ok());
   EXPECT_TRUE(out.pose_rejected);
   EXPECT_LT(std::abs(ekf.estimate().state[kX]), 0.1);
 }

@@ -184,7 +184,7 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
     z.t = in.t;
     z.valid = in.pose_valid;
     z.pose = in.pose;
-    if (absl::Status s = gate_.Observe(z, t_, applied_, *observer_, &gate); !s.ok()) {
+    if (absl::Status s = gate_.Observe(z, applied_, *observer_, &gate); !s.ok()) {
       return reject(s);
     }
     dt = in.t - t_;

@@ -232,7 +232,7 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   if (first) {
     observer_->Reset(in.t, in.pose);
     gate_.Reset(in.t, in.pose);
-  } else if (absl::Status s = gate_.Observe(z, t_prev_, applied_prev_, *observer_, &gate);
+  } else if (absl::Status s = gate_.Observe(z, applied_prev_, *observer_, &gate);
              !s.ok()) {
     return reject(s);
   }

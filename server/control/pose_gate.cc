@@ -68,26 +68,41 @@ Vector3d PoseGate::Unwrapped(const Vector3d& pose) const {
   return p;
 }
 
+Vector2d PoseGate::BodyVelocity(const Vector3d& from, const Vector3d& to, double dt) {
+  // Mean velocity over the interval, in the body frame of the mid-interval
+  // heading: constant through a steady turn, where the earth-frame velocity
+  // rotates and a low-pass of it would lag.
+  const double psi = 0.5 * (from[2] + to[2]);
+  const double c = std::cos(psi), s = std::sin(psi);
+  const double vx = (to[0] - from[0]) / dt, vy = (to[1] - from[1]) / dt;
+  return Vector2d(c * vx + s * vy, -s * vx + c * vy);
+}
+
+Vector3d PoseGate::Predict(double t) const {
+  const double dt = t - t_fix_;
+  const double psi_mid = p_fix_[2] + 0.5 * velocity_[2] * dt;
+  const double c = std::cos(psi_mid), s = std::sin(psi_mid);
+  return Vector3d(p_fix_[0] + (c * velocity_[0] - s * velocity_[1]) * dt,
+                  p_fix_[1] + (s * velocity_[0] + c * velocity_[1]) * dt,
+                  p_fix_[2] + velocity_[2] * dt);
+}
+
 void PoseGate::Accept(double t, const Vector3d& pose) {
   const Vector3d p = Unwrapped(pose);
   const double dt = t - t_fix_;
-  switch (phase_) {
-    case kNoFix:
-      phase_ = kSettling;
-      t_settle_ = t;
-      p_settle_ = p;
-      velocity_.setZero();
-      break;
-    case kSettling:
-      if (t > t_settle_) velocity_ = (p - p_settle_) / (t - t_settle_);  // the secant
-      if (t - t_settle_ >= velocity_tau_) phase_ = kTracking;
-      break;
-    default:
-      if (dt > 0) {
-        const double alpha = 1.0 - std::exp(-dt / velocity_tau_);
-        velocity_ += alpha * ((p - p_fix_) / dt - velocity_);
-      }
-      break;
+  if (phase_ == kNoFix) {
+    phase_ = kSettling;
+    t_settle_ = t;
+    velocity_.setZero();
+  } else if (dt > 0) {
+    Vector3d raw;
+    raw << BodyVelocity(p_fix_, p, dt), (p[2] - p_fix_[2]) / dt;
+    // Settling: the running mean since the first fix (weighted by time);
+    // tracking: a first-order low-pass.
+    const double alpha = phase_ == kSettling ? dt / (t - t_settle_)
+                                             : 1.0 - std::exp(-dt / velocity_tau_);
+    velocity_ += alpha * (raw - velocity_);
+    if (phase_ == kSettling && t - t_settle_ >= velocity_tau_) phase_ = kTracking;
   }
   t_fix_ = t;
   p_fix_ = p;
@@ -107,7 +122,7 @@ PoseGate::Verdict PoseGate::Judge(double t, const Vector3d& pose) const {
   if (plausible && phase_ == kSettling) return Verdict::kAccept;
   if (plausible) {
     // Layer 2: against the tracker's prediction.
-    const Vector3d predicted = p_fix_ + velocity_ * since;
+    const Vector3d predicted = Predict(t);
     const double position_error = std::hypot(p[0] - predicted[0], p[1] - predicted[1]);
     const double heading_error = std::abs(WrapToPi(p[2] - predicted[2]));
     if (position_error <= config_.position_gate_m + config_.position_gate_growth_mps * since &&
@@ -129,9 +144,8 @@ PoseGate::Verdict PoseGate::Judge(double t, const Vector3d& pose) const {
   return Verdict::kReject;
 }
 
-absl::Status PoseGate::Observe(const PoseMeasurement& z, double t_prev,
-                               const Vector2d& applied_prev, StateObserver& observer,
-                               GateOutcome* outcome) {
+absl::Status PoseGate::Observe(const PoseMeasurement& z, const Vector2d& applied_prev,
+                               StateObserver& observer, GateOutcome* outcome) {
   *outcome = GateOutcome{};
   PoseMeasurement used = z;
   Verdict verdict = Verdict::kAccept;
@@ -187,7 +201,6 @@ void PoseGate::SaveState(StateWriter& w) const {
   w.Put(p_fix_);
   w.Put(velocity_);
   w.Put(t_settle_);
-  w.Put(p_settle_);
   w.Put(has_rejected_);
   w.Put(t_rejected_);
   w.Put(rejected_pose_);
@@ -209,7 +222,6 @@ absl::Status PoseGate::RestoreState(StateReader& r) {
   r.Get(&next.p_fix_);
   r.Get(&next.velocity_);
   r.Get(&next.t_settle_);
-  r.Get(&next.p_settle_);
   r.Get(&next.has_rejected_);
   r.Get(&next.t_rejected_);
   r.Get(&next.rejected_pose_);
@@ -221,8 +233,7 @@ absl::Status PoseGate::RestoreState(StateReader& r) {
   next.phase_ = static_cast<int>(phase);
   if (!std::isfinite(next.t_fix_) || !std::isfinite(next.t_settle_) ||
       !std::isfinite(next.t_rejected_) || !next.p_fix_.allFinite() ||
-      !next.velocity_.allFinite() || !next.p_settle_.allFinite() ||
-      !next.rejected_pose_.allFinite()) {
+      !next.velocity_.allFinite() || !next.rejected_pose_.allFinite()) {
     return absl::InvalidArgumentError("pose gate: restored state is not finite");
   }
   *this = next;

@@ -14,9 +14,9 @@
 //     kMaxAbsHeadingRad is never a fix of a ship and is never used; nor is
 //     a fix that implies more than max_speed_mps (max_yaw_rate_radps) since
 //     the last accepted one, beyond the gate's radius.
-//  2. Innovation gate: the gate tracks the accepted fixes itself (an
-//     tracker: the last accepted fix and a velocity low-passed over
-//     velocity_time_constant_s()), so that its judgement does not depend on
+//  2. Innovation gate: the gate tracks the accepted fixes itself (the last
+//     accepted fix, and the body-frame velocity and yaw rate low-passed
+//     over velocity_time_constant_s(): constant through a steady turn), so that its judgement does not depend on
 //     how noisy the protected observer's velocity is (the direct observer
 //     differentiates raw fixes). A fix is rejected when it lies farther from
 //     the fix predicted at its time than
@@ -26,7 +26,7 @@
 //     or rejected. A rejected fix is handled like a missing sample (the
 //     observer predicts). After the session's first fix the velocity is
 //     unknown: for one velocity time constant the fixes pass layer 1 only,
-//     and the velocity is their secant.
+//     and the velocity is their running mean.
 //  3. Recovery: when no fix has been accepted for reinitialize_after_s and
 //     the current fix agrees with the previous rejected one (within the gate
 //     of it, allowing max_speed_mps of motion in between: a persistent
@@ -87,7 +87,7 @@ class PoseGate {
   // [1, 30] s. One accepted fix at the gate's edge then moves the velocity by
   // less than the gate grows per second, so a noisy fix cannot lock the gate
   // out of the fixes that follow. For as long after the session's first fix,
-  // the gate checks plausibility only, and the velocity is the secant.
+  // the gate checks plausibility only, and the velocity is the running mean.
   double velocity_time_constant_s() const { return velocity_tau_; }
 
   // `config` must be valid (config.Validate()).
@@ -101,12 +101,12 @@ class PoseGate {
   // then updates, dead-reckons (rejected fix) or re-initialises `observer`
   // accordingly, and checks the resulting estimate's envelope
   // (re-initialising at the fix, or at the estimate's own pose when there is
-  // no usable fix, if it left it). `t_prev` is the observer's time and
-  // `applied_prev` the input held since then. Returns the observer's error
+  // no usable fix, if it left it). `applied_prev` is the input held since
+  // the observer's last update. Returns the observer's error
   // (the caller rolls the observer and the gate back) or OK with `outcome`
   // filled. A non-finite pose must be refused by the caller before (it is
   // bad input, not an outlier).
-  absl::Status Observe(const PoseMeasurement& z, double t_prev, const Vector2d& applied_prev,
+  absl::Status Observe(const PoseMeasurement& z, const Vector2d& applied_prev,
                        StateObserver& observer, GateOutcome* outcome);
 
   // Whether an estimate [x, y, psi, u, v, r] lies in the plausible envelope.
@@ -132,15 +132,18 @@ class PoseGate {
   void Accept(double t, const Vector3d& pose);  // pose's heading unwrapped
   // The heading of `pose` unwrapped near the tracker's.
   Vector3d Unwrapped(const Vector3d& pose) const;
+  // The fix the tracker expects at time t.
+  Vector3d Predict(double t) const;
+  // Mean velocity between two fixes dt apart, in the mid-interval body frame.
+  static Vector2d BodyVelocity(const Vector3d& from, const Vector3d& to, double dt);
 
   PoseGateConfig config_;
   double velocity_tau_;
   int phase_ = kNoFix;
   double t_fix_ = 0.0;                       // last accepted fix
   Vector3d p_fix_ = Vector3d::Zero();        // its pose, heading unwrapped
-  Vector3d velocity_ = Vector3d::Zero();     // earth frame [x_dot, y_dot, psi_dot]
+  Vector3d velocity_ = Vector3d::Zero();     // [u, v] in the body frame, psi_dot
   double t_settle_ = 0.0;                    // first fix of the settling phase
-  Vector3d p_settle_ = Vector3d::Zero();
   bool has_rejected_ = false;                // the previous valid fix was rejected
   double t_rejected_ = 0.0;
   Vector3d rejected_pose_ = Vector3d::Zero();
