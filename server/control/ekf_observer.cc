@@ -153,6 +153,7 @@ bool EkfObserver::Correct(const Vector3d& pose) {
 }
 
 void EkfObserver::Publish() {
+  estimate_.measurement_gated = false;
   estimate_.state = z_.head<6>();
   estimate_.disturbance = kInputScale * z_.segment<2>(6);
   estimate_.has_disturbance = true;
@@ -198,6 +199,7 @@ absl::Status EkfObserver::Update(const PoseMeasurement& z, const Vector2d& appli
   t_ = z.t;
   if (gated) ++gated_samples_;
   Publish();
+  estimate_.measurement_gated = gated;
   return absl::OkStatus();
 }
 

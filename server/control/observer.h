@@ -29,6 +29,9 @@ struct ObserverEstimate {
   // Earth-fixed ocean current (north, east, m/s), when estimated.
   Vector2d current = Vector2d::Zero();
   bool has_current = false;
+  // The last update's valid sample was rejected by the observer's own gate
+  // (the EKF's chi-square test) and not used.
+  bool measurement_gated = false;
 };
 
 class StateObserver {

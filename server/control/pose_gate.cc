@@ -161,6 +161,10 @@ absl::Status PoseGate::Observe(const PoseMeasurement& z, const Vector2d& applied
     outcome->estimates_reset = true;
   } else if (absl::Status s = observer.Update(used, applied_prev); !s.ok()) {
     return s;
+  } else if (used.valid && observer.estimate().measurement_gated) {
+    // The observer's own (statistical) gate refused it: rejected all the same.
+    used.valid = false;
+    outcome->pose_rejected = true;
   }
   // The envelope: an estimate no ship can have is an accepted outlier (or a
   // numerical accident); start again from the best pose there is.

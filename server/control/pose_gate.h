@@ -41,7 +41,7 @@
 // with 1 m (per axis) of white noise is rejected with a probability below
 // 1 % at 2 Hz (its prediction is off by the noise of the last accepted fix as
 // well); the session sets position_gate_m from the EKF's measurement sigma
-// when it has one (6 sigma, at least 4 m: the EKF gates the rest statistically).
+// when it has one (4 sigma, at least 4 m).
 #ifndef SHIPCTL_SERVER_CONTROL_POSE_GATE_H_
 #define SHIPCTL_SERVER_CONTROL_POSE_GATE_H_
 

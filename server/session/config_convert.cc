@@ -305,17 +305,17 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
     constexpr double kRadToDeg = 57.29577951308232;
     const double max_surge = std::max(std::abs(bounds->min[0]), std::abs(bounds->max[0]));
     const double max_yaw = std::max(std::abs(bounds->min[1]), std::abs(bounds->max[1]));
-    // With the EKF the fixes' noise is known: at least 6 sigma (the EKF gates the rest).
+    // With the EKF the fixes' noise is known: at least 4 sigma.
     const bool ekf = c.observer() == v1::OBSERVER_KIND_EKF;
     SHIPCTL_DEFAULT(g, position_gate_m,
-                    ekf ? std::max(gd.position_gate_m, 6.0 * e.position_sigma_m())
+                    ekf ? std::max(gd.position_gate_m, 4.0 * e.position_sigma_m())
                         : gd.position_gate_m,
                     "pose_gate.position_gate_m");
     SHIPCTL_DEFAULT(g, position_gate_growth_mps, gd.position_gate_growth_mps,
                     "pose_gate.position_gate_growth_mps");
     SHIPCTL_DEFAULT(g, heading_gate_deg,
                     ekf ? std::min(180.0, std::max(gd.heading_gate_rad * kRadToDeg,
-                                                   6.0 * e.heading_sigma_deg()))
+                                                   4.0 * e.heading_sigma_deg()))
                         : gd.heading_gate_rad * kRadToDeg,
                     "pose_gate.heading_gate_deg");
     SHIPCTL_DEFAULT(g, heading_gate_growth_degps, gd.heading_gate_growth_radps * kRadToDeg,
