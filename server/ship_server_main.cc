@@ -6,12 +6,15 @@
 //       [--tls_client_ca=ca.pem] [--tokens_file=tokens.txt]     (docs/security.md)
 //
 // SIGTERM/SIGINT: health NOT_SERVING, open streams end with UNAVAILABLE,
-// in-flight calls drain for up to --drain_deadline_s, exit 0. A second signal
-// during the drain exits at once (status 1).
+// in-flight calls drain for up to --drain_deadline_s (no longer than it takes
+// the last call to end), exit 0. A second signal during the drain exits at
+// once (status 1). If the listener ever fails, the same drain, then exit 3.
 #include <pthread.h>
 #include <signal.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -26,6 +29,7 @@
 #include "absl/flags/usage.h"
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/time/time.h"
 
 #include "server/service/auth.h"
@@ -49,8 +53,9 @@ ABSL_FLAG(int, max_sessions, 1000, "Maximum live sessions; beyond it CreateSessi
 ABSL_FLAG(double, idle_timeout_s, 600,
           "Close sessions without a successful Step/Update for this long; <= 0: never");
 ABSL_FLAG(int, threads, 0,
-          "Max RPCs handled at once (an open Control stream counts for its lifetime); "
-          "beyond it RESOURCE_EXHAUSTED; 0: no cap");
+          "Max unary RPCs handled at once, each on its own thread (Control streams hold "
+          "none; --max_streams bounds them); beyond it RESOURCE_EXHAUSTED; 0: no cap (gRPC "
+          "adds threads as needed)");
 ABSL_FLAG(int, max_message_bytes, 4 << 20, "Maximum request and reply size, bytes");
 ABSL_FLAG(double, drain_deadline_s, 5, "On SIGTERM/SIGINT, wait this long for in-flight calls");
 ABSL_FLAG(double, keepalive_time_s, 30, "Ping idle connections this often");
@@ -63,6 +68,17 @@ ABSL_FLAG(int, max_streams, 2000,
 ABSL_FLAG(int, max_inflight_steps, 1024,
           "Max steps (unary + stream) being computed at once (a step waiting for its session or "
           "for a CPU counts); beyond it RESOURCE_EXHAUSTED at once instead of queueing; 0: no cap");
+ABSL_FLAG(int, max_connections, 2048,
+          "Max open client connections; one more is reset at once. Lowered to fit the "
+          "open-file limit (raised to its hard limit at start); 0: only that bound");
+ABSL_FLAG(double, handshake_timeout_s, 10,
+          "Close a connection that has not finished its TLS and HTTP/2 handshake in this long");
+ABSL_FLAG(double, max_connection_idle_s, 300,
+          "Close (GOAWAY) a connection without any call for this long; clients reconnect "
+          "on their next call; <= 0: never");
+ABSL_FLAG(int, max_health_watchers, 100,
+          "Max open grpc.health.v1 Watch streams (they need no token); one more is cancelled "
+          "at once");
 ABSL_FLAG(std::string, state_dir, "",
           "Persist sessions here, one <id>.snapshot file each (atomic write + fsync): loaded "
           "at start, written every --snapshot_interval_s and after the drain on SIGTERM, "
@@ -88,6 +104,28 @@ absl::Status WritePortFile(const std::string& path, const std::string& address) 
     std::remove(tmp.c_str());
     return absl::UnavailableError(
         absl::StrCat("cannot rename ", tmp, " to ", path, ": ", std::strerror(errno)));
+  }
+  return absl::OkStatus();
+}
+
+// Whether --tokens_file may be used, and what to warn about. Tokens are
+// passwords: a file others can read is refused; one the group can read is
+// allowed (a Kubernetes Secret mounted with fsGroup is 0440) with a warning.
+absl::Status CheckTokensFileMode(const std::string& path, std::string* warning) {
+  struct stat st;
+  if (stat(path.c_str(), &st) != 0) return absl::OkStatus();  // Load reported it
+  const unsigned mode = st.st_mode & 07777;
+  if ((mode & S_IRWXO) != 0 || (mode & S_IWGRP) != 0) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "tokens file '%s' has mode %04o: others can read or change it; chmod 600 it "
+        "(or 640 for a group that holds only the server's user)",
+        path, mode));
+  }
+  if ((mode & S_IRGRP) != 0) {
+    *warning = absl::StrFormat(
+        "WARNING: tokens file '%s' is readable by its group (mode %04o, gid %d); make sure "
+        "that group holds only the server's user",
+        path, mode, static_cast<int>(st.st_gid));
   }
   return absl::OkStatus();
 }
@@ -140,6 +178,24 @@ int main(int argc, char** argv) {
   options.max_streams = absl::GetFlag(FLAGS_max_streams);
   options.max_inflight_steps = absl::GetFlag(FLAGS_max_inflight_steps);
   options.state_dir = absl::GetFlag(FLAGS_state_dir);
+  options.max_connections = absl::GetFlag(FLAGS_max_connections);
+  options.max_health_watchers = absl::GetFlag(FLAGS_max_health_watchers);
+  const double handshake_timeout_s = absl::GetFlag(FLAGS_handshake_timeout_s);
+  if (!(handshake_timeout_s > 0)) {
+    std::fprintf(stderr, "ship_server: --handshake_timeout_s must be > 0\n");
+    return 2;
+  }
+  options.handshake_timeout = Seconds(handshake_timeout_s);
+  const double max_connection_idle_s = absl::GetFlag(FLAGS_max_connection_idle_s);
+  options.max_connection_idle =
+      max_connection_idle_s > 0 ? Seconds(max_connection_idle_s) : absl::ZeroDuration();
+  // The accept loop stops for nothing else; if it does, exit non-zero (after
+  // draining what is connected) so that a supervisor restarts the server.
+  static std::atomic<bool> listener_failed{false};
+  options.on_listener_failure = [](const std::string&) {
+    listener_failed.store(true);
+    kill(getpid(), SIGTERM);
+  };
   const double snapshot_interval_s = absl::GetFlag(FLAGS_snapshot_interval_s);
   if (!(snapshot_interval_s > 0) || snapshot_interval_s > 86400) {
     std::fprintf(stderr, "ship_server: --snapshot_interval_s must be in (0, 86400]\n");
@@ -175,6 +231,12 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "ship_server: %s\n", std::string(tokens.status().message()).c_str());
       return 1;
     }
+    std::string warning;
+    if (absl::Status s = CheckTokensFileMode(tokens_file, &warning); !s.ok()) {
+      std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
+      return 1;
+    }
+    if (!warning.empty()) std::fprintf(stderr, "ship_server: %s\n", warning.c_str());
     auth.tokens = std::make_shared<const shipctl::TokenTable>(*std::move(tokens));
   }
   auth.client_cert_principal = !tls_client_ca.empty();
@@ -187,6 +249,10 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "ship_server: --drain_deadline_s must be >= 0\n");
     return 2;
   }
+
+  // Every connection is a descriptor: take all the system allows, so that the
+  // connection cap, not the default soft limit (often 1024), decides.
+  const uint64_t nofile = shipctl::RaiseOpenFileLimit();
 
   absl::StatusOr<std::unique_ptr<shipctl::ShipServer>> server = shipctl::ShipServer::Start(options);
   if (!server.ok()) {
@@ -215,6 +281,20 @@ int main(int argc, char** argv) {
   if (!(*server)->metrics_address().empty()) {
     std::fprintf(stderr, "ship_server metrics on http://%s/metrics\n",
                  (*server)->metrics_address().c_str());
+    std::string metrics_host;
+    int metrics_port = 0;
+    if (shipctl::SplitHostPort(options.metrics_listen, &metrics_host, &metrics_port).ok() &&
+        !shipctl::IsLoopbackHost(metrics_host)) {
+      std::fprintf(stderr,
+                   "ship_server: WARNING: /metrics is plain HTTP without authentication on "
+                   "non-loopback %s: anyone who can reach it reads session counts and load; keep "
+                   "it on a private network or bind 127.0.0.1\n",
+                   (*server)->metrics_address().c_str());
+    }
+  }
+  if ((*server)->acceptor() != nullptr) {
+    std::fprintf(stderr, "ship_server: up to %d connections (open-file limit %llu)\n",
+                 (*server)->max_connections(), static_cast<unsigned long long>(nofile));
   }
   std::fprintf(stderr, "ship_server listening on %s (%s, %s)\n", (*server)->address().c_str(),
                options.credentials == nullptr ? "plaintext"
@@ -238,6 +318,10 @@ int main(int argc, char** argv) {
   (*server)->Shutdown(Seconds(drain_s));
   server->reset();
   if (!port_file.empty()) std::remove(port_file.c_str());
+  if (listener_failed.load()) {
+    std::fprintf(stderr, "ship_server: stopped: the listener failed\n");
+    return 3;
+  }
   std::fprintf(stderr, "ship_server: stopped\n");
   return 0;
 }

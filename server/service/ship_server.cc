@@ -3,6 +3,7 @@
 #include <arpa/inet.h>
 
 #include <chrono>
+#include <thread>
 #include <climits>
 #include <cstdint>
 #include <cstdio>
@@ -13,9 +14,11 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
+#include <grpc/grpc.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/resource_quota.h>
+#include <grpcpp/server_builder.h>
 
 namespace shipctl {
 namespace {
@@ -41,6 +44,12 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
   }
   if (o.max_streams < 0 || o.max_inflight_steps < 0) {
     return absl::InvalidArgumentError("max_streams and max_inflight_steps must be >= 0");
+  }
+  if (o.max_connections < 0 || o.max_health_watchers < 0) {
+    return absl::InvalidArgumentError("max_connections and max_health_watchers must be >= 0");
+  }
+  if (o.handshake_timeout <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("handshake_timeout must be > 0");
   }
   if (!o.state_dir.empty() && o.snapshot_interval <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("snapshot_interval must be > 0");
@@ -185,10 +194,47 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
 
   grpc::ServerBuilder builder;
+  const std::shared_ptr<grpc::ServerCredentials> credentials =
+      plaintext ? grpc::InsecureServerCredentials() : options.credentials;
   int bound_port = 0;
-  builder.AddListeningPort(options.listen,
-                           plaintext ? grpc::InsecureServerCredentials() : options.credentials,
-                           &bound_port);
+  std::unique_ptr<grpc::experimental::ExternalConnectionAcceptor> connection_sink;
+  if (is_unix) {
+    builder.AddListeningPort(options.listen, credentials, &bound_port);
+  } else {
+    // Our listener, not gRPC's (connection_acceptor.h says why).
+    ConnectionAcceptorOptions acceptor_options;
+    server->max_connections_ = EffectiveMaxConnections(options.max_connections);
+    acceptor_options.max_connections = server->max_connections_;
+    acceptor_options.log = LogLine;
+    ShipServer* self = server.get();
+    std::function<void(const std::string&)> on_failure = options.on_listener_failure;
+    acceptor_options.on_failure = [self, on_failure](const std::string& why) {
+      // Nobody can connect any more: tell the orchestrator at once.
+      if (grpc::HealthCheckServiceInterface* health = self->server_->GetHealthCheckService()) {
+        health->SetServingStatus(false);
+      }
+      if (on_failure) on_failure(why);
+    };
+    absl::StatusOr<std::unique_ptr<ConnectionAcceptor>> acceptor =
+        ConnectionAcceptor::Listen(host, requested_port, std::move(acceptor_options));
+    if (!acceptor.ok()) return acceptor.status();
+    server->acceptor_ = *std::move(acceptor);
+    bound_port = server->acceptor_->port();
+    connection_sink = builder.experimental().AddExternalConnectionAcceptor(
+        grpc::ServerBuilder::experimental_type::ExternalConnectionType::FROM_FD, credentials);
+  }
+  server->calls_ = std::make_unique<CallTracker>(options.max_health_watchers);
+  {
+    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
+    creators.push_back(server->calls_->MakeFactory());
+    builder.experimental().SetInterceptorCreators(std::move(creators));
+  }
+  builder.AddChannelArgument(GRPC_ARG_SERVER_HANDSHAKE_TIMEOUT_MS,
+                             ClampedMillis(options.handshake_timeout));
+  if (options.max_connection_idle > absl::ZeroDuration()) {
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_IDLE_MS,
+                               ClampedMillis(options.max_connection_idle));
+  }
   builder.RegisterService(server->service_.get());
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
@@ -232,6 +278,8 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     health->SetServingStatus(true);
     health->SetServingStatus(v1::ShipControl::service_full_name(), true);
   }
+  // Only now: gRPC drops a connection handed over before it has started.
+  if (server->acceptor_ != nullptr) server->acceptor_->Start(std::move(connection_sink));
   if (server->state_store_ != nullptr) {
     SessionManager* sessions = server->sessions_.get();
     server->snapshot_writer_ = std::make_unique<SnapshotWriter>(
@@ -257,7 +305,31 @@ void ShipServer::Shutdown(absl::Duration drain_deadline) {
     if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
       health->SetServingStatus(false);  // every service, "" included
     }
-    server_->Shutdown(absl::ToChronoTime(absl::Now() + drain_deadline));
+    // gRPC's listener stopped here; ours must stop before gRPC's
+    // Shutdown, which drops connections handed over after it.
+    if (acceptor_ != nullptr) acceptor_->Stop();
+    // gRPC's Shutdown waits for the calls in flight and also for every
+    // connection to close, which an idle client never does: it would hold
+    // the process for the whole deadline. So it runs on a helper while this
+    // thread watches the calls; once none is left, the connections are
+    // closed (what gRPC itself does at the deadline).
+    std::thread drain([this, drain_deadline] {
+      server_->Shutdown(absl::ToChronoTime(absl::Now() + drain_deadline));
+    });
+    const absl::Time deadline = absl::Now() + drain_deadline;
+    // Two looks in a row, the first after gRPC has had time to stop taking
+    // new calls.
+    int idle_looks = 0;
+    absl::SleepFor(absl::Milliseconds(10));
+    while (absl::Now() < deadline) {
+      idle_looks = calls_->calls_in_flight() - calls_->health_watchers() <= 0 ? idle_looks + 1 : 0;
+      if (idle_looks >= 2) {
+        grpc_server_cancel_all_calls(server_->c_server());
+        break;
+      }
+      absl::SleepFor(absl::Milliseconds(5));
+    }
+    drain.join();
     server_->Wait();
   }
   if (sessions_ != nullptr) sessions_->StopReaper();

@@ -19,6 +19,8 @@
 #include <grpcpp/grpcpp.h>
 
 #include "server/service/auth.h"
+#include "server/service/call_tracker.h"
+#include "server/service/connection_acceptor.h"
 #include "server/service/metrics.h"
 #include "server/service/session_manager.h"
 #include "server/service/ship_control_service.h"
@@ -80,6 +82,25 @@ struct ShipServerOptions {
 
   // HOST:PORT for Prometheus /metrics over HTTP; empty: off.
   std::string metrics_listen;
+
+  // Connections (TCP listeners; a unix: address is gRPC's own listener and
+  // has none of these). At most max_connections are open at once, fewer if
+  // the open-file limit leaves no room (EffectiveMaxConnections); one more
+  // is reset at once. 0: only the open-file limit's bound.
+  int max_connections = 2048;
+  // A connection must finish its TLS and HTTP/2 handshake (the client's
+  // preface and SETTINGS) within handshake_timeout, and one without any call
+  // for max_connection_idle is closed (GOAWAY; a client reconnects on its
+  // next call). <= 0: never (max_connection_idle only).
+  absl::Duration handshake_timeout = absl::Seconds(10);
+  absl::Duration max_connection_idle = absl::Seconds(300);
+  // At most this many open grpc.health.v1 Watch streams (unauthenticated);
+  // one more is cancelled at once. 0: no Watch stream.
+  int max_health_watchers = 100;
+  // Called once, from the listener's thread, if accepting connections
+  // cannot go on (health has turned NOT_SERVING by then): the owner should
+  // shut down and exit non-zero so that it is restarted. Null: logged only.
+  std::function<void(const std::string& why)> on_listener_failure;
 };
 
 // Whether `host` (no port, no brackets) is a loopback name or address:
@@ -117,10 +138,18 @@ class ShipServer {
   const std::vector<std::string>& state_problems() const { return state_problems_; }
   Metrics& metrics() { return *metrics_; }
   grpc::Server& grpc_server() { return *server_; }
+  // The connection cap in force (after the open-file limit), and the
+  // listener's counters; null for a unix: address.
+  int max_connections() const { return max_connections_; }
+  const ConnectionAcceptor* acceptor() const { return acceptor_.get(); }
+  const CallTracker& calls() const { return *calls_; }
 
   // Health -> NOT_SERVING, open Control streams end with UNAVAILABLE at their
   // next message, stops accepting connections and waits for in-flight calls
-  // up to `drain_deadline`, after which gRPC cancels what is left. Then stops
+  // up to `drain_deadline`, after which gRPC cancels what is left. As soon as
+  // no call is in flight (health Watch streams do not count) the remaining
+  // connections are closed, idle or not, without waiting for the deadline.
+  // Then stops
   // the reaper, writes every session to state_dir (if set), and stops the
   // metrics endpoint. Idempotent; blocks until done.
   void Shutdown(absl::Duration drain_deadline);
@@ -139,6 +168,10 @@ class ShipServer {
   std::vector<std::string> state_problems_;
   std::unique_ptr<SessionManager> sessions_;
   std::unique_ptr<ShipControlService> service_;
+  // Before server_: its interceptors use it.
+  std::unique_ptr<CallTracker> calls_;
+  std::unique_ptr<ConnectionAcceptor> acceptor_;
+  int max_connections_ = 0;
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<SnapshotWriter> snapshot_writer_;
   std::unique_ptr<prometheus::Exposer> exposer_;

@@ -1,0 +1,64 @@
+#include "server/service/call_tracker.h"
+
+#include <cstring>
+
+#include <grpcpp/server_context.h>
+
+namespace shipctl {
+namespace {
+constexpr char kHealthWatch[] = "/grpc.health.v1.Health/Watch";
+}  // namespace
+
+class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
+ public:
+  Interceptor(CallTracker* tracker, grpc::experimental::ServerRpcInfo* info)
+      : tracker_(tracker), info_(info) {
+    tracker_->calls_.fetch_add(1, std::memory_order_acq_rel);
+    if (info->method() != nullptr && std::strcmp(info->method(), kHealthWatch) == 0) {
+      const int before = tracker_->watchers_.fetch_add(1, std::memory_order_relaxed);
+      watch_ = true;
+      over_cap_ = before >= tracker_->max_health_watchers_;
+    }
+  }
+  ~Interceptor() override {
+    if (watch_) tracker_->watchers_.fetch_sub(1, std::memory_order_relaxed);
+    tracker_->calls_.fetch_sub(1, std::memory_order_acq_rel);
+  }
+
+  void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    if (over_cap_ && methods->QueryInterceptionHookPoint(
+                         grpc::experimental::InterceptionHookPoints::POST_RECV_INITIAL_METADATA)) {
+      // A server interceptor cannot answer in the handler's place; cancelling
+      // ends the stream at once (the client sees CANCELLED) and the health
+      // service frees it.
+      over_cap_ = false;
+      tracker_->watchers_refused_.fetch_add(1, std::memory_order_relaxed);
+      info_->server_context()->TryCancel();
+    }
+    methods->Proceed();
+  }
+
+ private:
+  CallTracker* const tracker_;
+  grpc::experimental::ServerRpcInfo* const info_;
+  bool watch_ = false;
+  bool over_cap_ = false;
+};
+
+class CallTracker::Factory final : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  explicit Factory(CallTracker* tracker) : tracker_(tracker) {}
+  grpc::experimental::Interceptor* CreateServerInterceptor(
+      grpc::experimental::ServerRpcInfo* info) override {
+    return new Interceptor(tracker_, info);
+  }
+
+ private:
+  CallTracker* const tracker_;
+};
+
+std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface> CallTracker::MakeFactory() {
+  return std::make_unique<Factory>(this);
+}
+
+}  // namespace shipctl
