@@ -29,7 +29,8 @@ spec:
         prometheus.io/path: /metrics
     spec:
       # Longer than --drain_deadline_s (20): on SIGTERM the server turns NOT_SERVING, finishes
-      # in-flight calls for up to 20 s and exits 0 before the kubelet would SIGKILL it.
+      # in-flight calls for up to 20 s (it exits as soon as none is left) and exits 0 before the
+      # kubelet would SIGKILL it. Exit 3: the listener failed; the kubelet restarts the container.
       terminationGracePeriodSeconds: 30
       automountServiceAccountToken: false
       securityContext:
@@ -47,12 +48,17 @@ spec:
             - /usr/local/bin/ship_server
             - --listen=0.0.0.0:50051
             - --allow_insecure_remote  # plaintext inside the cluster; for TLS see docs/security.md
-            - --metrics_listen=0.0.0.0:9464
+            # Prometheus must reach the pod, so /metrics listens on every interface: plain HTTP, no
+            # authentication (ship_server logs a WARNING). Keep the pod network private or add a
+            # NetworkPolicy that admits only the scraper; or bind 127.0.0.1 and use a sidecar.
+            - --metrics_listen=0.0.0.0:9464  # plain HTTP, unauthenticated (see above)
             - --max_sessions=$(MAX_SESSIONS)
             - --idle_timeout_s=$(IDLE_TIMEOUT_S)
             - --threads=$(THREADS)
             - --max_message_bytes=$(MAX_MESSAGE_BYTES)
             - --drain_deadline_s=$(DRAIN_DEADLINE_S)
+            - --max_connections=$(MAX_CONNECTIONS)
+            - --max_health_watchers=$(MAX_HEALTH_WATCHERS)
           envFrom:
             - configMapRef:
                 name: shipctl-server
