@@ -33,6 +33,7 @@ certs=$work/certs
 alice_token=alice-token-$(openssl rand -hex 12)
 ops_token=ops-token-$(openssl rand -hex 12)
 printf '# test tokens\n%s alice\n%s ops admin\n' "$alice_token" "$ops_token" >"$work/tokens.txt"
+chmod 600 "$work/tokens.txt"  # ship_server refuses a tokens file others can read
 
 "$server_bin" --listen=127.0.0.1:0 --port_file="$work/port" \
   --tls_cert="$certs/server.pem" --tls_key="$certs/server.key" \

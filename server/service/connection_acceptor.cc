@@ -256,6 +256,11 @@ void ConnectionAcceptor::Loop() {
       params.fd = fd;
       sink_->HandleNewConnection(&params);
     }
+    if (!failed && (fds[0].revents & (POLLERR | POLLHUP)) != 0) {
+      // A listening socket in order never reports these; going on would spin.
+      failed = true;
+      failure = "accept: the listening socket reports an error or hang-up";
+    }
     if ((refused_since_log > 0 || dropped_since_log > 0) &&
         NowNs() - last_log_ns_ >= kLogEveryNs) {
       last_log_ns_ = NowNs();

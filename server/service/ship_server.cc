@@ -320,14 +320,14 @@ void ShipServer::Shutdown(absl::Duration drain_deadline) {
     // Two looks in a row, the first after gRPC has had time to stop taking
     // new calls.
     int idle_looks = 0;
-    absl::SleepFor(absl::Milliseconds(10));
-    while (absl::Now() < deadline) {
+    for (absl::Duration pause = absl::Milliseconds(10); absl::Now() + pause < deadline;
+         pause = absl::Milliseconds(5)) {
+      absl::SleepFor(pause);
       idle_looks = calls_->calls_in_flight() - calls_->health_watchers() <= 0 ? idle_looks + 1 : 0;
       if (idle_looks >= 2) {
         grpc_server_cancel_all_calls(server_->c_server());
         break;
       }
-      absl::SleepFor(absl::Milliseconds(5));
     }
     drain.join();
     server_->Wait();
