@@ -152,7 +152,11 @@ int main(int argc, char** argv) {
       "its handler runs is dropped unprocessed (DEADLINE_EXCEEDED). All are counted in\n"
       "shipctl_requests_shed_total / shipctl_rpcs_total. Restarts: with --state_dir a graceful\n"
       "restart (SIGTERM, then the same flags) is bumpless; after kill -9 each session resumes\n"
-      "from its last snapshot (docs/reliability.md).");
+      "from its last snapshot (docs/reliability.md).\n"
+      "Connections: at most --max_connections open (one more is reset), each must finish its\n"
+      "handshake within --handshake_timeout_s; the open-file limit is raised to its hard limit.\n"
+      "Exit: 0 after a signal and the drain, 1 start-up error, 2 bad flags, 3 the listener\n"
+      "failed (health went NOT_SERVING first).");
   absl::ParseCommandLine(argc, argv);
 
   // Block the shutdown signals before gRPC starts any thread (threads inherit

@@ -3,10 +3,10 @@
 #include <arpa/inet.h>
 
 #include <chrono>
-#include <thread>
 #include <climits>
 #include <cstdint>
 #include <cstdio>
+#include <thread>
 #include <utility>
 #include <vector>
 
