@@ -4,9 +4,40 @@
 
 #include <grpcpp/server_context.h>
 
+#if defined(__SANITIZE_THREAD__)
+#define SHIPCTL_TSAN 1
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define SHIPCTL_TSAN 1
+#endif
+#endif
+#ifndef SHIPCTL_TSAN
+#define SHIPCTL_TSAN 0
+#endif
+#if SHIPCTL_TSAN
+#include <sanitizer/tsan_interface.h>
+#endif
+
 namespace shipctl {
 namespace {
+
 constexpr char kHealthWatch[] = "/grpc.health.v1.Health/Watch";
+
+// gRPC creates, runs and destroys an interceptor on whichever threads it
+// likes, ordered inside Debian's uninstrumented libgrpc where ThreadSanitizer
+// cannot see it: each hand-over is told to TSan with the interceptor as the
+// synchronisation object. No-ops in other builds.
+inline void Acquire([[maybe_unused]] void* self) {
+#if SHIPCTL_TSAN
+  __tsan_acquire(self);
+#endif
+}
+inline void Release([[maybe_unused]] void* self) {
+#if SHIPCTL_TSAN
+  __tsan_release(self);
+#endif
+}
+
 }  // namespace
 
 class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
@@ -19,13 +50,16 @@ class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
       watch_ = true;
       over_cap_ = before >= tracker_->max_health_watchers_;
     }
+    Release(this);
   }
   ~Interceptor() override {
+    Acquire(this);
     if (watch_) tracker_->watchers_.fetch_sub(1, std::memory_order_relaxed);
     tracker_->calls_.fetch_sub(1, std::memory_order_acq_rel);
   }
 
   void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    Acquire(this);
     if (over_cap_ && methods->QueryInterceptionHookPoint(
                          grpc::experimental::InterceptionHookPoints::POST_RECV_INITIAL_METADATA)) {
       // A server interceptor cannot answer in the handler's place; cancelling
@@ -35,7 +69,8 @@ class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
       tracker_->watchers_refused_.fetch_add(1, std::memory_order_relaxed);
       info_->server_context()->TryCancel();
     }
-    methods->Proceed();
+    Release(this);
+    methods->Proceed();  // touches no member after this
   }
 
  private:
