@@ -276,13 +276,21 @@ absl::StatusOr<v1::SessionInfo> ShipControlClient::GetSession(const std::string&
 }
 
 absl::StatusOr<v1::ListSessionsResponse> ShipControlClient::ListSessions() {
-  v1::ListSessionsResponse response;
-  absl::Status status = Invoke(/*idempotent=*/true, "", [&](grpc::ClientContext* context) {
-    response.Clear();
-    return stub_->ListSessions(context, v1::ListSessionsRequest(), &response);
-  });
-  if (!status.ok()) return status;
-  return response;
+  // Every page, merged (the server pages when the sessions would not fit
+  // one message); each page is retried on its own.
+  v1::ListSessionsResponse all;
+  v1::ListSessionsRequest request;
+  do {
+    v1::ListSessionsResponse page;
+    absl::Status status = Invoke(/*idempotent=*/true, "", [&](grpc::ClientContext* context) {
+      page.Clear();
+      return stub_->ListSessions(context, request, &page);
+    });
+    if (!status.ok()) return status;
+    for (v1::SessionInfo& info : *page.mutable_sessions()) *all.add_sessions() = std::move(info);
+    request.set_page_token(page.next_page_token());
+  } while (!request.page_token().empty());
+  return all;
 }
 
 absl::StatusOr<v1::SessionInfo> ShipControlClient::UpdateSession(

@@ -96,7 +96,8 @@ class ShipControlClient {
   absl::StatusOr<v1::StepReply> Step(const v1::StepRequest& request);
   // Retried.
   absl::StatusOr<v1::SessionInfo> GetSession(const std::string& session_id);
-  // Retried.
+  // Retried. Follows next_page_token: returns every page's sessions in one
+  // response (next_page_token empty).
   absl::StatusOr<v1::ListSessionsResponse> ListSessions();
   // Not retried.
   absl::StatusOr<v1::SessionInfo> UpdateSession(const v1::UpdateSessionRequest& request);

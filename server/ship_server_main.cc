@@ -51,7 +51,16 @@ ABSL_FLAG(double, idle_timeout_s, 600,
 ABSL_FLAG(int, threads, 0,
           "Max RPCs handled at once (an open Control stream counts for its lifetime); "
           "beyond it RESOURCE_EXHAUSTED; 0: no cap");
-ABSL_FLAG(int, max_message_bytes, 4 << 20, "Maximum request and reply size, bytes");
+ABSL_FLAG(int, max_message_bytes, 4 << 20,
+          "Maximum request and reply size, bytes; a session whose largest Step reply or "
+          "ExportSession reply would not fit is refused at CreateSession");
+ABSL_FLAG(int, max_path_points, 50000,
+          "Maximum segments + waypoints of one session's path (INVALID_ARGUMENT beyond)");
+ABSL_FLAG(int, max_label_bytes, 1024,
+          "Maximum bytes of a session label (INVALID_ARGUMENT beyond)");
+ABSL_FLAG(int, max_session_memory_mb, 512,
+          "Memory budget of all sessions together, MiB (each is charged an upper bound of what "
+          "it allocates); beyond it new sessions get RESOURCE_EXHAUSTED; 0: none");
 ABSL_FLAG(double, drain_deadline_s, 5, "On SIGTERM/SIGINT, wait this long for in-flight calls");
 ABSL_FLAG(double, keepalive_time_s, 30, "Ping idle connections this often");
 ABSL_FLAG(double, keepalive_timeout_s, 10, "Drop a connection whose ping is not acked in time");
@@ -134,6 +143,9 @@ int main(int argc, char** argv) {
   options.idle_timeout = idle_timeout_s > 0 ? Seconds(idle_timeout_s) : absl::InfiniteDuration();
   options.threads = absl::GetFlag(FLAGS_threads);
   options.max_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
+  options.max_path_points = absl::GetFlag(FLAGS_max_path_points);
+  options.max_label_bytes = absl::GetFlag(FLAGS_max_label_bytes);
+  options.max_session_memory_mb = absl::GetFlag(FLAGS_max_session_memory_mb);
   options.keepalive_time = Seconds(absl::GetFlag(FLAGS_keepalive_time_s));
   options.keepalive_timeout = Seconds(absl::GetFlag(FLAGS_keepalive_timeout_s));
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);

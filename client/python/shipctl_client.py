@@ -250,9 +250,15 @@ class ShipControlClient:
                           session_id=session_id)
 
     def list(self):
-        """-> list of SessionInfo."""
-        return list(self._call(self._stub.ListSessions, pb.ListSessionsRequest(),
-                               idempotent=True).sessions)
+        """-> list of SessionInfo, every page (the server pages large lists)."""
+        sessions, token = [], ""
+        while True:
+            page = self._call(self._stub.ListSessions, pb.ListSessionsRequest(page_token=token),
+                              idempotent=True)
+            sessions.extend(page.sessions)
+            token = page.next_page_token
+            if not token:
+                return sessions
 
     def update(self, request):
         """UpdateSessionRequest -> SessionInfo. Not retried."""

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numbers>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -15,6 +16,7 @@ namespace {
 // Below this speed (m/s) the direction of the waypoint velocity is undefined
 // and the heading is held.
 constexpr double kMinHeadingSpeed = 1e-9;
+constexpr double kPi = std::numbers::pi;
 
 bool Finite(double v) { return std::isfinite(v); }
 
@@ -80,20 +82,25 @@ absl::StatusOr<std::unique_ptr<SegmentPath>> SegmentPath::Create(
       return absl::InvalidArgumentError(
           absl::StrCat("path segment ", i, ": duration length/speed is not finite"));
     }
-    Piece piece{t, pose, speed, curvature, Vector2d::Zero()};
-    if (curvature != 0) {
-      // Centre 1/kappa to the side of the turn: (x0, y0) + (-sin psi0, cos psi0) / kappa.
-      piece.centre = pose.head<2>() + Vector2d(-std::sin(pose[2]), std::cos(pose[2])) / curvature;
-    }
+    Piece piece{t, pose, speed, curvature};
     path->pieces_.push_back(piece);
     t += duration;
     pose = PoseOnPiece(piece, t);
   }
   // Straight extrapolation after the last segment at the last speed.
-  path->pieces_.push_back(Piece{t, pose, path->pieces_.back().speed, 0.0, Vector2d::Zero()});
-  path->start_times_.reserve(path->pieces_.size());
-  for (const Piece& p : path->pieces_) path->start_times_.push_back(p.t0);
+  path->pieces_.push_back(Piece{t, pose, path->pieces_.back().speed, 0.0});
+  path->specs_ = std::move(segments);
+  path->specs_.shrink_to_fit();
   return path;
+}
+
+size_t SegmentPath::HeapBytes(size_t n) {
+  return sizeof(SegmentPath) + (n + 1) * sizeof(Piece) + n * sizeof(PathSegmentSpec);
+}
+
+Vector2d SegmentPath::Centre(const Piece& p) {
+  // 1/kappa to the side of the turn: (x0, y0) + (-sin psi0, cos psi0) / kappa.
+  return p.pose0.head<2>() + Vector2d(-std::sin(p.pose0[2]), std::cos(p.pose0[2])) / p.curvature;
 }
 
 Vector3d SegmentPath::PoseOnPiece(const Piece& p, double t) {
@@ -103,19 +110,21 @@ Vector3d SegmentPath::PoseOnPiece(const Piece& p, double t) {
     return Vector3d(p.pose0[0] + s * std::cos(psi0), p.pose0[1] + s * std::sin(psi0), psi0);
   }
   const double psi = psi0 + p.curvature * s;
-  return Vector3d(p.centre[0] + std::sin(psi) / p.curvature,
-                  p.centre[1] - std::cos(psi) / p.curvature, psi);
+  const Vector2d centre = Centre(p);
+  return Vector3d(centre[0] + std::sin(psi) / p.curvature, centre[1] - std::cos(psi) / p.curvature,
+                  psi);
 }
 
 ReferenceSample SegmentPath::Sample(double t) const {
   ReferenceSample out;
   out.t = t;
-  if (!(t >= start_times_.front())) {  // before the start (or NaN): hold
+  if (!(t >= pieces_.front().t0)) {  // before the start (or NaN): hold
     out.pose = pieces_.front().pose0;
     return out;
   }
-  const auto it = std::upper_bound(start_times_.begin(), start_times_.end(), t);
-  const Piece& p = pieces_[static_cast<size_t>(it - start_times_.begin()) - 1];
+  const auto it = std::upper_bound(pieces_.begin(), pieces_.end(), t,
+                                   [](double time, const Piece& p) { return time < p.t0; });
+  const Piece& p = *(it - 1);
   out.pose = PoseOnPiece(p, t);
   out.speed = p.speed;
   out.curvature = p.curvature;
@@ -149,42 +158,56 @@ absl::StatusOr<std::unique_ptr<WaypointPath>> WaypointPath::Create(
     path->times_.push_back(w.t_s);
     path->points_.emplace_back(w.x_m, w.y_m);
   }
-  const auto& tt = path->times_;
-  const auto& pp = path->points_;
-  path->tangents_.resize(n);
-  path->tangents_[0] = (pp[1] - pp[0]) / (tt[1] - tt[0]);
-  path->tangents_[n - 1] = (pp[n - 1] - pp[n - 2]) / (tt[n - 1] - tt[n - 2]);
-  for (int i = 1; i < n - 1; ++i) {
-    path->tangents_[i] = (pp[i + 1] - pp[i - 1]) / (tt[i + 1] - tt[i - 1]);
-  }
-
-  // Tabulate the heading: raw atan2 (NaN where the velocity vanishes), fill
-  // the gaps from the neighbours, then unwrap sequentially.
-  const int table_size = (n - 1) * (kSubsamples + 1);
-  std::vector<double> raw(table_size, std::numeric_limits<double>::quiet_NaN());
-  for (int i = 0; i < n - 1; ++i) {
-    const double h = tt[i + 1] - tt[i];
-    for (int j = 0; j <= kSubsamples; ++j) {
-      Vector2d p, v, a;
-      path->Evaluate(i, tt[i] + h * j / kSubsamples, &p, &v, &a);
-      if (v.norm() > kMinHeadingSpeed) raw[i * (kSubsamples + 1) + j] = std::atan2(v[1], v[0]);
-    }
-  }
+  // Unwrap the heading along the subsamples of all intervals in order: raw
+  // atan2 (NaN where the velocity vanishes), holding the previous value over
+  // a gap; the first value is the first defined raw heading.
   double first = 0.0;
-  for (double r : raw) {
-    if (!std::isnan(r)) {
-      first = r;
-      break;
+  bool found = false;
+  for (int i = 0; i < n - 1 && !found; ++i) {
+    for (int j = 0; j <= kSubsamples && !found; ++j) {
+      const double r = path->RawHeading(i, j);
+      if (!std::isnan(r)) {
+        first = r;
+        found = true;
+      }
     }
   }
-  auto& table = path->heading_table_;
-  table.resize(table_size);
+  path->heading0_.resize(n - 1);
+  path->narrow_.resize(n - 1);
   double prev = first;
-  for (int k = 0; k < table_size; ++k) {
-    prev = std::isnan(raw[k]) ? prev : UnwrapNear(raw[k], prev);
-    table[k] = prev;
+  for (int i = 0; i < n - 1; ++i) {
+    bool narrow = true;
+    for (int j = 0; j <= kSubsamples; ++j) {
+      const double r = path->RawHeading(i, j);
+      prev = std::isnan(r) ? prev : UnwrapNear(r, prev);
+      if (j == 0) path->heading0_[i] = prev;
+      narrow = narrow && std::abs(prev - path->heading0_[i]) <= kPi / 4;
+    }
+    path->narrow_[i] = narrow;
   }
+  path->heading_end_ = prev;
   return path;
+}
+
+size_t WaypointPath::HeapBytes(size_t n) {
+  const size_t intervals = n > 0 ? n - 1 : 0;
+  return sizeof(WaypointPath) + n * (sizeof(double) + sizeof(Vector2d)) +
+         intervals * sizeof(double) + (intervals + 63) / 64 * 8;
+}
+
+Vector2d WaypointPath::Tangent(int i) const {
+  const int last = static_cast<int>(times_.size()) - 1;
+  const int lo = i > 0 ? i - 1 : 0;
+  const int hi = i < last ? i + 1 : last;
+  return (points_[hi] - points_[lo]) / (times_[hi] - times_[lo]);
+}
+
+double WaypointPath::RawHeading(int i, int j) const {
+  const double h = times_[i + 1] - times_[i];
+  Vector2d p, v, a;
+  Evaluate(i, times_[i] + h * j / kSubsamples, &p, &v, &a);
+  return v.norm() > kMinHeadingSpeed ? std::atan2(v[1], v[0])
+                                     : std::numeric_limits<double>::quiet_NaN();
 }
 
 void WaypointPath::Evaluate(int i, double t, Vector2d* p, Vector2d* v, Vector2d* a) const {
@@ -192,8 +215,8 @@ void WaypointPath::Evaluate(int i, double t, Vector2d* p, Vector2d* v, Vector2d*
   const double s = (t - times_[i]) / h;
   const Vector2d& p0 = points_[i];
   const Vector2d& p1 = points_[i + 1];
-  const Vector2d m0 = h * tangents_[i];
-  const Vector2d m1 = h * tangents_[i + 1];
+  const Vector2d m0 = h * Tangent(i);
+  const Vector2d m1 = h * Tangent(i + 1);
   const double s2 = s * s, s3 = s2 * s;
   // Cubic Hermite basis h00, h10, h01, h11 and their derivatives in s.
   *p = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * p1 +
@@ -206,7 +229,13 @@ void WaypointPath::Evaluate(int i, double t, Vector2d* p, Vector2d* v, Vector2d*
 
 double WaypointPath::TabulatedHeading(int i, double s) const {
   const int j = std::clamp(static_cast<int>(std::lround(s * kSubsamples)), 0, kSubsamples);
-  return heading_table_[i * (kSubsamples + 1) + j];
+  // The unwrapping of Create, replayed from the interval's start.
+  double prev = heading0_[i];
+  for (int k = 1; k <= j; ++k) {
+    const double r = RawHeading(i, k);
+    if (!std::isnan(r)) prev = UnwrapNear(r, prev);
+  }
+  return prev;
 }
 
 ReferenceSample WaypointPath::Sample(double t) const {
@@ -214,12 +243,12 @@ ReferenceSample WaypointPath::Sample(double t) const {
   out.t = t;
   const int n = static_cast<int>(times_.size());
   if (!(t >= times_.front())) {  // before the first waypoint (or NaN): hold
-    out.pose << points_.front(), heading_table_.front();
+    out.pose << points_.front(), heading0_.front();
     return out;
   }
   if (t >= times_.back()) {  // straight extrapolation at the end velocity
-    const Vector2d& m = tangents_.back();
-    out.pose << points_.back() + m * (t - times_.back()), heading_table_.back();
+    const Vector2d m = Tangent(n - 1);
+    out.pose << points_.back() + m * (t - times_.back()), heading_end_;
     out.speed = m.norm();
     return out;
   }
@@ -233,7 +262,15 @@ ReferenceSample WaypointPath::Sample(double t) const {
   out.pose.head<2>() = p;
   out.speed = speed;
   if (speed > kMinHeadingSpeed) {
-    out.pose[2] = UnwrapNear(std::atan2(v[1], v[0]), TabulatedHeading(i, s));
+    const double raw = std::atan2(v[1], v[0]);
+    // Every subsample heading of a narrow interval is within pi/4 of its
+    // first, so a branch within 3pi/4 of the first is within pi of the
+    // nearest subsample's too: the one the subsample would pick.
+    double psi = UnwrapNear(raw, heading0_[i]);
+    if (!narrow_[i] || !(std::abs(psi - heading0_[i]) < 0.7 * kPi)) {
+      psi = UnwrapNear(raw, TabulatedHeading(i, s));
+    }
+    out.pose[2] = psi;
     // psi_dot = (v x a) / |v|^2, curvature = psi_dot / |v|.
     out.yaw_rate = (v[0] * a[1] - v[1] * a[0]) / (speed * speed);
     out.curvature = out.yaw_rate / speed;

@@ -64,21 +64,31 @@ class SegmentPath : public Reference {
   // Number of specified segments (without the straight extrapolation).
   int segment_count() const { return static_cast<int>(pieces_.size()) - 1; }
 
+  // What Create was given, exactly (a session's snapshot is rebuilt from
+  // these instead of keeping a second copy of a long path).
+  const Vector3d& start_pose() const { return pieces_.front().pose0; }
+  const std::vector<PathSegmentSpec>& segments() const { return specs_; }
+
+  // Heap bytes held for n segments (exact up to the allocator's rounding):
+  // what a session's memory accounting charges for the path.
+  static size_t HeapBytes(size_t n);
+
  private:
   // One piece of constant speed and curvature; the last one is the
-  // unbounded straight extrapolation.
+  // unbounded straight extrapolation. The arc centre is recomputed when
+  // sampling rather than stored: the path's memory is per segment.
   struct Piece {
     double t0;         // start time
     Vector3d pose0;    // pose at t0
     double speed;      // m/s
     double curvature;  // signed 1/m; 0 for lines
-    Vector2d centre;   // arc centre (unused for lines)
   };
   SegmentPath() = default;
+  static Vector2d Centre(const Piece& p);
   static Vector3d PoseOnPiece(const Piece& p, double t);
 
   std::vector<Piece> pieces_;
-  std::vector<double> start_times_;  // pieces_[i].t0, for the binary search
+  std::vector<PathSegmentSpec> specs_;
 };
 
 // Time-stamped waypoints joined by a cubic Hermite spline with Catmull-Rom
@@ -100,21 +110,39 @@ class WaypointPath : public Reference {
   double start_time_s() const { return times_.front(); }
   double end_time_s() const { return times_.back(); }
 
+  // The waypoints Create was given, exactly.
+  int size() const { return static_cast<int>(times_.size()); }
+  WaypointSpec waypoint(int i) const { return {times_[i], points_[i][0], points_[i][1]}; }
+
+  // Heap bytes held for n waypoints (exact up to the allocator's rounding):
+  // 8 (time) + 16 (position) + 8 (heading) bytes and one bit per waypoint.
+  static size_t HeapBytes(size_t n);
+
  private:
-  // Headings are tabulated at kSubsamples + 1 points per interval at
-  // construction, so that Sample can unwrap atan2 onto the right branch even
-  // when an interval turns by more than pi.
+  // The heading is unwrapped along kSubsamples + 1 points per interval, so
+  // that Sample can put atan2 onto the right branch even when an interval
+  // turns by more than pi. Only each interval's first unwrapped heading is
+  // kept (a full table cost 33 doubles a waypoint); Sample re-walks the
+  // interval from it when the shortcut below does not apply.
   static constexpr int kSubsamples = 32;
 
   WaypointPath() = default;
+  // dp/dt at waypoint i (Catmull-Rom; one-sided at the ends).
+  Vector2d Tangent(int i) const;
   // Position, velocity and acceleration on interval i at time t.
   void Evaluate(int i, double t, Vector2d* p, Vector2d* v, Vector2d* a) const;
+  // atan2 of the velocity at subsample j of interval i, NaN where it vanishes.
+  double RawHeading(int i, int j) const;
+  // The unwrapped heading at the subsample of interval i nearest to s.
   double TabulatedHeading(int i, double s) const;
 
   std::vector<double> times_;
   std::vector<Vector2d> points_;
-  std::vector<Vector2d> tangents_;     // dp/dt at each waypoint
-  std::vector<double> heading_table_;  // (kSubsamples + 1) per interval
+  std::vector<double> heading0_;  // unwrapped heading at each interval's start
+  // Whether all of interval i's unwrapped subsample headings lie within
+  // pi/4 of heading0_[i] (then heading0_[i] is a safe unwrapping reference).
+  std::vector<bool> narrow_;
+  double heading_end_ = 0.0;  // the last subsample's unwrapped heading
 };
 
 // Fills *out with n samples of `ref` at t0 + i*dt, i = 0..n-1 (resized to n;

@@ -9,8 +9,12 @@
 #include <random>
 #include <utility>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/escaping.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+
 
 #include "server/service/state_store.h"
 
@@ -31,6 +35,38 @@ absl::Status NotFound(const std::string& id) {
 }
 
 double UnixSeconds(absl::Time t) { return absl::ToDoubleSeconds(t - absl::UnixEpoch()); }
+
+// 10000-01-01T00:00:00Z: later creation times are refused on import (they
+// would show as inf, and overflow absl::Time on the next restore).
+constexpr double kMaxUnixSeconds = 253402300800.0;
+
+// The memory charge of a session made from `request`, or the config's error.
+absl::StatusOr<size_t> ChargeFor(const v1::CreateSessionRequest& request) {
+  absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(request.config());
+  if (!config.ok()) return config.status();
+  return SessionMemoryCharge(request, *config);
+}
+
+// A page token names the last session of the previous page by its place in
+// List's order: "<created, ns since the epoch>:<id>", hex-encoded.
+std::string PageToken(absl::Time created, const std::string& id) {
+  return absl::BytesToHexString(absl::StrCat(absl::ToUnixNanos(created), ":", id));
+}
+
+bool ParsePageToken(const std::string& token, absl::Time* created, std::string* id) {
+  if (token.size() % 2 != 0 || token.size() > 256) return false;
+  for (char c : token) {
+    if (!absl::ascii_isxdigit(static_cast<unsigned char>(c))) return false;
+  }
+  const std::string text = absl::HexStringToBytes(token);
+  const size_t colon = text.find(':');
+  if (colon == std::string::npos) return false;
+  int64_t nanos = 0;
+  if (!absl::SimpleAtoi(absl::string_view(text).substr(0, colon), &nanos)) return false;
+  *created = absl::FromUnixNanos(nanos);
+  *id = text.substr(colon + 1);
+  return true;
+}
 
 absl::Duration EffectiveReapInterval(const SessionManagerOptions& options) {
   if (options.reap_interval > absl::ZeroDuration()) return options.reap_interval;
@@ -81,6 +117,9 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
   };
+  if (absl::Status s = CheckCreateRequestSize(request, options_.limits); !s.ok()) return s;
+  absl::StatusOr<size_t> charge = ChargeFor(request);
+  if (!charge.ok()) return charge.status();
   {
     // Cheap early answer before building a controller; re-checked on insert.
     std::lock_guard<std::mutex> lock(map_mu_);
@@ -88,8 +127,16 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
       return limit_error();
     }
   }
+  if (absl::Status s = CheckBudget(*charge); !s.ok()) return s;
   absl::StatusOr<std::unique_ptr<Session>> session = Session::Create(request);
   if (!session.ok()) return session.status();
+  if (options_.limits.max_message_bytes > 0) {
+    // Refused now rather than failing with a reply too large for the
+    // transport after a step was applied.
+    v1::SessionSnapshot snap = (*session)->Snapshot();
+    snap.set_owner(owner);
+    if (absl::Status s = CheckRepliesFit(snap, options_.limits); !s.ok()) return s;
+  }
 
   const absl::Time now = options_.clock();
   v1::CreateSessionResponse response;
@@ -99,9 +146,10 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
     return limit_error();
   }
+  if (absl::Status s = Charge(*charge); !s.ok()) return s;
   std::string id = NewSessionId();
   while (sessions_.contains(id)) id = NewSessionId();
-  auto entry = std::make_shared<Entry>(id, owner, now);
+  auto entry = std::make_shared<Entry>(id, owner, now, *charge);
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);
@@ -188,6 +236,62 @@ std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
   return infos;
 }
 
+absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPage(
+    const v1::ListSessionsRequest& request, const Caller* caller) {
+  const size_t max_bytes = static_cast<size_t>(std::max<int64_t>(options_.limits.max_message_bytes, 0));
+  if (request.page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
+  const int page_size = request.page_size() == 0 || request.page_size() > kMaxPageSize
+                            ? kMaxPageSize
+                            : request.page_size();
+  absl::Time after_created = absl::InfinitePast();
+  std::string after_id;
+  const bool resume = !request.page_token().empty();
+  if (resume && !ParsePageToken(request.page_token(), &after_created, &after_id)) {
+    return absl::InvalidArgumentError("page_token is not one ListSessions returned");
+  }
+  std::vector<std::shared_ptr<Entry>> entries;
+  {
+    std::lock_guard<std::mutex> lock(map_mu_);
+    for (const auto& [id, entry] : sessions_) {
+      if (caller != nullptr && !caller->CanManage(entry->owner)) continue;
+      if (resume && (entry->created < after_created ||
+                     (entry->created == after_created && entry->id <= after_id))) {
+        continue;
+      }
+      entries.push_back(entry);
+    }
+  }
+  std::sort(entries.begin(), entries.end(), [](const auto& a, const auto& b) {
+    return a->created != b->created ? a->created < b->created : a->id < b->id;
+  });
+  v1::ListSessionsResponse response;
+  // Room for next_page_token (its field tag, length and at most 128 bytes).
+  constexpr size_t kTokenRoom = 160;
+  size_t bytes = kTokenRoom;
+  const Entry* last = nullptr;
+  bool more = false;
+  for (const auto& entry : entries) {
+    std::lock_guard<std::mutex> lock(entry->mu);
+    if (entry->closed) continue;
+    if (response.sessions_size() >= page_size) {
+      more = true;
+      break;
+    }
+    v1::SessionInfo info = InfoLocked(*entry);
+    const size_t size = info.ByteSizeLong();
+    // Tag and length prefix of the repeated field: at most 1 + 5 bytes.
+    if (max_bytes > 0 && response.sessions_size() > 0 && bytes + size + 6 > max_bytes) {
+      more = true;
+      break;
+    }
+    bytes += size + 6;
+    *response.add_sessions() = std::move(info);
+    last = entry.get();
+  }
+  if (more && last != nullptr) response.set_next_page_token(PageToken(last->created, last->id));
+  return response;
+}
+
 absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRequest& request,
                                                        const Caller* caller) {
   absl::StatusOr<std::shared_ptr<Entry>> entry =
@@ -196,7 +300,35 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRe
   Entry& e = **entry;
   std::lock_guard<std::mutex> lock(e.mu);
   if (e.closed) return NotFound(request.session_id());
-  if (absl::Status s = e.session->Update(request); !s.ok()) return s;
+  size_t new_charge = 0;
+  if (request.update_path()) {
+    if (absl::Status s = CheckPathSize(request.path(), options_.limits); !s.ok()) return s;
+    // The session as it would be with the new path: its charge and its
+    // largest export (copies of the request part only, not the state).
+    v1::SessionSnapshot next = e.session->Snapshot();
+    *next.mutable_create_request()->mutable_path() = request.path();
+    if (absl::Status s = CheckRepliesFit(next, options_.limits); !s.ok()) return s;
+    new_charge = SessionMemoryCharge(next.create_request(), e.session->effective_config());
+  }
+  // A growing charge is reserved before the change, a shrinking one given
+  // back after it; a Close racing with this (Erase zeroes e.charge and
+  // releases what it held) leaves nothing charged.
+  size_t old_charge = e.charge.load();
+  const size_t growth = new_charge > old_charge ? new_charge - old_charge : 0;
+  if (request.update_path() && growth > 0) {
+    if (absl::Status s = Charge(growth); !s.ok()) return s;
+  }
+  if (absl::Status s = e.session->Update(request); !s.ok()) {
+    Release(growth);
+    return s;
+  }
+  if (request.update_path()) {
+    if (e.charge.compare_exchange_strong(old_charge, new_charge)) {
+      if (new_charge < old_charge) Release(old_charge - new_charge);
+    } else {
+      Release(growth);
+    }
+  }
   e.last_active = options_.clock();
   ++e.changes;
   return InfoLocked(e);
@@ -206,6 +338,7 @@ bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
   std::lock_guard<std::mutex> lock(map_mu_);
   auto it = sessions_.find(entry->id);
   if (it == sessions_.end() || it->second != entry) return false;
+  Release(entry->charge.exchange(0));
   sessions_.erase(it);
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   return true;
@@ -228,6 +361,38 @@ absl::Status SessionManager::Close(const std::string& session_id, const Caller* 
 size_t SessionManager::size() const {
   std::lock_guard<std::mutex> lock(map_mu_);
   return sessions_.size();
+}
+
+size_t SessionManager::charged_memory_bytes() const { return charged_bytes_.load(); }
+
+namespace {
+bool Fits(size_t charged, size_t more, size_t budget) {
+  return budget == 0 || (more <= budget && charged <= budget - more);
+}
+}  // namespace
+
+absl::Status SessionManager::CheckBudget(size_t more) const {
+  const size_t budget = options_.max_session_memory_bytes;
+  const size_t charged = charged_bytes_.load();
+  if (Fits(charged, more, budget)) return absl::OkStatus();
+  constexpr double kMiB = 1024.0 * 1024.0;
+  return absl::ResourceExhaustedError(absl::StrFormat(
+      "server memory budget reached: sessions hold %.1f of %.1f MiB and this one needs %.1f MiB "
+      "(--max_session_memory_mb); close sessions or retry later",
+      static_cast<double>(charged) / kMiB, static_cast<double>(budget) / kMiB,
+      static_cast<double>(more) / kMiB));
+}
+
+absl::Status SessionManager::Charge(size_t more) {
+  size_t charged = charged_bytes_.load();
+  do {
+    if (!Fits(charged, more, options_.max_session_memory_bytes)) return CheckBudget(more);
+  } while (!charged_bytes_.compare_exchange_weak(charged, charged + more));
+  return absl::OkStatus();
+}
+
+void SessionManager::Release(size_t bytes) {
+  if (bytes > 0) charged_bytes_.fetch_sub(bytes);
 }
 
 int SessionManager::ReapIdle() {
@@ -295,9 +460,27 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     return absl::PermissionDeniedError(
         "snapshot is owned by another principal; only its owner or an admin may import it");
   }
-  if (!std::isfinite(snapshot.created_unix_s()) || snapshot.created_unix_s() < 0) {
-    return absl::InvalidArgumentError("snapshot created_unix_s is not a finite time >= 0");
+  if (caller != nullptr && caller->admin && caller->principal == snapshot.owner()) {
+    // The owner field is not authenticated: an admin that could import a
+    // snapshot naming itself would take over the steering of any session it
+    // exported. Admins migrate other principals' sessions only.
+    return absl::PermissionDeniedError(
+        "an admin may not import a snapshot that names the admin itself as owner "
+        "(admins move other principals' sessions; import your own with a non-admin token)");
   }
+  if (!std::isfinite(snapshot.created_unix_s()) || snapshot.created_unix_s() < 0 ||
+      snapshot.created_unix_s() >= kMaxUnixSeconds) {
+    return absl::InvalidArgumentError(
+        "snapshot created_unix_s is not a finite time >= 0 before the year 10000");
+  }
+  if (absl::Status s = CheckCreateRequestSize(snapshot.create_request(), options_.limits);
+      !s.ok()) {
+    return s;
+  }
+  if (absl::Status s = CheckRepliesFit(snapshot, options_.limits); !s.ok()) return s;
+  absl::StatusOr<size_t> charge = ChargeFor(snapshot.create_request());
+  if (!charge.ok()) return charge.status();
+  if (absl::Status s = CheckBudget(*charge); !s.ok()) return s;
   if (snapshot.has_stepped() && !std::isfinite(snapshot.last_t_s())) {
     return absl::InvalidArgumentError("snapshot last_t_s is not finite");
   }
@@ -316,7 +499,8 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
   }
-  auto entry = std::make_shared<Entry>(id, snapshot.owner(), created);
+  if (absl::Status s = Charge(*charge); !s.ok()) return s;
+  auto entry = std::make_shared<Entry>(id, snapshot.owner(), created, *charge);
   v1::SessionInfo info;
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);

@@ -4,6 +4,7 @@
 #ifndef SHIPCTL_SERVER_SERVICE_SESSION_MANAGER_H_
 #define SHIPCTL_SERVER_SERVICE_SESSION_MANAGER_H_
 
+#include <atomic>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -21,6 +22,7 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 
+#include "server/service/session_limits.h"
 #include "server/session/session.h"
 #include "shipctl/v1/control_service.pb.h"
 
@@ -29,6 +31,13 @@ namespace shipctl {
 struct SessionManagerOptions {
   // Create beyond this many live sessions is RESOURCE_EXHAUSTED.
   int max_sessions = 1000;
+  // Caps on one session's path, label and largest message (Create, Update
+  // of the path, Import): INVALID_ARGUMENT beyond them.
+  SessionLimits limits;
+  // Server-wide memory budget: each session is charged SessionMemoryCharge
+  // bytes while it lives; a Create, Import or path Update that would take
+  // the total beyond this is RESOURCE_EXHAUSTED. 0: no budget.
+  size_t max_session_memory_bytes = 0;
   // A session with no successful Step or Update for this long is closed by
   // the reaper. absl::InfiniteDuration() (or <= 0) disables reaping.
   absl::Duration idle_timeout = absl::Seconds(600);
@@ -102,6 +111,18 @@ class SessionManager {
                                       const Caller* caller = nullptr);
   // Every live session `caller` may manage (all when null), oldest first.
   std::vector<v1::SessionInfo> List(const Caller* caller = nullptr);
+  // One page of List (AIP-158): at most request.page_size sessions (0 or
+  // more than kMaxPageSize: kMaxPageSize), and fewer when the page would
+  // not fit limits.max_message_bytes encoded, starting after the
+  // session that request.page_token names. next_page_token is empty on the
+  // last page. INVALID_ARGUMENT for a negative page_size or a token this
+  // method did not make. A session created, closed or imported between two
+  // pages is listed at most once.
+  static constexpr int kMaxPageSize = 1000;
+  absl::StatusOr<v1::ListSessionsResponse> ListPage(const v1::ListSessionsRequest& request,
+                                                    const Caller* caller = nullptr);
+  // Bytes charged against max_session_memory_bytes by the live sessions.
+  size_t charged_memory_bytes() const;
   // Session::Update; returns the session's info after the change. NOT_FOUND
   // also when `caller` may not steer the session.
   absl::StatusOr<v1::SessionInfo> Update(const v1::UpdateSessionRequest& request,
@@ -123,11 +144,15 @@ class SessionManager {
   // Installs a snapshot under its own id; the next Step continues it exactly
   // (a repeat of its last seq returns the cached reply). INVALID_ARGUMENT for
   // an id not of the NewSessionId form or a snapshot Session::Restore rejects
-  // (format version, configuration validated as by Create, state size) or
-  // with a non-finite time; PERMISSION_DENIED when `caller` is set, is not an
-  // admin and is not the snapshot's owner; ALREADY_EXISTS if the id is live;
-  // RESOURCE_EXHAUSTED at the session limit. The session keeps the
-  // snapshot's owner and creation time and counts as active now.
+  // (format version, configuration validated as by Create, state size),
+  // beyond the limits, or with a time that is not finite or not before the
+  // year 10000; PERMISSION_DENIED when `caller` is set and is not the
+  // snapshot's owner, unless it is an admin importing someone else's
+  // snapshot (an admin may not import a snapshot naming itself as owner: the
+  // owner field is not authenticated, and that would give it the steering);
+  // ALREADY_EXISTS if the id is live; RESOURCE_EXHAUSTED at the session
+  // limit or the memory budget. The session keeps the snapshot's owner and
+  // creation time and counts as active now.
   absl::StatusOr<v1::SessionInfo> Import(const v1::SessionSnapshot& snapshot,
                                          const Caller* caller = nullptr);
   // Snapshots (as Export) for the state directory: of every live session
@@ -150,8 +175,8 @@ class SessionManager {
 
  private:
   struct Entry {
-    Entry(std::string id, std::string owner, absl::Time created)
-        : id(std::move(id)), owner(std::move(owner)), created(created) {}
+    Entry(std::string id, std::string owner, absl::Time created, size_t charge)
+        : id(std::move(id)), owner(std::move(owner)), created(created), charge(charge) {}
     const std::string id;
     // The principal that created the session (Caller::principal); immutable,
     // so readable without mu. Snapshots/exports must carry it.
@@ -166,6 +191,9 @@ class SessionManager {
     // Changes so far, and how many of them SnapshotsToSave has handed out.
     uint64_t changes ABSL_GUARDED_BY(mu) = 1;
     uint64_t saved_changes ABSL_GUARDED_BY(mu) = 0;
+    // Bytes charged against the memory budget; changes with a path Update
+    // (under mu), set to 0 by Erase, which releases it.
+    std::atomic<size_t> charge;
   };
 
   // NOT_FOUND for an unknown id, and (same message) when `caller` is set and
@@ -179,12 +207,19 @@ class SessionManager {
   // Requires entry.mu held and the session open.
   v1::SessionSnapshot SnapshotLocked(const Entry& entry) const;
   bool Erase(const std::shared_ptr<Entry>& entry);
+  // RESOURCE_EXHAUSTED when `more` bytes would take the charged total over
+  // the budget. Charge also adds them (atomically with the check), Release
+  // gives them back. Lock-free: Update calls them under an entry's mutex.
+  absl::Status CheckBudget(size_t more) const;
+  absl::Status Charge(size_t more);
+  void Release(size_t bytes);
   void ReaperLoop();
 
   const SessionManagerOptions options_;
 
   mutable std::mutex map_mu_;
   absl::flat_hash_map<std::string, std::shared_ptr<Entry>> sessions_ ABSL_GUARDED_BY(map_mu_);
+  std::atomic<size_t> charged_bytes_{0};
 
   std::mutex reaper_mu_;
   std::condition_variable reaper_cv_;

@@ -327,9 +327,9 @@ grpc::Status ShipControlService::ListSessions(grpc::ServerContext* context,
   if (grpc::Status s = Admit(*context, RpcMethod::kListSessions); !s.ok()) return rpc.Done(s);
   absl::StatusOr<Caller> caller = Authenticate(*context);
   if (!caller.ok()) return rpc.Done(caller.status());
-  for (v1::SessionInfo& info : sessions_->List(&*caller)) {
-    *response->add_sessions() = std::move(info);
-  }
+  absl::StatusOr<v1::ListSessionsResponse> page = sessions_->ListPage(*request, &*caller);
+  if (!page.ok()) return rpc.Done(page.status());
+  *response = *std::move(page);
   return rpc.Done(absl::OkStatus());
 }
 

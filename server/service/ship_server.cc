@@ -36,6 +36,10 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
   if (o.max_message_bytes < 1024) {
     return absl::InvalidArgumentError("max_message_bytes must be >= 1024");
   }
+  if (o.max_path_points < 2 || o.max_label_bytes < 0 || o.max_session_memory_mb < 0) {
+    return absl::InvalidArgumentError(
+        "max_path_points must be >= 2, max_label_bytes and max_session_memory_mb >= 0");
+  }
   if (o.keepalive_time <= absl::ZeroDuration() || o.keepalive_timeout <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("keepalive time and timeout must be > 0");
   }
@@ -123,6 +127,11 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
 
   SessionManagerOptions session_options;
   session_options.max_sessions = options.max_sessions;
+  session_options.limits.max_path_points = options.max_path_points;
+  session_options.limits.max_label_bytes = options.max_label_bytes;
+  session_options.limits.max_message_bytes = options.max_message_bytes;
+  session_options.max_session_memory_bytes = static_cast<size_t>(options.max_session_memory_mb)
+                                             << 20;
   session_options.idle_timeout = options.idle_timeout;
   session_options.on_active_sessions = [metrics](size_t n) { metrics->SetActiveSessions(n); };
   session_options.on_session_reaped = [metrics] { metrics->SessionReaped(); };

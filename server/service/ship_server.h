@@ -46,6 +46,14 @@ struct ShipServerOptions {
   // 0: no cap.
   int threads = 0;
   int max_message_bytes = 4 << 20;
+  // Per-session caps (SessionLimits): segments + waypoints of a path and
+  // bytes of a label; beyond them INVALID_ARGUMENT. A session whose largest
+  // reply or export would exceed max_message_bytes is refused the same way.
+  int max_path_points = 50000;
+  int max_label_bytes = 1024;
+  // Memory budget of all sessions together (SessionMemoryCharge each), MiB;
+  // a session beyond it is refused with RESOURCE_EXHAUSTED. 0: none.
+  int max_session_memory_mb = 512;
 
   // Load shedding (OverloadLimits): at most max_streams open Control streams
   // and max_inflight_steps steps being computed at once; beyond them

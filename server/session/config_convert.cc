@@ -153,6 +153,35 @@ absl::StatusOr<std::shared_ptr<const control::Reference>> ToReference(const v1::
   return std::shared_ptr<const control::Reference>();
 }
 
+void FillPathElements(const control::Reference* reference, v1::PathSpec* path) {
+  path->clear_segments();
+  path->clear_waypoints();
+  if (const auto* wp = dynamic_cast<const control::WaypointPath*>(reference)) {
+    path->mutable_waypoints()->Reserve(wp->size());
+    for (int i = 0; i < wp->size(); ++i) {
+      const control::WaypointSpec w = wp->waypoint(i);
+      v1::Waypoint* out = path->add_waypoints();
+      out->set_t_s(w.t_s);
+      out->set_x_m(w.x_m);
+      out->set_y_m(w.y_m);
+    }
+  } else if (const auto* sp = dynamic_cast<const control::SegmentPath*>(reference)) {
+    path->mutable_segments()->Reserve(static_cast<int>(sp->segments().size()));
+    for (const control::PathSegmentSpec& spec : sp->segments()) {
+      v1::PathSegment* out = path->add_segments();
+      if (const auto* line = std::get_if<control::LineSegmentSpec>(&spec)) {
+        out->mutable_line()->set_length_m(line->length_m);
+        out->mutable_line()->set_speed_mps(line->speed_mps);
+      } else {
+        const auto& arc = std::get<control::ArcSegmentSpec>(spec);
+        out->mutable_arc()->set_radius_m(arc.radius_m);
+        out->mutable_arc()->set_turn_angle_rad(arc.turn_angle_rad);
+        out->mutable_arc()->set_speed_mps(arc.speed_mps);
+      }
+    }
+  }
+}
+
 absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::ControllerConfig& config) {
   v1::ControllerConfig c = config;
 

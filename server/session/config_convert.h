@@ -37,6 +37,12 @@ control::Vector2d ToVector(const v1::Input& in);
 // InvalidArgument.
 absl::StatusOr<std::shared_ptr<const control::Reference>> ToReference(const v1::PathSpec& path);
 
+// Writes back into *path the segments or waypoints that `reference` (made by
+// ToReference) was built from, exactly; replaces any path->segments and
+// path->waypoints. A session keeps a long path only once, in the reference,
+// and rebuilds the PathSpec for snapshots with this.
+void FillPathElements(const control::Reference* reference, v1::PathSpec* path);
+
 // The tuning part of an effective config (weights, bounds).
 control::MpcTuning ToMpcTuning(const v1::ControllerConfig& effective);
 

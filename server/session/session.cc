@@ -33,7 +33,11 @@ bool Finite(const v1::Pose& p) {
 }  // namespace
 
 struct Session::Impl {
-  v1::CreateSessionRequest request;  // with the effective config
+  // With the effective config, but without the path's segments or
+  // waypoints: those are kept once, in `reference`, and put back into
+  // snapshots (FillPathElements). A long path would otherwise cost its
+  // protobuf form on top.
+  v1::CreateSessionRequest request;
   std::shared_ptr<const control::Reference> reference;
   std::unique_ptr<control::Controller> controller;
   bool has_stepped = false;
@@ -64,6 +68,8 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
 
   auto impl = std::make_unique<Impl>();
   impl->request = request;
+  impl->request.mutable_path()->clear_segments();
+  impl->request.mutable_path()->clear_waypoints();
   *impl->request.mutable_config() = *config;
   impl->reference = *std::move(reference);
   impl->controller = *std::move(controller);
@@ -196,7 +202,11 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
     los->SetReference(reference);
   }
   *s.request.mutable_config() = *effective;
-  if (req.update_path()) *s.request.mutable_path() = req.path();
+  if (req.update_path()) {
+    *s.request.mutable_path() = req.path();
+    s.request.mutable_path()->clear_segments();
+    s.request.mutable_path()->clear_waypoints();
+  }
   s.reference = std::move(reference);
   return absl::OkStatus();
 }
@@ -206,6 +216,7 @@ v1::SessionSnapshot Session::Snapshot() const {
   v1::SessionSnapshot snap;
   snap.set_format_version(kSnapshotFormatVersion);
   *snap.mutable_create_request() = s.request;
+  FillPathElements(s.reference.get(), snap.mutable_create_request()->mutable_path());
   snap.set_has_stepped(s.has_stepped);
   snap.set_last_seq(s.last_seq);
   snap.set_last_t_s(s.last_t_s);

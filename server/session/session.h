@@ -61,6 +61,9 @@ class Session {
   static constexpr uint32_t kSnapshotFormatVersion = 1;
 
   const v1::ControllerConfig& effective_config() const;
+  // The request the session was made from, with the effective config and
+  // the current path, except the path's segments and waypoints (Snapshot()
+  // has them): the session keeps those only in its reference.
   const v1::CreateSessionRequest& create_request() const;
   bool has_stepped() const;
   uint64_t last_seq() const;
