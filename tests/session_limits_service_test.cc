@@ -173,8 +173,9 @@ TEST(SessionLimitsTest, LargestStepReplyBoundsRealReplies) {
   v1::ExportSessionResponse exported;
   *exported.mutable_snapshot() = *snap;
   EXPECT_LE(exported.ByteSizeLong(), LargestExportBytes(*snap));
-  // Not wildly above: the bound refuses only what could really not be sent.
-  EXPECT_LE(LargestExportBytes(*snap), exported.ByteSizeLong() + 400);
+  // Not wildly above (real replies omit zero fields, up to a whole pose):
+  // the bound refuses only what could really not be sent.
+  EXPECT_LE(LargestExportBytes(*snap), exported.ByteSizeLong() + 30 * 50 + 400);
 }
 
 class LimitsServerTest : public ::testing::Test {
@@ -285,7 +286,9 @@ TEST(SessionLimitsTest, ListPageHonoursPageSizeAndRejectsBadTokens) {
     for (const v1::SessionInfo& info : page->sessions()) paged.push_back(info.session_id());
     req.set_page_token(page->next_page_token());
     // A session closed between pages is simply not listed; none repeats.
-    if (sizes.size() == 1) ASSERT_TRUE(manager.Close(all[3]).ok());
+    if (sizes.size() == 1) {
+      ASSERT_TRUE(manager.Close(all[3]).ok());
+    }
   } while (!req.page_token().empty());
   EXPECT_EQ(sizes, (std::vector<int>{2, 2}));
   EXPECT_EQ(paged, (std::vector<std::string>{all[0], all[1], all[2], all[4]}));
@@ -357,6 +360,59 @@ TEST(SessionLimitsTest, AnAdminCannotTakeOverASessionByRewritingTheOwnerOfItsExp
   EXPECT_EQ(manager.Step(StepAt(id, 1), nullptr, &admin).status().code(),
             absl::StatusCode::kNotFound);
   EXPECT_TRUE(manager.Step(StepAt(id, 1), nullptr, &alice).ok());
+}
+
+TEST(SessionLimitsTest, ImportUnderAnotherTenantsLiveIdAnswersAsForAnUnknownId) {
+  std::vector<std::string> removed;
+  SessionManagerOptions options = ManagerOptions();
+  options.on_session_removed = [&removed](const std::string& id) { removed.push_back(id); };
+  SessionManager manager(options);
+  const Caller alice{"alice", false}, bob{"bob", false};
+  absl::StatusOr<v1::CreateSessionResponse> a = manager.Create(LineRequest("alice's"), "alice");
+  absl::StatusOr<v1::CreateSessionResponse> b = manager.Create(LineRequest("bob's"), "bob");
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_TRUE(manager.Step(StepAt(a->session_id(), 0), nullptr, &alice).ok());
+  absl::StatusOr<v1::SessionSnapshot> own = manager.Export(b->session_id(), false, &bob);
+  ASSERT_TRUE(own.ok());
+
+  // Bob's snapshot under a fresh id, and under alice's live id: the same answer.
+  v1::SessionSnapshot fresh = *own, probe = *own;
+  fresh.set_session_id(SessionManager::NewSessionId());
+  probe.set_session_id(a->session_id());
+  absl::StatusOr<v1::SessionInfo> unknown = manager.Import(fresh, &bob);
+  absl::StatusOr<v1::SessionInfo> foreign = manager.Import(probe, &bob);
+  ASSERT_TRUE(unknown.ok()) << unknown.status();
+  ASSERT_TRUE(foreign.ok()) << foreign.status();
+  EXPECT_EQ(foreign->session_id(), a->session_id());
+  EXPECT_EQ(foreign->owner(), "bob");
+  EXPECT_EQ(foreign->label(), unknown->label());
+
+  // And it behaves as his: he steers it, alice still steers hers, apart.
+  absl::StatusOr<v1::SessionInfo> mine = manager.Get(a->session_id(), &bob);
+  ASSERT_TRUE(mine.ok());
+  EXPECT_EQ(mine->label(), "bob's");
+  EXPECT_TRUE(manager.Step(StepAt(a->session_id(), 1), nullptr, &bob).ok());
+  absl::StatusOr<v1::SessionInfo> hers = manager.Get(a->session_id(), &alice);
+  ASSERT_TRUE(hers.ok());
+  EXPECT_EQ(hers->label(), "alice's");
+  EXPECT_EQ(hers->steps(), 1u);
+  EXPECT_TRUE(manager.Step(StepAt(a->session_id(), 1), nullptr, &alice).ok());
+
+  // A second import of either is ALREADY_EXISTS, as for any live id of one's own.
+  EXPECT_EQ(manager.Import(probe, &bob).status().code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_EQ(manager.Import(fresh, &bob).status().code(), absl::StatusCode::kAlreadyExists);
+
+  // The state directory's file for the id stays alice's.
+  for (const v1::SessionSnapshot& s : manager.SnapshotsToSave(true)) {
+    if (s.session_id() == a->session_id()) {
+      EXPECT_EQ(s.owner(), "alice");
+    }
+  }
+  // Closing bob's leaves alice's (and its file: no removal reported).
+  ASSERT_TRUE(manager.Close(a->session_id(), &bob).ok());
+  EXPECT_TRUE(removed.empty());
+  EXPECT_EQ(manager.Get(a->session_id(), &bob).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(manager.Get(a->session_id(), &alice).ok());
 }
 
 }  // namespace

@@ -78,6 +78,7 @@ struct Measured {
 Measured Measure(const v1::CreateSessionRequest& request) {
   SessionManagerOptions options;
   options.start_reaper = false;
+  options.limits.max_label_bytes = -1;  // measure beyond the default caps too
   SessionManager manager(options);
   Measured m;
   m.request_bytes = request.ByteSizeLong();
@@ -129,7 +130,7 @@ class SessionMemoryTest : public ::testing::Test {
  protected:
   void SetUp() override {
     if (SHIPCTL_SANITIZED) GTEST_SKIP() << "a sanitizer replaces malloc: mallinfo2 sees nothing";
-    Measure(Base());  // warm up: protobuf and Eigen one-time allocations
+    Measure(Waypoints(2, true));  // warm up: one-time allocations of protobuf, Eigen
   }
 
   // allocated <= charged, and allocated <= 4 x request + the fixed part.
@@ -174,6 +175,9 @@ TEST_F(SessionMemoryTest, TheChargeCoversTheLargestConfigurations) {
   mpc.mutable_ga()->set_population(10000);
   mpc.mutable_ga()->set_generations(1);
   Check("N = Nc = 10, GA population 10000", request);
+  mpc.set_horizon(200);
+  mpc.set_control_horizon(1);
+  Check("N = 200, Nc = 1, GA population 10000", request);
   request.mutable_config()->set_kind(v1::CONTROLLER_KIND_LOS_PID);
   request.mutable_config()->mutable_mpc()->Clear();
   Check("LOS+PID", request);

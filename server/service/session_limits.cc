@@ -161,9 +161,11 @@ size_t SessionMemoryCharge(const v1::CreateSessionRequest& request,
   // S and the problem's Hessian), its constraint matrices (n x m), the
   // prediction's and the controller's p x n matrices, and vectors.
   size_t doubles = 10 * n * n + 3 * n * m + 4 * p * n + 64 * (n + m + p);
-  if (mpc.solver() == v1::SOLVER_KIND_GA) {
+  if (effective.kind() == v1::CONTROLLER_KIND_LOS_PID) {
+    doubles = 0;  // no prediction or solver: the fixed part covers it
+  } else if (mpc.solver() == v1::SOLVER_KIND_GA) {
     // Two generations of individuals plus per-individual scalars.
-    doubles += (2 * n + 8) * std::max<size_t>(mpc.ga().population(), 1);
+    doubles += (2 * n + 16) * std::max<size_t>(mpc.ga().population(), 1);
   }
   // Fixed objects: the session, its controller and observer, the cached
   // request (config) and last reply (with `horizon` poses of ~80 bytes each

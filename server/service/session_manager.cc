@@ -117,9 +117,6 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
   };
-  if (absl::Status s = CheckCreateRequestSize(request, options_.limits); !s.ok()) return s;
-  absl::StatusOr<size_t> charge = ChargeFor(request);
-  if (!charge.ok()) return charge.status();
   {
     // Cheap early answer before building a controller; re-checked on insert.
     std::lock_guard<std::mutex> lock(map_mu_);
@@ -127,6 +124,9 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
       return limit_error();
     }
   }
+  if (absl::Status s = CheckCreateRequestSize(request, options_.limits); !s.ok()) return s;
+  absl::StatusOr<size_t> charge = ChargeFor(request);
+  if (!charge.ok()) return charge.status();
   if (absl::Status s = CheckBudget(*charge); !s.ok()) return s;
   absl::StatusOr<std::unique_ptr<Session>> session = Session::Create(request);
   if (!session.ok()) return session.status();
@@ -165,13 +165,25 @@ absl::StatusOr<std::shared_ptr<SessionManager::Entry>> SessionManager::Find(
     const std::string& session_id, const Caller* caller,
     bool (Caller::*allowed)(const std::string&) const) const {
   std::lock_guard<std::mutex> lock(map_mu_);
-  auto it = sessions_.find(session_id);
   // Someone else's session answers exactly as an unknown id: its existence
   // is not revealed.
-  if (it == sessions_.end() || (caller != nullptr && !(caller->*allowed)(it->second->owner))) {
-    return NotFound(session_id);
+  auto it = sessions_.find(session_id);
+  if (it != sessions_.end() && (caller == nullptr || (caller->*allowed)(it->second->owner))) {
+    return it->second;
   }
-  return it->second;
+  if (caller != nullptr) {
+    // The caller's own session under an id someone else's session holds.
+    auto shadow = sessions_.find(ShadowKey(session_id, caller->principal));
+    if (shadow != sessions_.end() && (caller->*allowed)(shadow->second->owner)) {
+      return shadow->second;
+    }
+  }
+  return NotFound(session_id);
+}
+
+std::string SessionManager::ShadowKey(const std::string& id, const std::string& owner) {
+  // Ids are hex, so no id-keyed entry has a '/'.
+  return absl::StrCat(id, "/", owner);
 }
 
 absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& request, bool* replayed,
@@ -336,7 +348,7 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRe
 
 bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
   std::lock_guard<std::mutex> lock(map_mu_);
-  auto it = sessions_.find(entry->id);
+  auto it = sessions_.find(entry->key);
   if (it == sessions_.end() || it->second != entry) return false;
   Release(entry->charge.exchange(0));
   sessions_.erase(it);
@@ -354,7 +366,7 @@ absl::Status SessionManager::Close(const std::string& session_id, const Caller* 
     (*entry)->closed = true;
     (*entry)->session.reset();
   }
-  if (options_.on_session_removed) options_.on_session_removed(session_id);
+  if (options_.on_session_removed && !(*entry)->shadow()) options_.on_session_removed(session_id);
   return absl::OkStatus();
 }
 
@@ -417,7 +429,7 @@ int SessionManager::ReapIdle() {
     if (idle && Erase(entry)) {
       ++reaped;
       if (options_.on_session_reaped) options_.on_session_reaped();
-      if (options_.on_session_removed) options_.on_session_removed(entry->id);
+      if (options_.on_session_removed && !entry->shadow()) options_.on_session_removed(entry->id);
     }
   }
   return reaped;
@@ -445,7 +457,9 @@ absl::StatusOr<v1::SessionSnapshot> SessionManager::Export(const std::string& se
     (*entry)->session.reset();
   }
   // A concurrent Close may have erased it first; then that Close reports it.
-  if (Erase(*entry) && options_.on_session_removed) options_.on_session_removed(session_id);
+  if (Erase(*entry) && options_.on_session_removed && !(*entry)->shadow()) {
+    options_.on_session_removed(session_id);
+  }
   return snap;
 }
 
@@ -492,15 +506,22 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
                                  ? absl::UnixEpoch() + absl::Seconds(snapshot.created_unix_s())
                                  : now;
   std::lock_guard<std::mutex> lock(map_mu_);
-  if (sessions_.contains(id)) {
+  const auto exists = [&] {
     return absl::AlreadyExistsError(absl::StrCat("session ", QuoteId(id), " already exists"));
+  };
+  std::string key = id;
+  const std::string shadow_key = ShadowKey(id, snapshot.owner());
+  if (auto it = sessions_.find(id); it != sessions_.end()) {
+    if (caller == nullptr || caller->CanManage(it->second->owner)) return exists();
+    key = shadow_key;
   }
+  if (sessions_.contains(shadow_key)) return exists();
   if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
   }
   if (absl::Status s = Charge(*charge); !s.ok()) return s;
-  auto entry = std::make_shared<Entry>(id, snapshot.owner(), created, *charge);
+  auto entry = std::make_shared<Entry>(id, snapshot.owner(), created, *charge, key);
   v1::SessionInfo info;
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
@@ -508,7 +529,7 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     entry->last_active = now;
     info = InfoLocked(*entry);
   }
-  sessions_.emplace(id, std::move(entry));
+  sessions_.emplace(key, std::move(entry));
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   return info;
 }
@@ -528,7 +549,9 @@ std::vector<v1::SessionSnapshot> SessionManager::SnapshotsToSave(bool all) {
   std::vector<v1::SessionSnapshot> out;
   for (const auto& entry : entries) {
     std::lock_guard<std::mutex> lock(entry->mu);
-    if (entry->closed || (!all && entry->changes == entry->saved_changes)) continue;
+    if (entry->closed || entry->shadow() || (!all && entry->changes == entry->saved_changes)) {
+      continue;
+    }
     out.push_back(SnapshotLocked(*entry));
     entry->saved_changes = entry->changes;
   }

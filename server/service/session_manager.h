@@ -150,9 +150,13 @@ class SessionManager {
   // snapshot's owner, unless it is an admin importing someone else's
   // snapshot (an admin may not import a snapshot naming itself as owner: the
   // owner field is not authenticated, and that would give it the steering);
-  // ALREADY_EXISTS if the id is live; RESOURCE_EXHAUSTED at the session
-  // limit or the memory budget. The session keeps the snapshot's owner and
-  // creation time and counts as active now.
+  // ALREADY_EXISTS if the id is live and `caller` may manage that session
+  // (or is null); RESOURCE_EXHAUSTED at the session limit or the memory
+  // budget. An id that another principal's session holds is answered as an
+  // unknown id, so that its existence is not revealed: the session is
+  // installed for its owner alone (Entry::key), though not persisted. The
+  // session keeps the snapshot's owner and creation time and counts as
+  // active now.
   absl::StatusOr<v1::SessionInfo> Import(const v1::SessionSnapshot& snapshot,
                                          const Caller* caller = nullptr);
   // Snapshots (as Export) for the state directory: of every live session
@@ -175,9 +179,21 @@ class SessionManager {
 
  private:
   struct Entry {
-    Entry(std::string id, std::string owner, absl::Time created, size_t charge)
-        : id(std::move(id)), owner(std::move(owner)), created(created), charge(charge) {}
+    Entry(std::string id, std::string owner, absl::Time created, size_t charge,
+          std::string key = "")
+        : id(std::move(id)),
+          key(key.empty() ? this->id : std::move(key)),
+          owner(std::move(owner)),
+          created(created),
+          charge(charge) {}
     const std::string id;
+    // Its key in sessions_: the id, except for a session imported by a
+    // principal under an id that another principal's session holds
+    // (ImportSession), keyed ShadowKey(id, owner). Such a session is found
+    // by its owner only (admins see it in List) and is not written to the
+    // state directory, whose file for the id belongs to the other session.
+    const std::string key;
+    bool shadow() const { return key != id; }
     // The principal that created the session (Caller::principal); immutable,
     // so readable without mu. Snapshots/exports must carry it.
     const std::string owner;
@@ -207,6 +223,7 @@ class SessionManager {
   // Requires entry.mu held and the session open.
   v1::SessionSnapshot SnapshotLocked(const Entry& entry) const;
   bool Erase(const std::shared_ptr<Entry>& entry);
+  static std::string ShadowKey(const std::string& id, const std::string& owner);
   // RESOURCE_EXHAUSTED when `more` bytes would take the charged total over
   // the budget. Charge also adds them (atomically with the check), Release
   // gives them back. Lock-free: Update calls them under an entry's mutex.

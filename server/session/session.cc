@@ -30,6 +30,13 @@ bool Finite(const v1::Pose& p) {
   return std::isfinite(p.x_m()) && std::isfinite(p.y_m()) && std::isfinite(p.psi_rad());
 }
 
+// Frees (not just clears: protobuf keeps cleared repeated elements for
+// reuse) the path's segments and waypoints.
+void DropPathElements(v1::PathSpec* path) {
+  google::protobuf::RepeatedPtrField<v1::PathSegment>().Swap(path->mutable_segments());
+  google::protobuf::RepeatedPtrField<v1::Waypoint>().Swap(path->mutable_waypoints());
+}
+
 }  // namespace
 
 struct Session::Impl {
@@ -68,8 +75,7 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
 
   auto impl = std::make_unique<Impl>();
   impl->request = request;
-  impl->request.mutable_path()->clear_segments();
-  impl->request.mutable_path()->clear_waypoints();
+  DropPathElements(impl->request.mutable_path());
   *impl->request.mutable_config() = *config;
   impl->reference = *std::move(reference);
   impl->controller = *std::move(controller);
@@ -204,8 +210,7 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
   *s.request.mutable_config() = *effective;
   if (req.update_path()) {
     *s.request.mutable_path() = req.path();
-    s.request.mutable_path()->clear_segments();
-    s.request.mutable_path()->clear_waypoints();
+    DropPathElements(s.request.mutable_path());
   }
   s.reference = std::move(reference);
   return absl::OkStatus();

@@ -7,6 +7,7 @@
 //
 //   fuzz_write_seeds SCENARIO_DIR OUT_DIR DICT_FILE   (scripts/fuzz.sh --write-seeds)
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -240,6 +241,48 @@ int Main(int argc, char** argv) {
       write(stem + "-" + v.name, Script(c, *scenario, v.preview));
     }
     write(stem + "-import", ImportScript(create, *scenario));
+  }
+
+  // Huge-request shapes, which the server bounds (--max_path_points,
+  // --max_label_bytes) but a Session takes: a long waypoint path stepped
+  // through a restart (its compact storage and its rebuilt snapshot), and
+  // a label far beyond the server's cap.
+  const auto steps = [](StepFuzzInput& in, uint64_t from, uint64_t to) {
+    for (uint64_t k = from; k < to; ++k) {
+      v1::StepRequest r;
+      r.set_seq(k);
+      r.set_t_s(0.5 * static_cast<double>(k));
+      r.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
+      AddStep(in, r);
+    }
+  };
+  {
+    StepFuzzInput in;
+    v1::CreateSessionRequest& c = *in.mutable_create();
+    c.mutable_config()->mutable_mpc()->set_horizon(10);
+    for (int i = 0; i < 1000; ++i) {
+      v1::Waypoint* w = c.mutable_path()->add_waypoints();
+      w->set_t_s(i);
+      w->set_x_m(4.0 * i);
+      w->set_y_m(50.0 * std::sin(0.01 * i));
+    }
+    steps(in, 0, 3);
+    in.add_actions()->set_restart(true);
+    steps(in, 3, 5);
+    write("limits-many_waypoints", in);
+  }
+  {
+    StepFuzzInput in;
+    v1::CreateSessionRequest& c = *in.mutable_create();
+    c.mutable_config()->mutable_mpc()->set_horizon(10);
+    v1::LineSegment* line = c.mutable_path()->add_segments()->mutable_line();
+    line->set_length_m(1000);
+    line->set_speed_mps(4);
+    c.set_label(std::string(8192, 'L'));
+    steps(in, 0, 2);
+    in.add_actions()->set_restart(true);
+    steps(in, 2, 3);
+    write("limits-huge_label", in);
   }
   return written > 0 ? 0 : 1;
 }
