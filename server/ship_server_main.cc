@@ -56,8 +56,7 @@ ABSL_FLAG(int, max_message_bytes, 4 << 20,
           "ExportSession reply would not fit is refused at CreateSession");
 ABSL_FLAG(int, max_path_points, 50000,
           "Maximum segments + waypoints of one session's path (INVALID_ARGUMENT beyond)");
-ABSL_FLAG(int, max_label_bytes, 1024,
-          "Maximum bytes of a session label (INVALID_ARGUMENT beyond)");
+ABSL_FLAG(int, max_label_bytes, 1024, "Maximum bytes of a session label (INVALID_ARGUMENT beyond)");
 ABSL_FLAG(int, max_session_memory_mb, 512,
           "Memory budget of all sessions together, MiB (each is charged an upper bound of what "
           "it allocates); beyond it new sessions get RESOURCE_EXHAUSTED; 0: none");

@@ -116,14 +116,14 @@ size_t FixedPart(v1::CreateSessionRequest request) {
 }
 
 void Report(const char* what, const Measured& m, size_t fixed) {
-  std::printf("%-34s request %9zu B  allocated %10zu B  charged %10zu B  (%.2f x request above "
-              "the fixed %zu B)\n",
-              what, m.request_bytes, m.allocated, m.charged,
-              m.request_bytes > 0 ? static_cast<double>(m.allocated > fixed ? m.allocated - fixed
-                                                                            : 0) /
-                                        static_cast<double>(m.request_bytes)
-                                  : 0.0,
-              fixed);
+  std::printf(
+      "%-34s request %9zu B  allocated %10zu B  charged %10zu B  (%.2f x request above "
+      "the fixed %zu B)\n",
+      what, m.request_bytes, m.allocated, m.charged,
+      m.request_bytes > 0 ? static_cast<double>(m.allocated > fixed ? m.allocated - fixed : 0) /
+                                static_cast<double>(m.request_bytes)
+                          : 0.0,
+      fixed);
 }
 
 class SessionMemoryTest : public ::testing::Test {
@@ -144,6 +144,14 @@ class SessionMemoryTest : public ::testing::Test {
     EXPECT_LE(m.charged, 8 * m.allocated + (256 << 10)) << what;
   }
 };
+
+// A session keeps its request without the path's elements by copying the
+// other fields one by one (server/session/session.cc): a new field of these
+// messages must be added there too.
+TEST(SessionRequestCopyTest, KnowsEveryFieldOfTheRequestAndThePath) {
+  EXPECT_EQ(v1::CreateSessionRequest::descriptor()->field_count(), 5);
+  EXPECT_EQ(v1::PathSpec::descriptor()->field_count(), 4);
+}
 
 TEST_F(SessionMemoryTest, ManyWaypointsCostAtMostFourTimesTheirRequest) {
   Check("40000 waypoints (t, x, y)", Waypoints(40000, false));

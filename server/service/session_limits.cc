@@ -84,7 +84,8 @@ void AddWidest(Message* m, const FieldDescriptor* f, int repeat) {
     case FieldDescriptor::CPPTYPE_MESSAGE:
       // Nested messages get no repeated entries of their own beyond 1: the
       // reply's only long lists are its own (predicted).
-      FillWidest(rep ? r->AddMessage(m, f) : r->MutableMessage(m, f), rep ? 1 : std::min(repeat, 1));
+      FillWidest(rep ? r->AddMessage(m, f) : r->MutableMessage(m, f),
+                 rep ? 1 : std::min(repeat, 1));
       break;
   }
 }
@@ -108,8 +109,7 @@ absl::Status CheckCreateRequestSize(const v1::CreateSessionRequest& request,
       request.label().size() > static_cast<size_t>(limits.max_label_bytes)) {
     return absl::InvalidArgumentError(absl::StrCat("label has ", request.label().size(),
                                                    " bytes; this server takes at most ",
-                                                   limits.max_label_bytes,
-                                                   " (--max_label_bytes)"));
+                                                   limits.max_label_bytes, " (--max_label_bytes)"));
   }
   return CheckPathSize(request.path(), limits);
 }
@@ -120,7 +120,7 @@ v1::StepReply LargestStepReply(int horizon) {
   return reply;
 }
 
-size_t LargestExportBytes(const v1::SessionSnapshot& snapshot) {
+size_t LargestExportBytes(const v1::SessionSnapshot& snapshot, size_t extra_path_bytes) {
   v1::ExportSessionResponse widest;
   v1::SessionSnapshot& s = *widest.mutable_snapshot();
   s = snapshot;
@@ -133,23 +133,30 @@ size_t LargestExportBytes(const v1::SessionSnapshot& snapshot) {
   s.set_created_unix_s(1.0);
   *s.mutable_last_reply() =
       LargestStepReply(static_cast<int>(snapshot.create_request().config().mpc().horizon()));
-  return widest.ByteSizeLong();
+  // Each of the three enclosing length prefixes (path, create_request,
+  // snapshot) grows by at most 5 bytes, and the path's tag takes 1.
+  return widest.ByteSizeLong() + (extra_path_bytes > 0 ? extra_path_bytes + 16 : 0);
 }
 
-absl::Status CheckRepliesFit(const v1::SessionSnapshot& snapshot, const SessionLimits& limits) {
+absl::Status CheckRepliesFit(const v1::SessionSnapshot& snapshot, const SessionLimits& limits,
+                             size_t extra_path_bytes) {
   if (limits.max_message_bytes <= 0) return absl::OkStatus();
-  const size_t largest = LargestExportBytes(snapshot);
+  const size_t largest = LargestExportBytes(snapshot, extra_path_bytes);
   if (largest > static_cast<size_t>(limits.max_message_bytes)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "this session's ExportSession reply could reach ", largest,
-        " bytes, more than the server's --max_message_bytes (", limits.max_message_bytes,
-        "); use a shorter path or horizon"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("this session's ExportSession reply could reach ", largest,
+                     " bytes, more than the server's --max_message_bytes (",
+                     limits.max_message_bytes, "); use a shorter path or horizon"));
   }
   return absl::OkStatus();
 }
 
 size_t SessionMemoryCharge(const v1::CreateSessionRequest& request,
                            const v1::ControllerConfig& effective) {
+  return SessionMemoryCharge(request.ByteSizeLong(), effective);
+}
+
+size_t SessionMemoryCharge(size_t request_bytes, const v1::ControllerConfig& effective) {
   const v1::MpcConfig& mpc = effective.mpc();
   const size_t horizon = std::max<size_t>(mpc.horizon(), 1);
   const size_t control_horizon =
@@ -171,7 +178,7 @@ size_t SessionMemoryCharge(const v1::CreateSessionRequest& request,
   // request (config) and last reply (with `horizon` poses of ~80 bytes each
   // as protobuf objects), allocator overhead; measured well below this.
   constexpr size_t kBase = 64 << 10;
-  return kBase + 8 * doubles + 128 * horizon + 4 * request.ByteSizeLong();
+  return kBase + 8 * doubles + 128 * horizon + 4 * request_bytes;
 }
 
 }  // namespace shipctl

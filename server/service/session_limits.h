@@ -40,12 +40,16 @@ v1::StepReply LargestStepReply(int horizon);
 // The largest ExportSessionResponse of the session `snapshot` was taken
 // from (at any later step, before any UpdateSession of its path): the
 // snapshot with its widest ids, counters and LargestStepReply. Its
-// ImportSessionRequest and every Step reply are no larger.
-size_t LargestExportBytes(const v1::SessionSnapshot& snapshot);
+// ImportSessionRequest and every Step reply are no larger. `extra_path_bytes`:
+// the encoded size of a path (PathSpec) that belongs in the snapshot but was
+// left out of it (Session::Snapshot(false)); it is added with room for the
+// longer length prefixes.
+size_t LargestExportBytes(const v1::SessionSnapshot& snapshot, size_t extra_path_bytes = 0);
 
-// INVALID_ARGUMENT unless LargestExportBytes(snapshot) fits
-// limits.max_message_bytes (always OK when that is <= 0).
-absl::Status CheckRepliesFit(const v1::SessionSnapshot& snapshot, const SessionLimits& limits);
+// INVALID_ARGUMENT unless LargestExportBytes fits limits.max_message_bytes
+// (always OK when that is <= 0).
+absl::Status CheckRepliesFit(const v1::SessionSnapshot& snapshot, const SessionLimits& limits,
+                             size_t extra_path_bytes = 0);
 
 // Bytes a session made from `request` is charged against the memory budget:
 // a part that depends only on the effective configuration (controller and
@@ -56,6 +60,8 @@ absl::Status CheckRepliesFit(const v1::SessionSnapshot& snapshot, const SessionL
 // request.config() with its defaults filled in.
 size_t SessionMemoryCharge(const v1::CreateSessionRequest& request,
                            const v1::ControllerConfig& effective);
+// The same for a request of `request_bytes` encoded bytes.
+size_t SessionMemoryCharge(size_t request_bytes, const v1::ControllerConfig& effective);
 
 }  // namespace shipctl
 

@@ -15,7 +15,6 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 
-
 #include "server/service/state_store.h"
 
 namespace shipctl {
@@ -133,9 +132,13 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   if (options_.limits.max_message_bytes > 0) {
     // Refused now rather than failing with a reply too large for the
     // transport after a step was applied.
-    v1::SessionSnapshot snap = (*session)->Snapshot();
+    v1::SessionSnapshot snap = (*session)->Snapshot(/*path_elements=*/false);
+    snap.mutable_create_request()->clear_path();
     snap.set_owner(owner);
-    if (absl::Status s = CheckRepliesFit(snap, options_.limits); !s.ok()) return s;
+    if (absl::Status s = CheckRepliesFit(snap, options_.limits, request.path().ByteSizeLong());
+        !s.ok()) {
+      return s;
+    }
   }
 
   const absl::Time now = options_.clock();
@@ -250,7 +253,8 @@ std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
 
 absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPage(
     const v1::ListSessionsRequest& request, const Caller* caller) {
-  const size_t max_bytes = static_cast<size_t>(std::max<int64_t>(options_.limits.max_message_bytes, 0));
+  const size_t max_bytes =
+      static_cast<size_t>(std::max<int64_t>(options_.limits.max_message_bytes, 0));
   if (request.page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
   const int page_size = request.page_size() == 0 || request.page_size() > kMaxPageSize
                             ? kMaxPageSize
@@ -315,12 +319,14 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRe
   size_t new_charge = 0;
   if (request.update_path()) {
     if (absl::Status s = CheckPathSize(request.path(), options_.limits); !s.ok()) return s;
-    // The session as it would be with the new path: its charge and its
-    // largest export (copies of the request part only, not the state).
-    v1::SessionSnapshot next = e.session->Snapshot();
-    *next.mutable_create_request()->mutable_path() = request.path();
-    if (absl::Status s = CheckRepliesFit(next, options_.limits); !s.ok()) return s;
-    new_charge = SessionMemoryCharge(next.create_request(), e.session->effective_config());
+    // The session as it would be with the new path: its largest export and
+    // its charge (without copying either path).
+    v1::SessionSnapshot next = e.session->Snapshot(/*path_elements=*/false);
+    next.mutable_create_request()->clear_path();
+    const size_t path_bytes = request.path().ByteSizeLong();
+    if (absl::Status s = CheckRepliesFit(next, options_.limits, path_bytes); !s.ok()) return s;
+    new_charge = SessionMemoryCharge(next.create_request().ByteSizeLong() + path_bytes + 6,
+                                     e.session->effective_config());
   }
   // A growing charge is reserved before the change, a shrinking one given
   // back after it; a Close racing with this (Erase zeroes e.charge and

@@ -30,11 +30,26 @@ bool Finite(const v1::Pose& p) {
   return std::isfinite(p.x_m()) && std::isfinite(p.y_m()) && std::isfinite(p.psi_rad());
 }
 
-// Frees (not just clears: protobuf keeps cleared repeated elements for
-// reuse) the path's segments and waypoints.
-void DropPathElements(v1::PathSpec* path) {
-  google::protobuf::RepeatedPtrField<v1::PathSegment>().Swap(path->mutable_segments());
-  google::protobuf::RepeatedPtrField<v1::Waypoint>().Swap(path->mutable_waypoints());
+// `path` without its segments and waypoints, copied field by field so that
+// a long path is not copied (and freed) on the way. PathSpec's other fields
+// (tests/session_memory_test.cc checks that there are no more).
+v1::PathSpec PathHead(const v1::PathSpec& path) {
+  v1::PathSpec head;
+  if (path.has_start()) *head.mutable_start() = path.start();
+  head.set_start_time_s(path.start_time_s());
+  return head;
+}
+
+// `request` with PathHead for its path; CreateSessionRequest's other
+// fields (checked by the same test).
+v1::CreateSessionRequest WithoutPathElements(const v1::CreateSessionRequest& request) {
+  v1::CreateSessionRequest out;
+  if (request.has_config()) *out.mutable_config() = request.config();
+  if (request.has_path()) *out.mutable_path() = PathHead(request.path());
+  if (request.has_initial_pose()) *out.mutable_initial_pose() = request.initial_pose();
+  out.set_start_time_s(request.start_time_s());
+  out.set_label(request.label());
+  return out;
 }
 
 }  // namespace
@@ -74,8 +89,7 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
   if (!controller.ok()) return controller.status();
 
   auto impl = std::make_unique<Impl>();
-  impl->request = request;
-  DropPathElements(impl->request.mutable_path());
+  impl->request = WithoutPathElements(request);
   *impl->request.mutable_config() = *config;
   impl->reference = *std::move(reference);
   impl->controller = *std::move(controller);
@@ -209,19 +223,20 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
   }
   *s.request.mutable_config() = *effective;
   if (req.update_path()) {
-    *s.request.mutable_path() = req.path();
-    DropPathElements(s.request.mutable_path());
+    *s.request.mutable_path() = PathHead(req.path());
   }
   s.reference = std::move(reference);
   return absl::OkStatus();
 }
 
-v1::SessionSnapshot Session::Snapshot() const {
+v1::SessionSnapshot Session::Snapshot(bool path_elements) const {
   const Impl& s = *impl_;
   v1::SessionSnapshot snap;
   snap.set_format_version(kSnapshotFormatVersion);
   *snap.mutable_create_request() = s.request;
-  FillPathElements(s.reference.get(), snap.mutable_create_request()->mutable_path());
+  if (path_elements) {
+    FillPathElements(s.reference.get(), snap.mutable_create_request()->mutable_path());
+  }
   snap.set_has_stepped(s.has_stepped);
   snap.set_last_seq(s.last_seq);
   snap.set_last_t_s(s.last_t_s);

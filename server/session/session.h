@@ -50,8 +50,10 @@ class Session {
   // validating it; takes effect at the next Step. Nothing changes on error.
   absl::Status Update(const v1::UpdateSessionRequest& request);
 
-  // The complete state, for persistence and migration.
-  v1::SessionSnapshot Snapshot() const;
+  // The complete state, for persistence and migration. Without
+  // `path_elements` the path's segments and waypoints are left out (for
+  // size estimates that should not copy a long path).
+  v1::SessionSnapshot Snapshot(bool path_elements = true) const;
   // Rebuilds a session from a snapshot: the next Step behaves exactly as it
   // would have on the original. InvalidArgument for a snapshot of another
   // format version, whose state does not fit its configuration or is not
