@@ -5,8 +5,10 @@
 // Conventions: NED, position derivative = speed * (cos psi, sin psi); a
 // positive arc turn angle turns with increasing psi. Headings are continuous
 // (unwrapped): after the paper's +2*pi circle psi = 2*pi. Sampling is pure,
-// allocation-free and O(log n) in the number of segments or waypoints, so
-// the server may sample a path from its control loop.
+// allocation-free and O(log n) in the number of segments or waypoints (plus
+// at most 32 spline evaluations inside a waypoint interval that turns by
+// more than pi/4), so the server may sample a path from its control loop.
+// Memory is linear and small: 48 + 32 bytes a segment, about 33 a waypoint.
 #ifndef SHIPCTL_SERVER_CONTROL_PATH_H_
 #define SHIPCTL_SERVER_CONTROL_PATH_H_
 
