@@ -64,6 +64,61 @@ absl::Status CheckFinite(double v, const char* name) {
 
 bool IsZero(const v1::Input& in) { return in.surge_n() == 0 && in.yaw_nm() == 0; }
 
+// The ranges of config_convert.h that keep the model's integrations finite
+// (a session that passes them can step; outside them it refuses every step
+// after its first). The messages name the field and the range.
+absl::Status CheckSteppableShip(const control::ShipParams& p) {
+  const auto range = [](double v, double lo, double hi, absl::string_view what) {
+    if (v >= lo && v <= hi) return absl::OkStatus();
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, " must be in [", lo, ", ", hi, "], got ", v));
+  };
+  SHIPCTL_RETURN_IF_ERROR(range(p.m11, kMinMassKg, kMaxMassKg, "ship.m11_kg"));
+  SHIPCTL_RETURN_IF_ERROR(range(p.m22, kMinMassKg, kMaxMassKg, "ship.m22_kg"));
+  SHIPCTL_RETURN_IF_ERROR(
+      range(p.m22 / p.m11, 1 / kMaxMassRatio, kMaxMassRatio, "ship.m22_kg / ship.m11_kg"));
+  SHIPCTL_RETURN_IF_ERROR(range(p.m33 / p.m11, kMinGyrationSquaredM2, kMaxGyrationSquaredM2,
+                                "ship.m33_kgm2 / ship.m11_kg (radius of gyration squared, m^2)"));
+  const struct {
+    double m, d;
+    const char* name;
+  } axes[] = {{p.m11, p.d11, "ship.m11_kg / ship.d11_kgps"},
+              {p.m22, p.d22, "ship.m22_kg / ship.d22_kgps"},
+              {p.m33, p.d33, "ship.m33_kgm2 / ship.d33_kgm2ps"}};
+  for (const auto& a : axes) {
+    if (!(a.m / a.d >= kMinDampingTimeConstantS)) {
+      return absl::InvalidArgumentError(absl::StrCat(a.name, " (damping time constant) must be >= ",
+                                                     kMinDampingTimeConstantS, " s, got ",
+                                                     a.m / a.d, " s"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CheckSteppableBounds(const control::InputBounds& b, const control::ShipParams& p) {
+  const double surge = std::max(std::abs(b.min[0]), std::abs(b.max[0])) / p.m11;
+  const double yaw = std::max(std::abs(b.min[1]), std::abs(b.max[1])) / p.m33;
+  if (!(surge <= kMaxSurgeAccelerationMps2)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("bounds: the surge bound over ship.m11_kg must be <= ",
+                     kMaxSurgeAccelerationMps2, " m/s^2, got ", surge));
+  }
+  if (!(yaw <= kMaxYawAccelerationRadps2)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("bounds: the yaw bound over ship.m33_kgm2 must be <= ",
+                     kMaxYawAccelerationRadps2, " rad/s^2, got ", yaw));
+  }
+  return absl::OkStatus();
+}
+
+// An EKF sigma within kMaxEkfSigmaFactor of its default: its square, and the
+// covariance products of the filter, stay far from overflow and underflow.
+absl::Status CheckEkfSigma(double v, double def, const char* name) {
+  if (v >= def / kMaxEkfSigmaFactor && v <= def * kMaxEkfSigmaFactor) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(name, " must be in [", def / kMaxEkfSigmaFactor,
+                                                 ", ", def * kMaxEkfSigmaFactor, "], got ", v));
+}
+
 }  // namespace
 
 control::Vector3d ToVector(const v1::Pose& p) { return {p.x_m(), p.y_m(), p.psi_rad()}; }
@@ -164,9 +219,13 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   absl::StatusOr<control::ShipParams> ship = ToShipParams(c.ship());
   if (!ship.ok()) return ship.status();
   *c.mutable_ship() = FromShipParams(*ship);
+  SHIPCTL_RETURN_IF_ERROR(CheckSteppableShip(*ship));
 
   SHIPCTL_DEFAULT(c, sample_time_s, 0.5, "sample_time_s");
-  if (c.sample_time_s() > 60) return absl::InvalidArgumentError("sample_time_s must be <= 60 s");
+  if (c.sample_time_s() < kMinSampleTimeS || c.sample_time_s() > 60) {
+    return absl::InvalidArgumentError(absl::StrCat("sample_time_s must be in [", kMinSampleTimeS,
+                                                   ", 60] s, got ", c.sample_time_s()));
+  }
   // The library integrates at most kMaxIntegrationSpanS in one step.
   SHIPCTL_DEFAULT(c, max_step_gap_s, std::max(60.0, 4.0 * c.sample_time_s()), "max_step_gap_s");
   if (c.max_step_gap_s() < c.sample_time_s() ||
@@ -180,6 +239,7 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
   if (!bounds.ok()) return bounds.status();
   *c.mutable_bounds()->mutable_min() = ToInput(bounds->min);
   *c.mutable_bounds()->mutable_max() = ToInput(bounds->max);
+  SHIPCTL_RETURN_IF_ERROR(CheckSteppableBounds(*bounds, *ship));
 
   // MPC.
   v1::MpcConfig& m = *c.mutable_mpc();
@@ -273,6 +333,35 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
                   "ekf.initial_disturbance_sigma");
   SHIPCTL_OPTIONAL_DEFAULT(e, initial_current_sigma_mps, ed.initial_current_sigma,
                            "ekf.initial_current_sigma_mps");
+  if (c.observer() == v1::OBSERVER_KIND_EKF) {
+    const struct {
+      double value, def;
+      const char* name;
+    } sigmas[] = {
+        {e.position_sigma_m(), ed.position_sigma_m, "ekf.position_sigma_m"},
+        {e.heading_sigma_deg(), ed.heading_sigma_deg, "ekf.heading_sigma_deg"},
+        {e.velocity_process_sigma(), ed.velocity_process_sigma, "ekf.velocity_process_sigma"},
+        {e.yaw_rate_process_sigma(), ed.yaw_rate_process_sigma, "ekf.yaw_rate_process_sigma"},
+        {e.disturbance_process_sigma(), ed.disturbance_process_sigma,
+         "ekf.disturbance_process_sigma"},
+        {e.current_process_sigma(), ed.current_process_sigma, "ekf.current_process_sigma"},
+        {e.surge_disturbance_process_sigma(), ed.surge_disturbance_process_sigma,
+         "ekf.surge_disturbance_process_sigma"},
+        {e.initial_velocity_sigma_mps(), ed.initial_velocity_sigma,
+         "ekf.initial_velocity_sigma_mps"},
+        {e.initial_yaw_rate_sigma_radps(), ed.initial_yaw_rate_sigma,
+         "ekf.initial_yaw_rate_sigma_radps"},
+        {e.initial_disturbance_sigma(), ed.initial_disturbance_sigma,
+         "ekf.initial_disturbance_sigma"},
+    };
+    for (const auto& sg : sigmas) SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(sg.value, sg.def, sg.name));
+    // 0 is allowed here (a known current); only the upper end matters.
+    if (e.initial_current_sigma_mps() > ed.initial_current_sigma * kMaxEkfSigmaFactor) {
+      SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(e.initial_current_sigma_mps(),
+                                            ed.initial_current_sigma,
+                                            "ekf.initial_current_sigma_mps"));
+    }
+  }
   v1::EstimatorConfig& est = *c.mutable_estimator();
   SHIPCTL_DEFAULT(est, lowpass_time_constant_s, 0.0, "estimator.lowpass_time_constant_s");
   if (!est.has_compensate()) est.set_compensate(true);

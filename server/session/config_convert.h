@@ -19,6 +19,32 @@
 
 namespace shipctl {
 
+// Ranges that make a configuration steppable. Beyond them the control
+// library's fixed-substep RK4 integrations (observer, estimator, EKF) or the
+// EKF's covariances overflow, so a session accepted at CreateSession would
+// refuse every step after its first ("the estimate would not be finite").
+// EffectiveControllerConfig enforces them (InvalidArgument naming the field);
+// they are generous physical ranges, from model ships of a few kilograms to
+// the largest ships afloat.
+inline constexpr double kMinSampleTimeS = 1e-3;  // 1 kHz
+inline constexpr double kMinMassKg = 10.0;       // m11, m22
+inline constexpr double kMaxMassKg = 1e10;
+// Sway vs surge mass (added mass makes m22 the larger, typically 1-2.5 x).
+inline constexpr double kMaxMassRatio = 10.0;
+// Squared radius of gyration m33 / m11, m^2: from 10 cm to 1 km.
+inline constexpr double kMinGyrationSquaredM2 = 1e-2;
+inline constexpr double kMaxGyrationSquaredM2 = 1e6;
+// Damping time constants m11/d11, m22/d22, m33/d33: shorter ones make the
+// RK4 substeps of the estimators unstable. (Longer ones, down to no damping
+// at all, are fine.)
+inline constexpr double kMinDampingTimeConstantS = 1e-2;
+// The input bounds may not accelerate the model faster than this (the
+// largest |bound| over the mass, or the yaw moment over m33).
+inline constexpr double kMaxSurgeAccelerationMps2 = 10.0;
+inline constexpr double kMaxYawAccelerationRadps2 = 10.0;
+// Every EKF sigma within this factor of its default, both ways.
+inline constexpr double kMaxEkfSigmaFactor = 1e3;
+
 // Table 1 defaults for fields left at 0; InvalidArgument for negative or
 // non-finite values.
 absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& p);
