@@ -505,13 +505,16 @@ TEST_F(ServiceTest, RepeatedSeqReturnsTheCachedReply) {
   const std::string id = MustCreate();
   MustStep(StepAt(id, 1));
   const v1::StepReply first = MustStep(StepAt(id, 2));
-  // A retry with the same seq, even with a different pose, is answered from
-  // the cache: byte-identical reply, no new step.
+  // A retry with the same seq and request is answered from the cache:
+  // byte-identical reply, no new step. The same seq with a different pose is
+  // FAILED_PRECONDITION (a seq names one request).
   v1::StepRequest retry = StepAt(id, 2);
-  retry.mutable_pose()->set_x_m(123.0);
   const v1::StepReply again = MustStep(retry);
   EXPECT_TRUE(MessageDifferencer::Equals(first, again))
       << first.DebugString() << " vs " << again.DebugString();
+  retry.mutable_pose()->set_x_m(123.0);
+  v1::StepReply reply;
+  EXPECT_EQ(Step(retry, &reply).error_code(), grpc::StatusCode::FAILED_PRECONDITION);
   EXPECT_EQ(MustGet(id).steps(), 2u);
 }
 

@@ -119,22 +119,26 @@ TEST(SessionTest, CreateValidatesAndReturnsTheEffectiveConfig) {
 
 TEST(SessionTest, RetryOfTheLastSeqReturnsTheCachedReply) {
   Driver a(Make(Request())), b(Make(Request()));
-  for (int k = 0; k < 10; ++k) {
+  for (int k = 0; k < 9; ++k) {
     ASSERT_TRUE(a.Step().ok());
     ASSERT_TRUE(b.Step().ok());
   }
+  const v1::StepRequest last_request = a.Next();
+  ASSERT_TRUE(a.Step(last_request).ok());
+  ASSERT_TRUE(b.Step().ok());
   const v1::StepReply last = a.last();
   const uint64_t steps = a.session().steps();
-  // A retry of seq with the same or even different content: the cached reply, verbatim.
-  v1::StepRequest retry = a.Next();
-  retry.set_seq(a.seq() - 1);
-  retry.set_t_s((a.seq() - 2) * 0.5);
+  // A retry of seq with the same content: the cached reply, verbatim. With a
+  // different content: FAILED_PRECONDITION, nothing changed
+  // (tests/step_retry_test.cc).
+  v1::StepRequest retry = last_request;
   for (int i = 0; i < 2; ++i) {
     absl::StatusOr<v1::StepReply> r = a.session().Step(retry);
     ASSERT_TRUE(r.ok()) << r.status();
     EXPECT_TRUE(MessageDifferencer::Equals(*r, last)) << r->ShortDebugString();
-    retry.mutable_pose()->set_x_m(1e6);
   }
+  retry.mutable_pose()->set_x_m(1e6);
+  EXPECT_EQ(a.session().Step(retry).status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(a.session().steps(), steps);
   EXPECT_EQ(a.session().last_seq(), a.seq() - 1);
   ASSERT_TRUE(a.Step().ok());

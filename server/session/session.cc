@@ -1,9 +1,13 @@
 #include "server/session/session.h"
 
 #include <cmath>
+#include <cstdint>
+#include <optional>
+#include <string>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/string_view.h"
 
 #include "server/control/los_pid_controller.h"
 #include "server/control/mpc_controller.h"
@@ -26,11 +30,45 @@ v1::SolverStatus ToProto(control::QpStatus s) {
   return v1::SOLVER_STATUS_UNSPECIFIED;
 }
 
+// The varint at the front of `bytes` (removed), or nullopt if malformed.
+std::optional<uint64_t> ReadVarint(absl::string_view* bytes) {
+  uint64_t value = 0;
+  for (int shift = 0; shift < 64 && !bytes->empty(); shift += 7) {
+    const auto b = static_cast<uint8_t>(bytes->front());
+    bytes->remove_prefix(1);
+    value |= uint64_t{b & 0x7fu} << shift;
+    if ((b & 0x80) == 0) return value;
+  }
+  return std::nullopt;
+}
+
 bool Finite(const v1::Pose& p) {
   return std::isfinite(p.x_m()) && std::isfinite(p.y_m()) && std::isfinite(p.psi_rad());
 }
 
 }  // namespace
+
+uint64_t StepRequestFingerprint(const v1::StepRequest& request) {
+  // Reused per thread: no allocation per step once it has grown.
+  thread_local std::string bytes;
+  bytes.clear();
+  request.AppendToString(&bytes);
+  absl::string_view rest = bytes;
+  // Generated code writes fields in field-number order, so session_id
+  // (field 1, tag 0x0a) comes first when set.
+  if (!rest.empty() && rest.front() == '\x0a') {
+    absl::string_view after_tag = rest.substr(1);
+    if (std::optional<uint64_t> len = ReadVarint(&after_tag); len && *len <= after_tag.size()) {
+      rest = after_tag.substr(static_cast<size_t>(*len));
+    }
+  }
+  uint64_t h = 14695981039346656037ull;  // FNV-1a offset basis
+  for (char c : rest) {
+    h ^= static_cast<uint8_t>(c);
+    h *= 1099511628211ull;  // FNV prime
+  }
+  return h == 0 ? 1 : h;
+}
 
 struct Session::Impl {
   v1::CreateSessionRequest request;  // with the effective config
@@ -41,6 +79,7 @@ struct Session::Impl {
   double last_t_s = 0.0;
   uint64_t steps = 0;
   v1::StepReply last_reply;
+  uint64_t last_fingerprint = 0;  // of the request last_reply answers; 0: unknown
   // Reused per step so that a step allocates only for its reply message.
   std::vector<control::Vector3d> preview;
   control::StepResult result;
@@ -74,8 +113,18 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
 
 absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
   Impl& s = *impl_;
+  const uint64_t fingerprint = StepRequestFingerprint(req);
   if (s.has_stepped) {
-    if (req.seq() == s.last_seq) return s.last_reply;  // a client retry
+    if (req.seq() == s.last_seq) {
+      // A client retry, if it is the same request.
+      if (s.last_fingerprint != 0 && fingerprint != s.last_fingerprint) {
+        return absl::FailedPreconditionError(
+            absl::StrCat("seq ", req.seq(),
+                         " was already used for a different request (a retry must repeat it "
+                         "exactly; a new request needs a new seq)"));
+      }
+      return s.last_reply;
+    }
     if (req.seq() < s.last_seq) {
       return absl::FailedPreconditionError(
           absl::StrCat("seq ", req.seq(), " is older than the last step's seq ", s.last_seq));
@@ -143,6 +192,7 @@ absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
 
   s.has_stepped = true;
   s.last_seq = req.seq();
+  s.last_fingerprint = fingerprint;
   s.last_t_s = req.t_s();
   ++s.steps;
   s.last_reply = reply;
@@ -211,6 +261,7 @@ v1::SessionSnapshot Session::Snapshot() const {
   snap.set_last_t_s(s.last_t_s);
   snap.set_steps(s.steps);
   *snap.mutable_last_reply() = s.last_reply;
+  snap.set_last_request_fingerprint(s.last_fingerprint);
   std::vector<double> state;
   control::StateWriter w(&state);
   s.controller->SaveState(w);
@@ -238,6 +289,7 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   s.last_t_s = snap.last_t_s();
   s.steps = snap.steps();
   s.last_reply = snap.last_reply();
+  s.last_fingerprint = snap.last_request_fingerprint();
   return session;
 }
 

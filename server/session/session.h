@@ -25,6 +25,12 @@ inline constexpr int kMaxHorizon = 200;
 // GA fitness evaluations per step (population x generations): a CPU bound.
 inline constexpr uint64_t kMaxGaEvaluations = 200000;
 
+// A 64-bit fingerprint of `request` without its session_id: FNV-1a of its
+// serialisation, never 0. Stable across builds and processes (snapshots keep
+// it); not a security boundary (a collision only lets a client get its own
+// session's cached reply for a different request).
+uint64_t StepRequestFingerprint(const v1::StepRequest& request);
+
 class Session {
  public:
   // Validates the request and builds the controller. InvalidArgument on a
@@ -34,7 +40,10 @@ class Session {
   virtual ~Session();
 
   // One control cycle. Not thread-safe: the caller serialises calls.
-  //  - seq == last seq: returns the cached reply (a client retry), no state change;
+  //  - seq == last seq: returns the cached reply (a client retry), no state
+  //    change, if the request is the same as the one it answered (every field
+  //    but session_id; compared by StepRequestFingerprint), else
+  //    FailedPrecondition: a seq names one request, as an idempotency key does;
   //  - seq < last seq: FailedPrecondition, no state change;
   //  - t_s not greater than the previous step's t_s (or below start_time_s):
   //    InvalidArgument ("time going backwards"), no state change;
