@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <cstdint>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <utility>
 
 #include "absl/random/random.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "google/protobuf/io/coded_stream.h"
 #include "google/protobuf/wire_format_lite.h"
@@ -83,6 +85,21 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
 bool IsRetriable(const absl::Status& status) {
   return status.code() == absl::StatusCode::kUnavailable ||
          status.code() == absl::StatusCode::kCancelled;
+}
+
+// The server's hint (kRetryAfterHeader) on a RESOURCE_EXHAUSTED worth
+// retrying, capped at `cap`; nullopt when there is none.
+std::optional<absl::Duration> RetryHint(const absl::Status& status,
+                                        const grpc::ClientContext& context, absl::Duration cap) {
+  if (status.code() != absl::StatusCode::kResourceExhausted) return std::nullopt;
+  const auto& trailers = context.GetServerTrailingMetadata();
+  auto it = trailers.find(kRetryAfterHeader);
+  if (it == trailers.end()) return std::nullopt;
+  int64_t ms = 0;
+  if (!absl::SimpleAtoi(absl::string_view(it->second.data(), it->second.size()), &ms) || ms < 0) {
+    return std::nullopt;
+  }
+  return std::min(absl::Milliseconds(ms), cap);
 }
 
 // Adds context to the message of a status, keeping its code.
@@ -231,12 +248,15 @@ template <typename Call>
 absl::Status ShipControlClient::Invoke(bool idempotent, const std::string& session_id, Call call) {
   const int attempts = idempotent ? options_.max_retries + 1 : 1;
   absl::Status status;
+  absl::Duration hint = absl::ZeroDuration();
   for (int i = 0; i < attempts; ++i) {
-    if (i > 0) absl::SleepFor(Backoff(i - 1));
+    if (i > 0) absl::SleepFor(std::max(Backoff(i - 1), hint));
     grpc::ClientContext context;
     PrepareContext(&context, options_.call_timeout, session_id);
     status = GrpcToAbslStatus(call(&context));
-    if (!IsRetriable(status)) return status;
+    const std::optional<absl::Duration> shed = RetryHint(status, context, options_.max_backoff);
+    if (!IsRetriable(status) && !shed.has_value()) return status;
+    hint = shed.value_or(absl::ZeroDuration());
   }
   if (attempts > 1) return Annotate(status, absl::StrCat("gave up after ", attempts, " attempts"));
   return status;
@@ -484,6 +504,8 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
   bool cancelled_here = false;
   absl::Status status = GrpcToAbslStatus(call_->Finish(
       std::max(deadline, absl::Now() + std::min(timeout, kStatusGrace)), &cancelled_here));
+  const std::optional<absl::Duration> shed =
+      RetryHint(status, call_->context, client_->options_.max_backoff);
   call_.reset();
   if (cancelled_here) {
     *broken = true;
@@ -495,7 +517,10 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
     *broken = true;
     return absl::UnavailableError("the server ended the Control stream without a reply");
   }
-  *broken = IsRetriable(status);
+  // Shed (overload, the principal's step rate): nothing was applied, and
+  // the same seq may be sent again once the server has room.
+  *broken = IsRetriable(status) || shed.has_value();
+  retry_hint_ = shed.value_or(absl::ZeroDuration());
   return status;
 }
 
@@ -504,9 +529,10 @@ absl::StatusOr<v1::StepReply> ControlStream::Step(const v1::StepRequest& request
   const absl::Time give_up = absl::Now() + window;
   for (int attempt = 0;; ++attempt) {
     bool broken = false;
+    retry_hint_ = absl::ZeroDuration();
     absl::StatusOr<v1::StepReply> reply = Attempt(request, &broken);
     if (reply.ok() || !broken) return reply;
-    const absl::Duration backoff = client_->Backoff(attempt);
+    const absl::Duration backoff = std::max(client_->Backoff(attempt), retry_hint_);
     if (absl::Now() + backoff > give_up) {
       return Annotate(reply.status(),
                       absl::StrCat("Control stream not re-established within ",

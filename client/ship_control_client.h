@@ -68,6 +68,12 @@ class ControlStream;
 // Metadata header naming the session a call is about (a routing hint only;
 // the server goes by the request's session_id).
 inline constexpr char kSessionHeader[] = "x-shipctl-session";
+// Trailing metadata on a RESOURCE_EXHAUSTED that is worth retrying (the
+// server shed the call or the principal is over its step rate): the server's
+// hint, in milliseconds, of how long to wait. Such a refusal is retried like
+// UNAVAILABLE, after max(back-off, min(hint, max_backoff)); one without it
+// (the session limit, a message too large) is returned as it is.
+inline constexpr char kRetryAfterHeader[] = "x-shipctl-retry-after-ms";
 
 // Thread-safe: unary calls may be made concurrently from several threads, and
 // several ControlStreams may be open at once (each used by one thread).
@@ -87,8 +93,9 @@ class ShipControlClient {
   // (DEADLINE_EXCEEDED).
   absl::Status WaitForConnected(absl::Duration timeout);
 
-  // "Retried" below: on UNAVAILABLE or CANCELLED by the server, up to
-  // max_retries times with back-off (see ClientOptions).
+  // "Retried" below: on UNAVAILABLE, CANCELLED by the server, or a
+  // RESOURCE_EXHAUSTED with kRetryAfterHeader, up to max_retries times with
+  // back-off (see ClientOptions).
   // Not retried (a retry could create a second session).
   absl::StatusOr<v1::CreateSessionResponse> CreateSession(const v1::CreateSessionRequest& request);
   // Retried: the server treats a repeat of the last seq as a retry and
@@ -158,7 +165,9 @@ class ControlStream {
 
   // Sends one request and waits (up to call_timeout) for its reply.
   //  - On a broken stream (UNAVAILABLE, connection lost, server restart, a
-  //    call the server cancelled (CANCELLED), the
+  //    call the server cancelled (CANCELLED), a step or stream the server
+  //    shed (RESOURCE_EXHAUSTED with kRetryAfterHeader: overload, the
+  //    principal's step rate; waiting at least the server's hint), the
   //    server ending the stream without a reply) re-opens the stream with
   //    back-off and re-sends the same request (Step is idempotent on seq)
   //    until reconnect_window elapses (an attempt under way then finishes:
@@ -191,6 +200,8 @@ class ControlStream {
   ShipControlClient* client_;
   std::unique_ptr<Call> call_;
   int streams_opened_ = 0;
+  // The server's retry hint from the last failed attempt (kRetryAfterHeader).
+  absl::Duration retry_hint_ = absl::ZeroDuration();
 };
 
 }  // namespace shipctl

@@ -67,6 +67,16 @@ ABSL_FLAG(std::string, state_dir, "",
           "Persist sessions here, one <id>.snapshot file each (atomic write + fsync): loaded "
           "at start, written every --snapshot_interval_s and after the drain on SIGTERM, "
           "deleted on close; empty: sessions die with the process (docs/reliability.md)");
+// Per-principal quotas (server/service/quota.h, docs/security.md).
+ABSL_FLAG(int, principal_max_sessions, 0,
+          "Live sessions one principal may own; beyond it its CreateSession/ImportSession is "
+          "RESOURCE_EXHAUSTED (others unaffected); the tokens file's sessions= overrides it; "
+          "needs --tokens_file or --tls_client_ca; 0: no cap");
+ABSL_FLAG(double, principal_max_steps_per_s, 0,
+          "Steps a second one principal may make over all its sessions (a bucket of one "
+          "second's worth); beyond it its steps are RESOURCE_EXHAUSTED (others unaffected); "
+          "the tokens file's steps_per_s= overrides it; needs --tokens_file or "
+          "--tls_client_ca; 0: no cap");
 ABSL_FLAG(double, snapshot_interval_s, 1,
           "With --state_dir: write the sessions that changed this often (a kill -9 loses at "
           "most about this much session state)");
@@ -178,6 +188,22 @@ int main(int argc, char** argv) {
     auth.tokens = std::make_shared<const shipctl::TokenTable>(*std::move(tokens));
   }
   auth.client_cert_principal = !tls_client_ca.empty();
+  auth.default_quota.max_sessions = absl::GetFlag(FLAGS_principal_max_sessions);
+  auth.default_quota.max_steps_per_s = absl::GetFlag(FLAGS_principal_max_steps_per_s);
+  if (auth.default_quota.max_sessions < 0 || !(auth.default_quota.max_steps_per_s >= 0) ||
+      auth.default_quota.max_steps_per_s > 1e9) {
+    std::fprintf(stderr,
+                 "ship_server: --principal_max_sessions must be >= 0 and "
+                 "--principal_max_steps_per_s in [0, 1e9]\n");
+    return 2;
+  }
+  if ((auth.default_quota.max_sessions > 0 || auth.default_quota.max_steps_per_s > 0) &&
+      auth.tokens == nullptr && !auth.client_cert_principal) {
+    std::fprintf(stderr,
+                 "ship_server: per-principal quotas need principals (--tokens_file or "
+                 "--tls_client_ca); without them use --max_sessions / --max_inflight_steps\n");
+    return 2;
+  }
   if (auth.tokens != nullptr || auth.client_cert_principal) {
     options.authenticator = std::make_shared<const shipctl::Authenticator>(std::move(auth));
   }

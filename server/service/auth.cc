@@ -8,6 +8,7 @@
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include <grpc/grpc_security_constants.h>
@@ -65,10 +66,38 @@ absl::StatusOr<TokenTable> TokenTable::Parse(absl::string_view text, absl::strin
     };
     line = absl::StripAsciiWhitespace(line);
     if (line.empty() || absl::StartsWith(line, "#")) continue;
-    const std::vector<absl::string_view> fields =
+    std::vector<absl::string_view> fields =
         absl::StrSplit(line, absl::ByAnyChar(" \t"), absl::SkipEmpty());
+    // Quota options (key=value) may follow the principal, in any order.
+    QuotaSpec quota;
+    for (size_t i = 2; i < fields.size();) {
+      const absl::string_view f = fields[i];
+      const size_t eq = f.find('=');
+      if (eq == absl::string_view::npos) {
+        ++i;
+        continue;
+      }
+      const absl::string_view key = f.substr(0, eq), value = f.substr(eq + 1);
+      if (key == "sessions") {
+        int n = 0;
+        if (!absl::SimpleAtoi(value, &n) || n < 0 || n > kMaxQuotaSessions) {
+          return error(absl::StrCat("sessions= wants an integer in 0..", kMaxQuotaSessions));
+        }
+        quota.max_sessions = n;
+      } else if (key == "steps_per_s") {
+        double r = 0;
+        if (!absl::SimpleAtod(value, &r) || !(r >= 0) || r > kMaxQuotaStepsPerS) {
+          return error(absl::StrCat("steps_per_s= wants a number in [0, ", kMaxQuotaStepsPerS,
+                                    "]"));
+        }
+        quota.max_steps_per_s = r;
+      } else {
+        return error(absl::StrCat("unknown option '", key, "' (want sessions= or steps_per_s=)"));
+      }
+      fields.erase(fields.begin() + static_cast<std::ptrdiff_t>(i));
+    }
     if (fields.size() < 2 || fields.size() > 3) {
-      return error("want 'TOKEN PRINCIPAL [admin]'");
+      return error("want 'TOKEN PRINCIPAL [admin] [sessions=N] [steps_per_s=R]'");
     }
     const absl::string_view token = fields[0];
     const absl::string_view principal = fields[1];
@@ -85,6 +114,15 @@ absl::StatusOr<TokenTable> TokenTable::Parse(absl::string_view text, absl::strin
     for (const Entry& e : table.entries_) {
       if (e.token == token) return error("duplicate token");
     }
+    QuotaSpec& known = table.quotas_[std::string(principal)];
+    if ((quota.max_sessions && known.max_sessions && *quota.max_sessions != *known.max_sessions) ||
+        (quota.max_steps_per_s && known.max_steps_per_s &&
+         *quota.max_steps_per_s != *known.max_steps_per_s)) {
+      return error(absl::StrCat("quota of principal '", principal,
+                                "' differs from the one given on an earlier line"));
+    }
+    if (quota.max_sessions) known.max_sessions = quota.max_sessions;
+    if (quota.max_steps_per_s) known.max_steps_per_s = quota.max_steps_per_s;
     Entry entry;
     entry.token = std::string(token);
     entry.caller.principal = std::string(principal);
@@ -101,6 +139,11 @@ absl::StatusOr<TokenTable> TokenTable::Load(const std::string& path) {
   absl::StatusOr<std::string> text = ReadFile(path, "tokens file");
   if (!text.ok()) return text.status();
   return Parse(*text, path);
+}
+
+const TokenTable::QuotaSpec* TokenTable::QuotaOf(absl::string_view principal) const {
+  auto it = quotas_.find(principal);
+  return it == quotas_.end() ? nullptr : &it->second;
 }
 
 const Caller* TokenTable::Lookup(absl::string_view token) const {
@@ -140,6 +183,16 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerTlsCredential
 }
 
 Authenticator::Authenticator(AuthenticatorOptions options) : options_(std::move(options)) {}
+
+PrincipalQuota Authenticator::QuotaFor(absl::string_view principal) const {
+  PrincipalQuota quota = options_.default_quota;
+  if (options_.tokens == nullptr) return quota;
+  if (const TokenTable::QuotaSpec* spec = options_.tokens->QuotaOf(principal)) {
+    if (spec->max_sessions) quota.max_sessions = *spec->max_sessions;
+    if (spec->max_steps_per_s) quota.max_steps_per_s = *spec->max_steps_per_s;
+  }
+  return quota;
+}
 
 absl::StatusOr<Caller> Authenticator::Authenticate(const grpc::ServerContextBase& context) const {
   std::vector<absl::string_view> authorization;

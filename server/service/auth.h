@@ -7,14 +7,17 @@
 #define SHIPCTL_SERVER_SERVICE_AUTH_H_
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include <grpcpp/grpcpp.h>
 
+#include "server/service/quota.h"
 #include "server/service/session_manager.h"
 
 namespace shipctl {
@@ -26,15 +29,20 @@ bool ConstantTimeEquals(absl::string_view a, absl::string_view b);
 
 // The tokens file: one token a line,
 //
-//   TOKEN PRINCIPAL [admin]
+//   TOKEN PRINCIPAL [admin] [sessions=N] [steps_per_s=R]
 //
 // separated by spaces or tabs; '#' starts a comment line; blank lines are
 // skipped. Tokens are printable ASCII, at least kMinTokenLength characters,
 // unique; principals are printable ASCII without spaces, and one principal may
 // have several tokens (rotation: add the new one, restart, drop the old one).
+// sessions= and steps_per_s= set the principal's quota (quota.h; 0: no cap)
+// over the flags' defaults; given on several of its lines they must agree.
 class TokenTable {
  public:
   static constexpr size_t kMinTokenLength = 16;
+  // Largest quota values the file accepts.
+  static constexpr int kMaxQuotaSessions = 1000000;
+  static constexpr double kMaxQuotaStepsPerS = 1e9;
 
   // Parses the file's text. `source` names it in errors, which are
   // INVALID_ARGUMENT "SOURCE:LINE: what is wrong" (the token itself is never
@@ -50,12 +58,20 @@ class TokenTable {
 
   size_t size() const { return entries_.size(); }
 
+  // The quota fields the file sets for `principal` (unset: the default).
+  struct QuotaSpec {
+    std::optional<int> max_sessions;
+    std::optional<double> max_steps_per_s;
+  };
+  const QuotaSpec* QuotaOf(absl::string_view principal) const;
+
  private:
   struct Entry {
     std::string token;
     Caller caller;
   };
   std::vector<Entry> entries_;
+  absl::flat_hash_map<std::string, QuotaSpec> quotas_;
 };
 
 // Builds the server's TLS credentials from PEM files: the certificate chain
@@ -72,6 +88,8 @@ struct AuthenticatorOptions {
   // Without tokens, use the verified client certificate's common name (mTLS)
   // as the principal; calls without one stay anonymous.
   bool client_cert_principal = false;
+  // Every principal's quota, unless the tokens file sets its own.
+  PrincipalQuota default_quota;
 };
 
 // Turns a call's metadata and transport into a Caller. Thread-safe, immutable.
@@ -93,6 +111,9 @@ class Authenticator {
                                       absl::string_view client_cn) const;
 
   bool requires_token() const { return options_.tokens != nullptr; }
+
+  // `principal`'s quota: the tokens file's fields over default_quota.
+  PrincipalQuota QuotaFor(absl::string_view principal) const;
 
  private:
   const AuthenticatorOptions options_;

@@ -70,6 +70,10 @@ absl::string_view ShedReasonName(ShedReason reason) {
       return "max_streams";
     case ShedReason::kMaxInflightSteps:
       return "max_inflight_steps";
+    case ShedReason::kPrincipalSessions:
+      return "principal_sessions";
+    case ShedReason::kPrincipalStepRate:
+      return "principal_step_rate";
   }
   return "unknown";
 }

@@ -11,7 +11,9 @@
 //   shipctl_sessions_reaped_total              sessions closed for idleness
 //   shipctl_requests_shed_total{method,reason} requests refused unprocessed: reason =
 //                                              deadline_expired (DEADLINE_EXCEEDED),
-//                                              max_streams | max_inflight_steps
+//                                              max_streams | max_inflight_steps |
+//                                              principal_sessions |
+//                                              principal_step_rate
 //                                              (RESOURCE_EXHAUSTED)
 //
 // The values live in fixed arrays of atomics owned here (a prometheus
@@ -58,9 +60,16 @@ absl::string_view RpcMethodName(RpcMethod method);
 enum class StepTransport { kUnary, kStream };
 inline constexpr int kStepTransportCount = 2;
 
-// Why a request was refused before any work was done on it (load shedding).
-enum class ShedReason { kDeadlineExpired, kMaxStreams, kMaxInflightSteps };
-inline constexpr int kShedReasonCount = 3;
+// Why a request was refused before any work was done on it (load shedding,
+// and a principal's quotas: quota.h).
+enum class ShedReason {
+  kDeadlineExpired,
+  kMaxStreams,
+  kMaxInflightSteps,
+  kPrincipalSessions,
+  kPrincipalStepRate,
+};
+inline constexpr int kShedReasonCount = 5;
 absl::string_view ShedReasonName(ShedReason reason);
 
 // Canonical name of a status code ("OK", "INVALID_ARGUMENT", ...), the `code` label.

@@ -12,6 +12,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 
+#include "server/service/quota.h"
 #include "server/service/state_store.h"
 
 namespace shipctl {
@@ -75,8 +76,16 @@ std::string SessionManager::NewSessionId() {
   return absl::BytesToHexString(absl::string_view(reinterpret_cast<const char*>(bytes), kIdBytes));
 }
 
+absl::Status SessionManager::CheckOwnerQuotaLocked(const std::string& owner, int max) const {
+  if (max <= 0) return absl::OkStatus();
+  auto it = owner_sessions_.find(owner);
+  if (it == owner_sessions_.end() || it->second < max) return absl::OkStatus();
+  return QuotaExceededError(absl::StrCat("principal ", QuoteId(owner), " owns ", it->second,
+                                         " sessions, its quota; close one first"));
+}
+
 absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
-    const v1::CreateSessionRequest& request, const std::string& owner) {
+    const v1::CreateSessionRequest& request, const std::string& owner, int max_owner_sessions) {
   const auto limit_error = [this] {
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
@@ -87,6 +96,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
       return limit_error();
     }
+    if (absl::Status s = CheckOwnerQuotaLocked(owner, max_owner_sessions); !s.ok()) return s;
   }
   absl::StatusOr<std::unique_ptr<Session>> session = Session::Create(request);
   if (!session.ok()) return session.status();
@@ -99,6 +109,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
     return limit_error();
   }
+  if (absl::Status s = CheckOwnerQuotaLocked(owner, max_owner_sessions); !s.ok()) return s;
   std::string id = NewSessionId();
   while (sessions_.contains(id)) id = NewSessionId();
   auto entry = std::make_shared<Entry>(id, owner, now);
@@ -108,6 +119,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     entry->last_active = now;
   }
   sessions_.emplace(id, std::move(entry));
+  ++owner_sessions_[owner];
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   response.set_session_id(std::move(id));
   return response;
@@ -207,6 +219,10 @@ bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
   auto it = sessions_.find(entry->id);
   if (it == sessions_.end() || it->second != entry) return false;
   sessions_.erase(it);
+  if (auto owned = owner_sessions_.find(entry->owner);
+      owned != owner_sessions_.end() && --owned->second <= 0) {
+    owner_sessions_.erase(owned);
+  }
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   return true;
 }
@@ -285,7 +301,8 @@ absl::StatusOr<v1::SessionSnapshot> SessionManager::Export(const std::string& se
 }
 
 absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot& snapshot,
-                                                       const Caller* caller) {
+                                                       const Caller* caller,
+                                                       int max_owner_sessions) {
   const std::string& id = snapshot.session_id();
   if (!IsValidSessionId(id)) {
     return absl::InvalidArgumentError(
@@ -316,6 +333,9 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
   }
+  if (absl::Status s = CheckOwnerQuotaLocked(snapshot.owner(), max_owner_sessions); !s.ok()) {
+    return s;
+  }
   auto entry = std::make_shared<Entry>(id, snapshot.owner(), created);
   v1::SessionInfo info;
   {
@@ -325,6 +345,7 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     info = InfoLocked(*entry);
   }
   sessions_.emplace(id, std::move(entry));
+  ++owner_sessions_[snapshot.owner()];
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   return info;
 }

@@ -86,8 +86,11 @@ class SessionManager {
   // Validates the request (Session::Create) and adds a session under a fresh
   // id, owned by `owner` (a principal name; "" = anonymous). RESOURCE_EXHAUSTED
   // at the session limit, INVALID_ARGUMENT for a bad configuration.
+  // `max_owner_sessions` > 0: also RESOURCE_EXHAUSTED (IsQuotaExceeded,
+  // quota.h) when `owner` already owns that many sessions.
   absl::StatusOr<v1::CreateSessionResponse> Create(const v1::CreateSessionRequest& request,
-                                                   const std::string& owner = "");
+                                                   const std::string& owner = "",
+                                                   int max_owner_sessions = 0);
 
   // Session::Step on request.session_id, serialised with other calls on that
   // session. The reply's session_id is set. NOT_FOUND for an unknown id; the
@@ -128,8 +131,10 @@ class SessionManager {
   // admin and is not the snapshot's owner; ALREADY_EXISTS if the id is live;
   // RESOURCE_EXHAUSTED at the session limit. The session keeps the
   // snapshot's owner and creation time and counts as active now.
+  // `max_owner_sessions`: as for Create, for the snapshot's owner.
   absl::StatusOr<v1::SessionInfo> Import(const v1::SessionSnapshot& snapshot,
-                                         const Caller* caller = nullptr);
+                                         const Caller* caller = nullptr,
+                                         int max_owner_sessions = 0);
   // Snapshots (as Export) for the state directory: of every live session
   // when `all`, else of those created, imported, stepped (a replayed step
   // does not count) or updated since they were last returned here.
@@ -185,6 +190,11 @@ class SessionManager {
 
   mutable std::mutex map_mu_;
   absl::flat_hash_map<std::string, std::shared_ptr<Entry>> sessions_ ABSL_GUARDED_BY(map_mu_);
+  // Live sessions per owner (principal quotas); owners with none are absent.
+  absl::flat_hash_map<std::string, int> owner_sessions_ ABSL_GUARDED_BY(map_mu_);
+  // RESOURCE_EXHAUSTED (a quota refusal) when `owner` has `max` (> 0) sessions.
+  absl::Status CheckOwnerQuotaLocked(const std::string& owner, int max) const
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(map_mu_);
 
   std::mutex reaper_mu_;
   std::condition_variable reaper_cv_;

@@ -35,6 +35,15 @@ absl::Status RequireSessionId(const std::string& session_id) {
   return absl::OkStatus();
 }
 
+// A refusal the client may retry after a back-off carries the server's hint
+// in the trailing metadata (quota.h kRetryAfterMetadata).
+void AddRetryHint(grpc::ServerContextBase* context, const absl::Status& status) {
+  if (std::optional<absl::Duration> after = RetryAfter(status)) {
+    context->AddTrailingMetadata(kRetryAfterMetadata,
+                                 absl::StrCat(absl::ToInt64Milliseconds(*after)));
+  }
+}
+
 grpc::Status ShuttingDown() {
   return grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down");
 }
@@ -119,6 +128,10 @@ grpc::Status ShipControlService::Admit(const grpc::ServerContextBase& context,
                       "deadline passed before the request was handled; not processed");
 }
 
+PrincipalQuota ShipControlService::QuotaFor(const std::string& principal) const {
+  return authenticator_ != nullptr ? authenticator_->QuotaFor(principal) : PrincipalQuota();
+}
+
 absl::StatusOr<Caller> ShipControlService::Authenticate(
     const grpc::ServerContextBase& context) const {
   if (authenticator_ == nullptr) return Caller();
@@ -133,8 +146,13 @@ grpc::Status ShipControlService::CreateSession(grpc::ServerContext* context,
   absl::StatusOr<Caller> caller = Authenticate(*context);
   if (!caller.ok()) return rpc.Done(caller.status());
   absl::StatusOr<v1::CreateSessionResponse> created =
-      sessions_->Create(*request, caller->principal);
-  if (!created.ok()) return rpc.Done(created.status());
+      sessions_->Create(*request, caller->principal, QuotaFor(caller->principal).max_sessions);
+  if (!created.ok()) {
+    if (metrics_ != nullptr && IsQuotaExceeded(created.status())) {
+      metrics_->RecordShed(RpcMethod::kCreateSession, ShedReason::kPrincipalSessions);
+    }
+    return rpc.Done(created.status());
+  }
   *response = *std::move(created);
   return rpc.Done(absl::OkStatus());
 }
@@ -145,6 +163,7 @@ absl::StatusOr<v1::StepReply> ShipControlService::RunStep(const v1::StepRequest&
   const absl::Time start = absl::Now();
   absl::StatusOr<v1::StepReply> reply;
   bool replayed = false;
+  absl::Duration rate_wait;
   // Shed rather than queue: a step that cannot start now would only be late.
   Slot inflight(&inflight_steps_, limits_.max_inflight_steps);
   if (!inflight.acquired()) {
@@ -153,8 +172,22 @@ absl::StatusOr<v1::StepReply> ShipControlService::RunStep(const v1::StepRequest&
           transport == StepTransport::kUnary ? RpcMethod::kStep : RpcMethod::kControl,
           ShedReason::kMaxInflightSteps);
     }
-    reply = absl::ResourceExhaustedError(absl::StrCat(
-        "server overloaded: ", limits_.max_inflight_steps, " steps in flight; retry later"));
+    reply = WithRetryAfter(absl::ResourceExhaustedError(absl::StrCat(
+                               "server overloaded: ", limits_.max_inflight_steps,
+                               " steps in flight; retry later")),
+                           absl::ZeroDuration());
+  } else if (const double rate = QuotaFor(caller.principal).max_steps_per_s;
+             !step_rate_.TryAcquire(caller.principal, rate, limits_.clock(), &rate_wait)) {
+    // This principal only: others' steps go on.
+    if (metrics_ != nullptr) {
+      metrics_->RecordShed(
+          transport == StepTransport::kUnary ? RpcMethod::kStep : RpcMethod::kControl,
+          ShedReason::kPrincipalStepRate);
+    }
+    reply = WithRetryAfter(QuotaExceededError(absl::StrCat("principal \"", caller.principal,
+                                                           "\" is over its quota of ", rate,
+                                                           " steps/s; retry later")),
+                           rate_wait);
   } else if (absl::Status s = RequireSessionId(request.session_id()); !s.ok()) {
     reply = s;
   } else {
@@ -175,7 +208,10 @@ grpc::Status ShipControlService::Step(grpc::ServerContext* context, const v1::St
   absl::StatusOr<Caller> caller = Authenticate(*context);
   if (!caller.ok()) return rpc.Done(caller.status());
   absl::StatusOr<v1::StepReply> reply = RunStep(*request, StepTransport::kUnary, *caller);
-  if (!reply.ok()) return rpc.Done(reply.status());
+  if (!reply.ok()) {
+    AddRetryHint(context, reply.status());
+    return rpc.Done(reply.status());
+  }
   *response = *std::move(reply);
   return rpc.Done(absl::OkStatus());
 }
@@ -208,6 +244,7 @@ class ShipControlService::ControlReactor final
       if (Metrics* metrics = service_->metrics_) {
         metrics->RecordShed(RpcMethod::kControl, ShedReason::kMaxStreams);
       }
+      context_->AddTrailingMetadata(kRetryAfterMetadata, "0");
       End(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                        absl::StrCat("server overloaded: ", service_->limits_.max_streams,
                                     " Control streams open")));
@@ -244,6 +281,7 @@ class ShipControlService::ControlReactor final
     absl::StatusOr<v1::StepReply> reply =
         service_->RunStep(request_, StepTransport::kStream, caller_);
     if (!reply.ok()) {
+      AddRetryHint(context_, reply.status());
       End(ToGrpcStatus(reply.status()));
       return;
     }
@@ -383,8 +421,15 @@ grpc::Status ShipControlService::ImportSession(grpc::ServerContext* context,
   if (!request->has_snapshot()) {
     return rpc.Done(absl::InvalidArgumentError("snapshot is required"));
   }
-  absl::StatusOr<v1::SessionInfo> info = sessions_->Import(request->snapshot(), &*caller);
-  if (!info.ok()) return rpc.Done(info.status());
+  // The quota of the owner, who may not be the (admin) caller.
+  absl::StatusOr<v1::SessionInfo> info = sessions_->Import(
+      request->snapshot(), &*caller, QuotaFor(request->snapshot().owner()).max_sessions);
+  if (!info.ok()) {
+    if (metrics_ != nullptr && IsQuotaExceeded(info.status())) {
+      metrics_->RecordShed(RpcMethod::kImportSession, ShedReason::kPrincipalSessions);
+    }
+    return rpc.Done(info.status());
+  }
   *response->mutable_session() = *std::move(info);
   return rpc.Done(absl::OkStatus());
 }

@@ -14,6 +14,7 @@
 
 #include "server/service/auth.h"
 #include "server/service/metrics.h"
+#include "server/service/quota.h"
 #include "server/service/session_manager.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
 
@@ -33,7 +34,8 @@ struct OverloadLimits {
   // for its session's lock counts). 0: no cap. A refused stream step ends
   // its stream, as any rejected step does; the session is unchanged.
   int max_inflight_steps = 0;
-  // Compared with call deadlines (injectable for tests).
+  // Compared with call deadlines, and the clock of the principals' step
+  // rates (injectable for tests).
   std::function<absl::Time()> clock = [] { return absl::Now(); };
   // Test hook: runs in every step's in-flight slot, before the step.
   std::function<void()> before_step;
@@ -107,6 +109,8 @@ class ShipControlService final
   // One control cycle, validated and counted.
   absl::StatusOr<v1::StepReply> RunStep(const v1::StepRequest& request, StepTransport transport,
                                         const Caller& caller);
+  // The principal's quota (quota.h); none without an authenticator.
+  PrincipalQuota QuotaFor(const std::string& principal) const;
 
   SessionManager* const sessions_;
   Metrics* const metrics_;
@@ -114,6 +118,7 @@ class ShipControlService final
   OverloadLimits limits_;
   std::atomic<int> open_streams_{0};
   std::atomic<int> inflight_steps_{0};
+  StepRateLimiter step_rate_;  // PrincipalQuota::max_steps_per_s, on limits_.clock
   std::atomic<bool> shutting_down_{false};
 };
 
