@@ -3,14 +3,23 @@
 // process on 127.0.0.1 port 0 refusing one tenant over its quota
 // (RESOURCE_EXHAUSTED, counted, nothing changed) while the others carry on.
 // Also the client library riding out shedding: its Control stream and its
-// unary Step retry a RESOURCE_EXHAUSTED that carries the server's retry hint.
+// unary Step retry a RESOURCE_EXHAUSTED that carries the server's retry hint;
+// and the ship_server binary's quota flags.
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
@@ -369,6 +378,80 @@ TEST(QuotaClientTest, ControlStreamRetriesAStreamShedAtMaxStreams) {
 TEST(QuotaClientTest, TheClientAndServerAgreeOnTheRetryHeader) {
   EXPECT_STREQ(kRetryAfterHeader, kRetryAfterMetadata);
 }
+
+// ------------------------------------------------------------ the binary
+
+#ifdef SHIPCTL_SHIP_SERVER_BIN
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream out;
+  out << in.rdbuf();
+  return out.str();
+}
+
+std::string TempPath(const std::string& name) {
+  return absl::StrCat(::testing::TempDir(), "/quota_service_test.", getpid(), ".", name);
+}
+
+// Runs ship_server with `args` to its end (bounded); its exit code, stderr in `log`.
+int RunServer(const std::string& args, std::string* log) {
+  const std::string log_path = TempPath("log");
+  const std::string cmd = absl::StrCat("timeout 20 ", SHIPCTL_SHIP_SERVER_BIN,
+                                       " --listen=127.0.0.1:0 ", args, " 2>", log_path);
+  const int status = std::system(cmd.c_str());
+  *log = ReadAll(log_path);
+  std::remove(log_path.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(QuotaBinaryTest, TheFlagsSetTheDefaultQuotaAndNeedPrincipals) {
+  std::string log;
+  EXPECT_EQ(RunServer("--principal_max_sessions=1", &log), 2);
+  EXPECT_TRUE(absl::StrContains(log, "per-principal quotas need principals")) << log;
+  EXPECT_EQ(RunServer("--principal_max_steps_per_s=-1", &log), 2);
+  const std::string tokens = TempPath("tokens");
+  std::ofstream(tokens) << kAliceToken << " alice\n" << kBobToken << " bob steps_per_s=x\n";
+  EXPECT_EQ(RunServer(absl::StrCat("--tokens_file=", tokens), &log), 1);
+  EXPECT_TRUE(absl::StrContains(log, absl::StrCat(tokens, ":2: steps_per_s="))) << log;
+
+  // A running server: --principal_max_sessions=1 holds alice to one session.
+  std::ofstream(tokens) << kAliceToken << " alice\n" << kBobToken << " bob\n";
+  const std::string port_file = TempPath("port");
+  const std::string pid_file = TempPath("pid");
+  std::remove(port_file.c_str());
+  ASSERT_EQ(std::system(absl::StrCat("timeout 60 ", SHIPCTL_SHIP_SERVER_BIN,
+                                     " --listen=127.0.0.1:0 --port_file=", port_file,
+                                     " --tokens_file=", tokens,
+                                     " --principal_max_sessions=1 2>/dev/null & echo $! >",
+                                     pid_file)
+                            .c_str()),
+            0);
+  std::string address;
+  for (int i = 0; i < 200 && address.empty(); ++i) {
+    absl::SleepFor(absl::Milliseconds(50));
+    address = std::string(absl::StripAsciiWhitespace(ReadAll(port_file)));
+  }
+  ASSERT_FALSE(address.empty()) << "ship_server did not start";
+  for (const char* token : {kAliceToken, kBobToken}) {
+    ClientOptions o = ClientFor(address, token);
+    absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(o);
+    ASSERT_TRUE(client.ok());
+    EXPECT_TRUE((*client)->CreateSession(ValidCreate()).ok()) << token;
+    EXPECT_EQ((*client)->CreateSession(ValidCreate()).status().code(),
+              absl::StatusCode::kResourceExhausted)
+        << token;
+  }
+  // Ends the server this test started (its pid, SIGTERM: a graceful stop).
+  const std::string pid = std::string(absl::StripAsciiWhitespace(ReadAll(pid_file)));
+  ASSERT_FALSE(pid.empty());
+  EXPECT_EQ(std::system(absl::StrCat("kill ", pid).c_str()), 0);
+  for (int i = 0; i < 200 && std::system(absl::StrCat("kill -0 ", pid, " 2>/dev/null").c_str()) == 0;
+       ++i) {
+    absl::SleepFor(absl::Milliseconds(50));
+  }
+  for (const std::string& f : {tokens, port_file, pid_file}) std::remove(f.c_str());
+}
+#endif
 
 }  // namespace
 }  // namespace shipctl

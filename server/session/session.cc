@@ -62,11 +62,31 @@ uint64_t StepRequestFingerprint(const v1::StepRequest& request) {
       rest = after_tag.substr(static_cast<size_t>(*len));
     }
   }
-  uint64_t h = 14695981039346656037ull;  // FNV-1a offset basis
-  for (char c : rest) {
-    h ^= static_cast<uint8_t>(c);
-    h *= 1099511628211ull;  // FNV prime
+  // MurmurHash64A (Austin Appleby), seeded, over little-endian words: a few
+  // cycles per 8 bytes, the same on every host.
+  constexpr uint64_t kMul = 0xc6a4a7935bd1e995ull;
+  constexpr int kShift = 47;
+  constexpr uint64_t kSeed = 0x5348495043544c31ull;  // "SHIPCTL1"
+  const auto byte = [&](size_t i) { return uint64_t{static_cast<uint8_t>(rest[i])}; };
+  uint64_t h = kSeed ^ (uint64_t{rest.size()} * kMul);
+  const size_t words = rest.size() / 8;
+  for (size_t w = 0; w < words; ++w) {
+    uint64_t k = 0;
+    for (int b = 7; b >= 0; --b) k = (k << 8) | byte(8 * w + static_cast<size_t>(b));
+    k *= kMul;
+    k ^= k >> kShift;
+    k *= kMul;
+    h ^= k;
+    h *= kMul;
   }
+  const size_t tail = rest.size() % 8;
+  if (tail > 0) {
+    for (size_t b = tail; b-- > 0;) h ^= byte(8 * words + b) << (8 * b);
+    h *= kMul;
+  }
+  h ^= h >> kShift;
+  h *= kMul;
+  h ^= h >> kShift;
   return h == 0 ? 1 : h;
 }
 

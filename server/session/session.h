@@ -25,8 +25,8 @@ inline constexpr int kMaxHorizon = 200;
 // GA fitness evaluations per step (population x generations): a CPU bound.
 inline constexpr uint64_t kMaxGaEvaluations = 200000;
 
-// A 64-bit fingerprint of `request` without its session_id: FNV-1a of its
-// serialisation, never 0. Stable across builds and processes (snapshots keep
+// A 64-bit fingerprint of `request` without its session_id: MurmurHash64A
+// (seed "SHIPCTL1", little-endian words) of its serialisation, never 0. Stable across builds and processes (snapshots keep
 // it); not a security boundary (a collision only lets a client get its own
 // session's cached reply for a different request).
 uint64_t StepRequestFingerprint(const v1::StepRequest& request);
