@@ -68,8 +68,8 @@ TEST(ConfigSteppabilityTest, ConfigurationsThatCannotStepAreRefusedAtCreation) {
       {"m11 = 5e9 (3e4 x m22)", [](auto& c) { c.mutable_ship()->set_m11_kg(5e9); }, "m22"},
       {"d22 = 1e300", [](auto& c) { c.mutable_ship()->set_d22_kgps(1e300); }, "d22"},
       {"d33 = 1e300", [](auto& c) { c.mutable_ship()->set_d33_kgm2ps(1e300); }, "d33"},
-      {"d11 = 1e12 (time constant 1e-7 s)",
-       [](auto& c) { c.mutable_ship()->set_d11_kgps(1e12); }, "d11"},
+      {"d11 = 1e12 (time constant 1e-7 s)", [](auto& c) { c.mutable_ship()->set_d11_kgps(1e12); },
+       "d11"},
       {"a 25 kg model ship with the default bounds (7,750 m/s^2)",
        [](auto& c) {
          v1::ShipParameters* s = c.mutable_ship();
@@ -101,7 +101,8 @@ TEST(ConfigSteppabilityTest, ConfigurationsThatCannotStepAreRefusedAtCreation) {
     v1::CreateSessionRequest r = Request();
     k.set(*r.mutable_config());
     absl::StatusOr<std::unique_ptr<Session>> s = Session::Create(r);
-    EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument) << k.name << ": " << s.status();
+    EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument)
+        << k.name << ": " << s.status();
     EXPECT_TRUE(absl::StrContains(s.status().message(), k.field)) << k.name << ": " << s.status();
   }
 }

@@ -419,13 +419,13 @@ TEST(QuotaBinaryTest, TheFlagsSetTheDefaultQuotaAndNeedPrincipals) {
   const std::string port_file = TempPath("port");
   const std::string pid_file = TempPath("pid");
   std::remove(port_file.c_str());
-  ASSERT_EQ(std::system(absl::StrCat("timeout 60 ", SHIPCTL_SHIP_SERVER_BIN,
-                                     " --listen=127.0.0.1:0 --port_file=", port_file,
-                                     " --tokens_file=", tokens,
-                                     " --principal_max_sessions=1 2>/dev/null & echo $! >",
-                                     pid_file)
-                            .c_str()),
-            0);
+  ASSERT_EQ(
+      std::system(absl::StrCat("timeout 60 ", SHIPCTL_SHIP_SERVER_BIN,
+                               " --listen=127.0.0.1:0 --port_file=", port_file,
+                               " --tokens_file=", tokens,
+                               " --principal_max_sessions=1 2>/dev/null & echo $! >", pid_file)
+                      .c_str()),
+      0);
   std::string address;
   for (int i = 0; i < 200 && address.empty(); ++i) {
     absl::SleepFor(absl::Milliseconds(50));
@@ -445,8 +445,8 @@ TEST(QuotaBinaryTest, TheFlagsSetTheDefaultQuotaAndNeedPrincipals) {
   const std::string pid = std::string(absl::StripAsciiWhitespace(ReadAll(pid_file)));
   ASSERT_FALSE(pid.empty());
   EXPECT_EQ(std::system(absl::StrCat("kill ", pid).c_str()), 0);
-  for (int i = 0; i < 200 && std::system(absl::StrCat("kill -0 ", pid, " 2>/dev/null").c_str()) == 0;
-       ++i) {
+  for (int i = 0;
+       i < 200 && std::system(absl::StrCat("kill -0 ", pid, " 2>/dev/null").c_str()) == 0; ++i) {
     absl::SleepFor(absl::Milliseconds(50));
   }
   for (const std::string& f : {tokens, port_file, pid_file}) std::remove(f.c_str());

@@ -30,8 +30,8 @@ bool IsQuotaExceeded(const absl::Status& status) {
 }
 
 absl::Status WithRetryAfter(absl::Status status, absl::Duration after) {
-  const int64_t ms = std::max<int64_t>(0, absl::ToInt64Milliseconds(absl::Ceil(
-                                              after, absl::Milliseconds(1))));
+  const int64_t ms =
+      std::max<int64_t>(0, absl::ToInt64Milliseconds(absl::Ceil(after, absl::Milliseconds(1))));
   status.SetPayload(kRetryAfterPayload, absl::Cord(absl::StrCat(ms)));
   return status;
 }
@@ -43,8 +43,8 @@ std::optional<absl::Duration> RetryAfter(const absl::Status& status) {
   return absl::Milliseconds(ms);
 }
 
-bool StepRateLimiter::TryAcquire(const std::string& principal, double steps_per_s,
-                                 absl::Time now, absl::Duration* retry_after) {
+bool StepRateLimiter::TryAcquire(const std::string& principal, double steps_per_s, absl::Time now,
+                                 absl::Duration* retry_after) {
   if (!(steps_per_s > 0)) return true;
   const double capacity = std::max(1.0, steps_per_s);
   std::lock_guard<std::mutex> lock(mu_);
