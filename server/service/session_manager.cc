@@ -15,6 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 
+#include "server/service/quota.h"
 #include "server/service/state_store.h"
 
 namespace shipctl {
@@ -110,8 +111,16 @@ std::string SessionManager::NewSessionId() {
   return absl::BytesToHexString(absl::string_view(reinterpret_cast<const char*>(bytes), kIdBytes));
 }
 
+absl::Status SessionManager::CheckOwnerQuotaLocked(const std::string& owner, int max) const {
+  if (max <= 0) return absl::OkStatus();
+  auto it = owner_sessions_.find(owner);
+  if (it == owner_sessions_.end() || it->second < max) return absl::OkStatus();
+  return QuotaExceededError(absl::StrCat("principal ", QuoteId(owner), " owns ", it->second,
+                                         " sessions, its quota; close one first"));
+}
+
 absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
-    const v1::CreateSessionRequest& request, const std::string& owner) {
+    const v1::CreateSessionRequest& request, const std::string& owner, int max_owner_sessions) {
   const auto limit_error = [this] {
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
@@ -122,6 +131,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
       return limit_error();
     }
+    if (absl::Status s = CheckOwnerQuotaLocked(owner, max_owner_sessions); !s.ok()) return s;
   }
   if (absl::Status s = CheckCreateRequestSize(request, options_.limits); !s.ok()) return s;
   absl::StatusOr<size_t> charge = ChargeFor(request);
@@ -149,6 +159,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
     return limit_error();
   }
+  if (absl::Status s = CheckOwnerQuotaLocked(owner, max_owner_sessions); !s.ok()) return s;
   if (absl::Status s = Charge(*charge); !s.ok()) return s;
   std::string id = NewSessionId();
   while (sessions_.contains(id)) id = NewSessionId();
@@ -159,6 +170,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     entry->last_active = now;
   }
   sessions_.emplace(id, std::move(entry));
+  ++owner_sessions_[owner];
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   response.set_session_id(std::move(id));
   return response;
@@ -358,6 +370,10 @@ bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
   if (it == sessions_.end() || it->second != entry) return false;
   Release(entry->charge.exchange(0));
   sessions_.erase(it);
+  if (auto owned = owner_sessions_.find(entry->owner);
+      owned != owner_sessions_.end() && --owned->second <= 0) {
+    owner_sessions_.erase(owned);
+  }
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   return true;
 }
@@ -470,7 +486,8 @@ absl::StatusOr<v1::SessionSnapshot> SessionManager::Export(const std::string& se
 }
 
 absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot& snapshot,
-                                                       const Caller* caller) {
+                                                       const Caller* caller,
+                                                       int max_owner_sessions) {
   const std::string& id = snapshot.session_id();
   if (!IsValidSessionId(id)) {
     return absl::InvalidArgumentError(
@@ -526,6 +543,9 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     return absl::ResourceExhaustedError(
         absl::StrCat("session limit reached (", options_.max_sessions, " sessions)"));
   }
+  if (absl::Status s = CheckOwnerQuotaLocked(snapshot.owner(), max_owner_sessions); !s.ok()) {
+    return s;
+  }
   if (absl::Status s = Charge(*charge); !s.ok()) return s;
   auto entry = std::make_shared<Entry>(id, snapshot.owner(), created, *charge, key);
   v1::SessionInfo info;
@@ -536,6 +556,7 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     info = InfoLocked(*entry);
   }
   sessions_.emplace(key, std::move(entry));
+  ++owner_sessions_[snapshot.owner()];
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
   return info;
 }

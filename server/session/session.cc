@@ -1,9 +1,13 @@
 #include "server/session/session.h"
 
 #include <cmath>
+#include <cstdint>
+#include <optional>
+#include <string>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/string_view.h"
 
 #include "server/control/los_pid_controller.h"
 #include "server/control/mpc_controller.h"
@@ -25,6 +29,18 @@ v1::SolverStatus ToProto(control::QpStatus s) {
       return v1::SOLVER_STATUS_NOT_RUN;
   }
   return v1::SOLVER_STATUS_UNSPECIFIED;
+}
+
+// The varint at the front of `bytes` (removed), or nullopt if malformed.
+std::optional<uint64_t> ReadVarint(absl::string_view* bytes) {
+  uint64_t value = 0;
+  for (int shift = 0; shift < 64 && !bytes->empty(); shift += 7) {
+    const auto b = static_cast<uint8_t>(bytes->front());
+    bytes->remove_prefix(1);
+    value |= uint64_t{b & 0x7fu} << shift;
+    if ((b & 0x80) == 0) return value;
+  }
+  return std::nullopt;
 }
 
 bool Finite(const v1::Pose& p) {
@@ -55,6 +71,48 @@ v1::CreateSessionRequest WithoutPathElements(const v1::CreateSessionRequest& req
 
 }  // namespace
 
+uint64_t StepRequestFingerprint(const v1::StepRequest& request) {
+  // Reused per thread: no allocation per step once it has grown.
+  thread_local std::string bytes;
+  bytes.clear();
+  request.AppendToString(&bytes);
+  absl::string_view rest = bytes;
+  // Generated code writes fields in field-number order, so session_id
+  // (field 1, tag 0x0a) comes first when set.
+  if (!rest.empty() && rest.front() == '\x0a') {
+    absl::string_view after_tag = rest.substr(1);
+    if (std::optional<uint64_t> len = ReadVarint(&after_tag); len && *len <= after_tag.size()) {
+      rest = after_tag.substr(static_cast<size_t>(*len));
+    }
+  }
+  // MurmurHash64A (Austin Appleby), seeded, over little-endian words: a few
+  // cycles per 8 bytes, the same on every host.
+  constexpr uint64_t kMul = 0xc6a4a7935bd1e995ull;
+  constexpr int kShift = 47;
+  constexpr uint64_t kSeed = 0x5348495043544c31ull;  // "SHIPCTL1"
+  const auto byte = [&](size_t i) { return uint64_t{static_cast<uint8_t>(rest[i])}; };
+  uint64_t h = kSeed ^ (uint64_t{rest.size()} * kMul);
+  const size_t words = rest.size() / 8;
+  for (size_t w = 0; w < words; ++w) {
+    uint64_t k = 0;
+    for (int b = 7; b >= 0; --b) k = (k << 8) | byte(8 * w + static_cast<size_t>(b));
+    k *= kMul;
+    k ^= k >> kShift;
+    k *= kMul;
+    h ^= k;
+    h *= kMul;
+  }
+  const size_t tail = rest.size() % 8;
+  if (tail > 0) {
+    for (size_t b = tail; b-- > 0;) h ^= byte(8 * words + b) << (8 * b);
+    h *= kMul;
+  }
+  h ^= h >> kShift;
+  h *= kMul;
+  h ^= h >> kShift;
+  return h == 0 ? 1 : h;
+}
+
 struct Session::Impl {
   // With the effective config, but without the path's segments or
   // waypoints: those are kept once, in `reference`, and put back into
@@ -68,6 +126,7 @@ struct Session::Impl {
   double last_t_s = 0.0;
   uint64_t steps = 0;
   v1::StepReply last_reply;
+  uint64_t last_fingerprint = 0;  // of the request last_reply answers; 0: unknown
   // Reused per step so that a step allocates only for its reply message.
   std::vector<control::Vector3d> preview;
   control::StepResult result;
@@ -105,8 +164,18 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
 
 absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
   Impl& s = *impl_;
+  const uint64_t fingerprint = StepRequestFingerprint(req);
   if (s.has_stepped) {
-    if (req.seq() == s.last_seq) return s.last_reply;  // a client retry
+    if (req.seq() == s.last_seq) {
+      // A client retry, if it is the same request.
+      if (s.last_fingerprint != 0 && fingerprint != s.last_fingerprint) {
+        return absl::FailedPreconditionError(
+            absl::StrCat("seq ", req.seq(),
+                         " was already used for a different request (a retry must repeat it "
+                         "exactly; a new request needs a new seq)"));
+      }
+      return s.last_reply;
+    }
     if (req.seq() < s.last_seq) {
       return absl::FailedPreconditionError(
           absl::StrCat("seq ", req.seq(), " is older than the last step's seq ", s.last_seq));
@@ -176,6 +245,7 @@ absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
 
   s.has_stepped = true;
   s.last_seq = req.seq();
+  s.last_fingerprint = fingerprint;
   s.last_t_s = req.t_s();
   ++s.steps;
   s.last_reply = reply;
@@ -249,6 +319,7 @@ v1::SessionSnapshot Session::Snapshot(bool path_elements) const {
   snap.set_last_t_s(s.last_t_s);
   snap.set_steps(s.steps);
   *snap.mutable_last_reply() = s.last_reply;
+  snap.set_last_request_fingerprint(s.last_fingerprint);
   std::vector<double> state;
   control::StateWriter w(&state);
   s.controller->SaveState(w);
@@ -284,6 +355,7 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   s.last_t_s = snap.last_t_s();
   s.steps = snap.steps();
   s.last_reply = snap.last_reply();
+  s.last_fingerprint = snap.last_request_fingerprint();
   return session;
 }
 
