@@ -2,11 +2,22 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include "absl/strings/str_cat.h"
 
+#include "server/control/step_budget.h"
+
 namespace shipctl::control {
+namespace {
+
+// Evaluations between two looks at the step budget: a look reads the clock
+// and may ask gRPC whether the call is cancelled, an evaluation of a small
+// problem costs well under a microsecond.
+constexpr int kBudgetPollEvaluations = 16;
+
+}  // namespace
 
 absl::Status GaSolverSettings::Validate() const {
   if (population < 2) return absl::InvalidArgumentError("GA: population must be >= 2");
@@ -161,13 +172,35 @@ absl::Status GaSolver::Solve(const QpProblem& problem) {
     for (int i = 0; i < n; ++i) pop_cur_(i, k) = lo_(i) + (hi_(i) - lo_(i)) * Uniform();
   }
   if (settings_.include_previous_solution && has_previous_) pop_cur_.col(0) = previous_x_;
-  for (int k = 0; k < pop; ++k) Evaluate(problem, pop_cur_, k, cost_, viol_, feasible_);
+  const StepBudget* const budget = StepBudget::Current();
+  // Looked at before every kBudgetPollEvaluations-th evaluation but the first.
+  int until_poll = kBudgetPollEvaluations;
+  const auto out_of_budget = [budget, &until_poll] {
+    if (budget == nullptr || --until_poll > 0) return false;
+    until_poll = kBudgetPollEvaluations;
+    return budget->Exhausted();
+  };
+  stopped_early_ = false;
+  for (int k = 0; k < pop; ++k) {
+    // At least one individual, so there is always an answer.
+    if (k > 0 && out_of_budget()) {
+      stopped_early_ = true;
+      // The unevaluated rest ranks last (infeasible, infinitely violating).
+      for (int r = k; r < pop; ++r) {
+        cost_(r) = viol_(r) = std::numeric_limits<double>::infinity();
+        feasible_[r] = 0;
+      }
+      break;
+    }
+    Evaluate(problem, pop_cur_, k, cost_, viol_, feasible_);
+  }
   Rank(cost_, viol_, feasible_);
 
   const int elite = settings_.elite_count;
   const int n_cross = static_cast<int>(std::lround(settings_.crossover_fraction * (pop - elite)));
   const double alpha = settings_.blend_alpha;
-  for (int gen = 0; gen < settings_.generations; ++gen) {
+  int generations = 0;
+  for (int gen = 0; gen < settings_.generations && !stopped_early_; ++gen) {
     const double shrink = 1.0 - static_cast<double>(gen) / settings_.generations;
     int k = 0;
     for (; k < elite; ++k) {
@@ -178,6 +211,11 @@ absl::Status GaSolver::Solve(const QpProblem& problem) {
       feasible_next_[k] = feasible_[src];
     }
     for (; k < pop; ++k) {
+      if (out_of_budget()) {
+        // The generation is dropped unfinished; the current one stands.
+        stopped_early_ = true;
+        break;
+      }
       if (k < elite + n_cross) {
         const int a = Tournament();
         const int b = Tournament();
@@ -196,11 +234,13 @@ absl::Status GaSolver::Solve(const QpProblem& problem) {
       }
       Evaluate(problem, pop_next_, k, cost_next_, viol_next_, feasible_next_);
     }
+    if (stopped_early_) break;
     pop_cur_.swap(pop_next_);
     cost_.swap(cost_next_);
     viol_.swap(viol_next_);
     feasible_.swap(feasible_next_);
     Rank(cost_, viol_, feasible_);
+    ++generations;
   }
 
   const int best = order_[0];
@@ -208,7 +248,7 @@ absl::Status GaSolver::Solve(const QpProblem& problem) {
   solution_.y_bounds.setZero();
   solution_.y_rows.setZero();
   solution_.objective = cost_(best);
-  solution_.iterations = settings_.generations;
+  solution_.iterations = generations;
   solution_.status = feasible_[best] ? QpStatus::kOptimal : QpStatus::kInfeasible;
   if (feasible_[best]) {
     previous_x_ = solution_.x;

@@ -17,7 +17,12 @@
 // Deterministic: the generator (std::mt19937_64 with its own uniform and normal transforms) is
 // reseeded with `seed` at each Solve, so the same problem and settings give the same x.
 // A GA cannot prove optimality: kOptimal means "finished with a feasible point"; multipliers are
-// not computed (left 0); iterations = generations.
+// not computed (left 0); iterations = generations completed.
+//
+// Bounded by the step budget (step_budget.h): when one is installed on the calling thread, Solve
+// looks at it every few evaluations and, once it is exhausted (deadline passed, caller gone),
+// stops and returns the best individual of the last complete generation (stopped_early(); fewer
+// iterations than generations). Only a run to completion is reproducible from the seed.
 #ifndef SHIPCTL_SERVER_CONTROL_GA_SOLVER_H_
 #define SHIPCTL_SERVER_CONTROL_GA_SOLVER_H_
 
@@ -67,6 +72,8 @@ class GaSolver {
   absl::Status Solve(const QpProblem& problem);
 
   const QpSolution& solution() const { return solution_; }
+  // Whether the last Solve stopped on its step budget before all generations.
+  bool stopped_early() const { return stopped_early_; }
   const GaSolverSettings& settings() const { return settings_; }
 
  private:
@@ -96,6 +103,7 @@ class GaSolver {
   Eigen::VectorXd lo_, hi_, row_norm_sq_, tmp_n_, ax_;
   Eigen::VectorXd previous_x_;
   bool has_previous_ = false;
+  bool stopped_early_ = false;
 };
 
 }  // namespace shipctl::control

@@ -12,6 +12,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 
+#include "server/control/step_budget.h"
 #include "server/service/state_store.h"
 
 namespace shipctl {
@@ -105,7 +106,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);
-    entry->last_active = now;
+    PublishLocked(*entry, /*request_changed=*/true, now);
   }
   sessions_.emplace(id, std::move(entry));
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
@@ -135,26 +136,67 @@ absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& reques
   std::lock_guard<std::mutex> lock(e.mu);
   if (e.closed) return NotFound(request.session_id());
   const bool replay = e.session->has_stepped() && request.seq() == e.session->last_seq();
+  // The wait for the lock may have outlasted the caller (a long step before
+  // this one): then do not start one for nobody.
+  if (const control::StepBudget* budget = control::StepBudget::Current();
+      !replay && budget != nullptr && budget->Exhausted()) {
+    return absl::DeadlineExceededError(
+        "the step's caller went away or its deadline passed before the step could start; not run");
+  }
   absl::StatusOr<v1::StepReply> reply = e.session->Step(request);
   if (!reply.ok()) return reply.status();
-  e.last_active = options_.clock();
-  if (!replay) ++e.changes;
+  const absl::Time now = options_.clock();
+  if (replay) {
+    std::lock_guard<std::mutex> published(e.published_mu);
+    e.last_active = now;
+  } else {
+    PublishLocked(e, /*request_changed=*/false, now);
+  }
   reply->set_session_id(e.id);
   if (replayed != nullptr) *replayed = replay;
   return reply;
 }
 
-v1::SessionInfo SessionManager::InfoLocked(const Entry& entry) const {
+void SessionManager::PublishLocked(Entry& entry, bool request_changed, absl::Time now) const {
+  std::shared_ptr<const Published> previous = PublishedOf(entry);
+  auto next = std::make_shared<Published>();
+  next->create_request =
+      request_changed || previous == nullptr
+          ? std::make_shared<const v1::CreateSessionRequest>(entry.session->create_request())
+          : previous->create_request;
+  next->state = entry.session->StateSnapshot();
+  next->changes = previous == nullptr ? 1 : previous->changes + 1;
+  std::lock_guard<std::mutex> lock(entry.published_mu);
+  entry.published = std::move(next);
+  entry.last_active = now;
+}
+
+std::shared_ptr<const SessionManager::Published> SessionManager::PublishedOf(
+    const Entry& entry, absl::Time* last_active) {
+  std::lock_guard<std::mutex> lock(entry.published_mu);
+  if (last_active != nullptr) *last_active = entry.last_active;
+  return entry.published;
+}
+
+void SessionManager::CloseLocked(Entry& entry) {
+  entry.closed = true;
+  entry.session.reset();
+  std::lock_guard<std::mutex> lock(entry.published_mu);
+  entry.published.reset();
+}
+
+v1::SessionInfo SessionManager::InfoOf(const Entry& entry, const Published& published,
+                                       absl::Time last_active) const {
   v1::SessionInfo info;
   info.set_session_id(entry.id);
   info.set_owner(entry.owner);
-  *info.mutable_effective_config() = entry.session->effective_config();
-  info.set_label(entry.session->create_request().label());
-  info.set_last_seq(entry.session->last_seq());
-  info.set_last_t_s(entry.session->last_t_s());
-  info.set_steps(entry.session->steps());
+  *info.mutable_effective_config() = published.create_request->config();
+  info.set_label(published.create_request->label());
+  info.set_last_seq(published.state.last_seq());
+  info.set_last_t_s(published.state.last_t_s());
+  info.set_steps(published.state.steps());
   info.set_created_unix_s(UnixSeconds(entry.created));
-  info.set_last_active_unix_s(UnixSeconds(entry.last_active));
+  info.set_last_active_unix_s(UnixSeconds(last_active));
   return info;
 }
 
@@ -162,9 +204,10 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Get(const std::string& session_i
                                                     const Caller* caller) {
   absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) return entry.status();
-  std::lock_guard<std::mutex> lock((*entry)->mu);
-  if ((*entry)->closed) return NotFound(session_id);
-  return InfoLocked(**entry);
+  absl::Time last_active;
+  const std::shared_ptr<const Published> published = PublishedOf(**entry, &last_active);
+  if (published == nullptr) return NotFound(session_id);
+  return InfoOf(**entry, *published, last_active);
 }
 
 std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
@@ -182,8 +225,9 @@ std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
   std::vector<v1::SessionInfo> infos;
   infos.reserve(entries.size());
   for (const auto& entry : entries) {
-    std::lock_guard<std::mutex> lock(entry->mu);
-    if (!entry->closed) infos.push_back(InfoLocked(*entry));
+    absl::Time last_active;
+    const std::shared_ptr<const Published> published = PublishedOf(*entry, &last_active);
+    if (published != nullptr) infos.push_back(InfoOf(*entry, *published, last_active));
   }
   return infos;
 }
@@ -197,9 +241,9 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRe
   std::lock_guard<std::mutex> lock(e.mu);
   if (e.closed) return NotFound(request.session_id());
   if (absl::Status s = e.session->Update(request); !s.ok()) return s;
-  e.last_active = options_.clock();
-  ++e.changes;
-  return InfoLocked(e);
+  const absl::Time now = options_.clock();
+  PublishLocked(e, /*request_changed=*/true, now);
+  return InfoOf(e, *PublishedOf(e), now);
 }
 
 bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
@@ -218,8 +262,7 @@ absl::Status SessionManager::Close(const std::string& session_id, const Caller* 
   // Waits for a step in progress, then frees the controller.
   {
     std::lock_guard<std::mutex> lock((*entry)->mu);
-    (*entry)->closed = true;
-    (*entry)->session.reset();
+    CloseLocked(**entry);
   }
   if (options_.on_session_removed) options_.on_session_removed(session_id);
   return absl::OkStatus();
@@ -243,11 +286,10 @@ int SessionManager::ReapIdle() {
   for (const auto& entry : entries) {
     // A locked session is busy (stepping), hence not idle: skip, don't wait.
     if (!entry->mu.try_lock()) continue;
-    const bool idle = !entry->closed && now - entry->last_active > options_.idle_timeout;
-    if (idle) {
-      entry->closed = true;
-      entry->session.reset();
-    }
+    absl::Time last_active;
+    PublishedOf(*entry, &last_active);
+    const bool idle = !entry->closed && now - last_active > options_.idle_timeout;
+    if (idle) CloseLocked(*entry);
     entry->mu.unlock();
     if (idle && Erase(entry)) {
       ++reaped;
@@ -276,8 +318,7 @@ absl::StatusOr<v1::SessionSnapshot> SessionManager::Export(const std::string& se
     if ((*entry)->closed) return NotFound(session_id);
     snap = SnapshotLocked(**entry);
     if (!close_after) return snap;
-    (*entry)->closed = true;
-    (*entry)->session.reset();
+    CloseLocked(**entry);
   }
   // A concurrent Close may have erased it first; then that Close reports it.
   if (Erase(*entry) && options_.on_session_removed) options_.on_session_removed(session_id);
@@ -321,8 +362,8 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);
-    entry->last_active = now;
-    info = InfoLocked(*entry);
+    PublishLocked(*entry, /*request_changed=*/true, now);
+    info = InfoOf(*entry, *PublishedOf(*entry), now);
   }
   sessions_.emplace(id, std::move(entry));
   if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
@@ -343,10 +384,21 @@ std::vector<v1::SessionSnapshot> SessionManager::SnapshotsToSave(bool all) {
   }
   std::vector<v1::SessionSnapshot> out;
   for (const auto& entry : entries) {
-    std::lock_guard<std::mutex> lock(entry->mu);
-    if (entry->closed || (!all && entry->changes == entry->saved_changes)) continue;
-    out.push_back(SnapshotLocked(*entry));
-    entry->saved_changes = entry->changes;
+    // The published copy, not the session: a step in progress holds the
+    // step lock for as long as it computes.
+    std::shared_ptr<const Published> published;
+    {
+      std::lock_guard<std::mutex> lock(entry->published_mu);
+      if (entry->published == nullptr) continue;
+      if (!all && entry->published->changes == entry->saved_changes) continue;
+      published = entry->published;
+      entry->saved_changes = published->changes;
+    }
+    v1::SessionSnapshot& snap = out.emplace_back(published->state);
+    *snap.mutable_create_request() = *published->create_request;
+    snap.set_session_id(entry->id);
+    snap.set_owner(entry->owner);
+    snap.set_created_unix_s(UnixSeconds(entry->created));
   }
   return out;
 }

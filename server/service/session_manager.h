@@ -67,10 +67,14 @@ struct Caller {
 };
 
 // Thread-safe. The map of sessions has its own mutex, held only to look up,
-// insert or erase; each session has a mutex of its own, held for a whole
-// Step/Update/Get, so steps on different sessions run in parallel and steps
-// on one session are serialised. (std::mutex rather than absl::Mutex: the
-// latter lives in Debian's uninstrumented libabsl and is invisible to TSan.)
+// insert or erase; each session has a mutex of its own (the step lock), held
+// for a whole Step/Update/Export/Close, so steps on different sessions run in
+// parallel and steps on one session are serialised. After each committed
+// change the session's state is published as an immutable copy: Get, List
+// and SnapshotsToSave read that copy and never wait for a step in progress
+// (a step of seconds stalls only its own session). (std::mutex rather than
+// absl::Mutex: the latter lives in Debian's uninstrumented libabsl and is
+// invisible to TSan.)
 class SessionManager {
  public:
   explicit SessionManager(SessionManagerOptions options = {});
@@ -94,6 +98,10 @@ class SessionManager {
   // session's own codes otherwise (a rejected step changes nothing).
   // `replayed` (optional) tells whether the reply was the cached one (a retry).
   // NOT_FOUND also when `caller` may not steer the session (Caller::CanSteer).
+  // The step's work is bounded by the control::StepBudget installed on the
+  // calling thread (if any; see Session::Step for the session's own bound):
+  // DEADLINE_EXCEEDED, nothing changed, when it is already exhausted once
+  // the session's lock is held.
   absl::StatusOr<v1::StepReply> Step(const v1::StepRequest& request, bool* replayed = nullptr,
                                      const Caller* caller = nullptr);
 
@@ -132,7 +140,9 @@ class SessionManager {
                                          const Caller* caller = nullptr);
   // Snapshots (as Export) for the state directory: of every live session
   // when `all`, else of those created, imported, stepped (a replayed step
-  // does not count) or updated since they were last returned here.
+  // does not count) or updated since they were last returned here. Each is
+  // the state after the session's last completed change: a step still
+  // running is not waited for (it is in the next round).
   std::vector<v1::SessionSnapshot> SnapshotsToSave(bool all);
   // Whether `session_id` is live (no ownership check; for the state dir).
   bool Contains(const std::string& session_id) const;
@@ -149,6 +159,15 @@ class SessionManager {
   static std::string NewSessionId();
 
  private:
+  // What readers need of a session as of its last committed change.
+  // Immutable once published.
+  struct Published {
+    // Changes only on Update: shared by the copies of the steps in between.
+    std::shared_ptr<const v1::CreateSessionRequest> create_request;
+    v1::SessionSnapshot state;  // Session::StateSnapshot()
+    uint64_t changes = 1;       // changes so far (a replayed step is none)
+  };
+
   struct Entry {
     Entry(std::string id, std::string owner, absl::Time created)
         : id(std::move(id)), owner(std::move(owner)), created(created) {}
@@ -157,15 +176,21 @@ class SessionManager {
     // so readable without mu. Snapshots/exports must carry it.
     const std::string owner;
     const absl::Time created;
-    std::mutex mu;
+    std::mutex mu;  // the step lock
     std::unique_ptr<Session> session ABSL_GUARDED_BY(mu);
     // Set when the session is removed, so a caller that looked the entry up
     // just before sees NOT_FOUND once it gets the lock.
     bool closed ABSL_GUARDED_BY(mu) = false;
-    absl::Time last_active ABSL_GUARDED_BY(mu);
-    // Changes so far, and how many of them SnapshotsToSave has handed out.
-    uint64_t changes ABSL_GUARDED_BY(mu) = 1;
-    uint64_t saved_changes ABSL_GUARDED_BY(mu) = 0;
+
+    // Taken after mu (never the other way) or alone, and only to copy or
+    // replace the fields below: never held across a step.
+    mutable std::mutex published_mu;
+    // Null once the session is removed. Replaced (under mu too) after each
+    // committed change.
+    std::shared_ptr<const Published> published ABSL_GUARDED_BY(published_mu);
+    absl::Time last_active ABSL_GUARDED_BY(published_mu);
+    // How many changes SnapshotsToSave has handed out.
+    uint64_t saved_changes ABSL_GUARDED_BY(published_mu) = 0;
   };
 
   // NOT_FOUND for an unknown id, and (same message) when `caller` is set and
@@ -174,10 +199,19 @@ class SessionManager {
                                               const Caller* caller = nullptr,
                                               bool (Caller::*allowed)(const std::string&)
                                                   const = &Caller::CanManage) const;
-  // Requires entry.mu held.
-  v1::SessionInfo InfoLocked(const Entry& entry) const;
+  // Requires entry.mu held and the session open: publishes its state after
+  // a change (`request_changed`: also its create request), or for the first
+  // time. `now` becomes its last-active time.
+  void PublishLocked(Entry& entry, bool request_changed, absl::Time now) const;
+  // The published state of an open session, or null once it is removed.
+  static std::shared_ptr<const Published> PublishedOf(const Entry& entry,
+                                                      absl::Time* last_active = nullptr);
+  v1::SessionInfo InfoOf(const Entry& entry, const Published& published,
+                         absl::Time last_active) const;
   // Requires entry.mu held and the session open.
   v1::SessionSnapshot SnapshotLocked(const Entry& entry) const;
+  // Marks the entry removed; requires entry.mu held.
+  static void CloseLocked(Entry& entry);
   bool Erase(const std::shared_ptr<Entry>& entry);
   void ReaperLoop();
 

@@ -11,6 +11,7 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 
+#include "server/control/step_budget.h"
 #include "server/service/status_mapping.h"
 
 #if defined(__SANITIZE_THREAD__)
@@ -33,6 +34,24 @@ namespace {
 absl::Status RequireSessionId(const std::string& session_id) {
   if (session_id.empty()) return absl::InvalidArgumentError("session_id is required");
   return absl::OkStatus();
+}
+
+// The budget of a step run for a call: the call's deadline, and stop once the
+// call is cancelled (the client went away, its deadline passed, or the drain
+// deadline of a shutdown passed: gRPC then cancels every call left), so no
+// one computes an answer nobody waits for and a drain is not held by a step.
+control::StepBudget CallBudget(const grpc::ServerContextBase& context) {
+  using Steady = control::StepBudget::Clock;
+  const auto deadline = context.deadline();
+  Steady::time_point steady_deadline = Steady::time_point::max();
+  if (deadline != std::chrono::system_clock::time_point::max()) {
+    const auto left = deadline - std::chrono::system_clock::now();
+    // A deadline decades away is as good as none (and would overflow).
+    if (left < std::chrono::hours(24 * 365)) {
+      steady_deadline = Steady::now() + std::chrono::duration_cast<Steady::duration>(left);
+    }
+  }
+  return control::StepBudget(steady_deadline, [&context] { return context.IsCancelled(); });
 }
 
 grpc::Status ShuttingDown() {
@@ -174,6 +193,8 @@ grpc::Status ShipControlService::Step(grpc::ServerContext* context, const v1::St
   if (grpc::Status s = Admit(*context, RpcMethod::kStep); !s.ok()) return rpc.Done(s);
   absl::StatusOr<Caller> caller = Authenticate(*context);
   if (!caller.ok()) return rpc.Done(caller.status());
+  const control::StepBudget budget = CallBudget(*context);
+  const control::ScopedStepBudget scoped(&budget);
   absl::StatusOr<v1::StepReply> reply = RunStep(*request, StepTransport::kUnary, *caller);
   if (!reply.ok()) return rpc.Done(reply.status());
   *response = *std::move(reply);
@@ -241,6 +262,8 @@ class ShipControlService::ControlReactor final
       End(std::move(s));
       return;
     }
+    const control::StepBudget budget = CallBudget(*context_);
+    const control::ScopedStepBudget scoped(&budget);
     absl::StatusOr<v1::StepReply> reply =
         service_->RunStep(request_, StepTransport::kStream, caller_);
     if (!reply.ok()) {

@@ -7,13 +7,16 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <utility>
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/strip.h"
 #include "absl/time/clock.h"
 
@@ -43,6 +46,35 @@ bool WriteAll(int fd, const std::string& data) {
   return true;
 }
 
+// CRC-32C (Castagnoli), reflected, as in iSCSI/ext4: detects every burst
+// error of up to 32 bits, so any flipped bit.
+constexpr std::array<uint32_t, 256> MakeCrc32cTable() {
+  std::array<uint32_t, 256> table{};
+  for (uint32_t i = 0; i < 256; ++i) {
+    uint32_t c = i;
+    for (int k = 0; k < 8; ++k) c = (c & 1) ? (c >> 1) ^ 0x82F63B78u : c >> 1;
+    table[i] = c;
+  }
+  return table;
+}
+constexpr std::array<uint32_t, 256> kCrc32cTable = MakeCrc32cTable();
+
+// The integrity trailer appended to the serialised snapshot: field
+// kChecksumField of wire type fixed32 (a 5-byte tag, then the CRC-32C of
+// every byte before the tag, little-endian). To a protobuf parser it is an
+// unknown field, so the file stays a valid SessionSnapshot for any reader
+// (an older server loads it; the CRC is simply not checked there).
+constexpr uint32_t kChecksumField = (1u << 29) - 1;  // the largest field number
+constexpr char kChecksumTag[] = {'\xfd', '\xff', '\xff', '\xff', '\x0f'};  // (field << 3) | 5
+constexpr size_t kTrailerBytes = sizeof(kChecksumTag) + 4;
+static_assert(((uint64_t{kChecksumField} << 3) | 5) == 0xFFFFFFFDu);
+
+void AppendChecksumTrailer(std::string* bytes) {
+  const uint32_t crc = Crc32c(*bytes);
+  bytes->append(kChecksumTag, sizeof(kChecksumTag));
+  for (int i = 0; i < 4; ++i) bytes->push_back(static_cast<char>((crc >> (8 * i)) & 0xff));
+}
+
 int FsyncRetry(int fd) {
   int rc;
   do {
@@ -52,6 +84,33 @@ int FsyncRetry(int fd) {
 }
 
 }  // namespace
+
+uint32_t Crc32c(absl::string_view data) {
+  uint32_t c = 0xFFFFFFFFu;
+  for (const char ch : data) c = kCrc32cTable[(c ^ static_cast<uint8_t>(ch)) & 0xff] ^ (c >> 8);
+  return c ^ 0xFFFFFFFFu;
+}
+
+absl::StatusOr<absl::string_view> SnapshotPayload(absl::string_view file, bool* checksummed) {
+  *checksummed = false;
+  if (file.size() < kTrailerBytes ||
+      file.substr(file.size() - kTrailerBytes, sizeof(kChecksumTag)) !=
+          absl::string_view(kChecksumTag, sizeof(kChecksumTag))) {
+    return file;  // written before snapshots had a checksum
+  }
+  const absl::string_view payload = file.substr(0, file.size() - kTrailerBytes);
+  uint32_t stored = 0;
+  for (int i = 0; i < 4; ++i) {
+    stored |= uint32_t{static_cast<uint8_t>(file[file.size() - 4 + i])} << (8 * i);
+  }
+  if (const uint32_t computed = Crc32c(payload); computed != stored) {
+    return absl::DataLossError(absl::StrFormat(
+        "checksum mismatch (stored CRC-32C %08x, computed %08x): the file is damaged", stored,
+        computed));
+  }
+  *checksummed = true;
+  return payload;
+}
 
 bool IsValidSessionId(absl::string_view id) {
   if (id.size() != 32) return false;
@@ -153,6 +212,7 @@ absl::Status StateStore::Write(const std::vector<v1::SessionSnapshot>& snapshots
       fail(id, absl::InternalError(absl::StrCat("cannot serialise the snapshot of ", id)));
       continue;
     }
+    AppendChecksumTrailer(&bytes);
     std::string tmp = absl::StrCat(dir_, "/", id, kTmpSuffix);
     const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
     if (fd < 0) {
@@ -285,13 +345,23 @@ StateStore::Loaded StateStore::Load() {
           if (n <= 0) break;
           got += static_cast<size_t>(n);
         }
+        bool checksummed = false;
+        absl::StatusOr<absl::string_view> payload =
+            got == bytes.size() ? SnapshotPayload(bytes, &checksummed) : absl::string_view();
         if (got != bytes.size()) {
           problem = absl::StrCat("short read (", got, " of ", bytes.size(), " bytes)");
-        } else if (!snap.ParseFromString(bytes)) {
+        } else if (!payload.ok()) {
+          problem = std::string(payload.status().message());
+        } else if (!snap.ParseFromArray(payload->data(), static_cast<int>(payload->size()))) {
           problem = "not a SessionSnapshot";
-        } else if (snap.session_id() != stem) {
-          problem = absl::StrCat("holds session \"", absl::CHexEscape(snap.session_id()),
-                                 "\", not the one its name says");
+        } else {
+          // Nothing of ours is unknown: what is (a checksum trailer whose tag
+          // was damaged, so the file read as unchecked) must not travel on.
+          snap.DiscardUnknownFields();
+          if (snap.session_id() != stem) {
+            problem = absl::StrCat("holds session \"", absl::CHexEscape(snap.session_id()),
+                                   "\", not the one its name says");
+          }
         }
       }
       if (fd >= 0) ::close(fd);

@@ -6,10 +6,18 @@
 // Durability: a file is replaced atomically (write DIR/<id>.snapshot.tmp,
 // make it durable, rename over the old file, fsync DIR), so a crash at any
 // point leaves either the old or the new snapshot, never a torn one.
+//
+// Integrity: the serialised snapshot is followed by a trailer holding the
+// CRC-32C of those bytes, encoded as an unknown protobuf field (the largest
+// field number, fixed32), so the file is still a valid SessionSnapshot to
+// any parser. Load checks it: a damaged file (a flipped bit, a truncation)
+// is quarantined, not loaded. Files without the trailer (written before it
+// existed) load as before, unchecked; the next write adds it.
 #ifndef SHIPCTL_SERVER_SERVICE_STATE_STORE_H_
 #define SHIPCTL_SERVER_SERVICE_STATE_STORE_H_
 
 #include <condition_variable>
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -32,6 +40,15 @@ namespace shipctl {
 // characters (SessionManager::NewSessionId). Only such ids become file
 // names, so no id can name a path outside the directory.
 bool IsValidSessionId(absl::string_view id);
+
+// CRC-32C (Castagnoli) of `data`.
+uint32_t Crc32c(absl::string_view data);
+
+// The serialised snapshot inside a state file's bytes: without the checksum
+// trailer (`checksummed` = true) when it has one and the CRC matches;
+// DataLoss when it has one and the CRC does not match; the whole file
+// (`checksummed` = false) when it has none (an older file).
+absl::StatusOr<absl::string_view> SnapshotPayload(absl::string_view file, bool* checksummed);
 
 // Thread-safe. Holds an exclusive flock on DIR/.lock for its lifetime, so two
 // servers cannot share a state directory (the kernel drops the lock when the
@@ -79,8 +96,8 @@ class StateStore {
     std::vector<std::string> problems;
   };
   // Reads every DIR/*.snapshot. A file that cannot be read or parsed, whose
-  // name is not <valid id>.snapshot or whose session_id differs from its
-  // name is renamed to <name>.corrupt (kept for inspection, never loaded
+  // checksum does not match (SnapshotPayload), whose name is not <valid
+  // id>.snapshot or whose session_id differs from its name is renamed to <name>.corrupt (kept for inspection, never loaded
   // again) and reported in `problems`; nothing here is fatal. Other files
   // are ignored. Does not check the snapshot's content (Session::Restore
   // does; see Quarantine).

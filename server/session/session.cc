@@ -7,6 +7,7 @@
 
 #include "server/control/los_pid_controller.h"
 #include "server/control/mpc_controller.h"
+#include "server/control/step_budget.h"
 #include "server/session/config_convert.h"
 
 namespace shipctl {
@@ -52,6 +53,17 @@ Session::~Session() = default;
 absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSessionRequest& request) {
   absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(request.config());
   if (!config.ok()) return config.status();
+  if (const v1::MpcConfig& m = config->mpc();
+      config->kind() != v1::CONTROLLER_KIND_LOS_PID && m.solver() == v1::SOLVER_KIND_GA) {
+    const uint64_t nc = m.control_horizon();
+    const uint64_t work = uint64_t{m.ga().population()} * (uint64_t{m.ga().generations()} + 1) * nc * nc;
+    if (work > kMaxGaWork) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "mpc.ga: population x (generations + 1) x control_horizon^2 must be <= ", kMaxGaWork,
+          " (a CPU bound per step), got ", m.ga().population(), " x (", m.ga().generations(),
+          " + 1) x ", nc, "^2 = ", work, "; lower the population, generations or Nc"));
+    }
+  }
   if (!Finite(request.initial_pose()))
     return absl::InvalidArgumentError("initial_pose is not finite");
   if (!std::isfinite(request.start_time_s())) {
@@ -120,7 +132,14 @@ absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
     }
     in.preview = &s.preview;
   }
-  if (absl::Status st = s.controller->Step(in, &s.result); !st.ok()) return st;
+  {
+    // The solver's work is bounded (StepComputeBudget), sooner if the caller's budget ends first.
+    const control::StepBudget budget(
+        control::StepBudget::Current(),
+        control::StepBudget::Clock::now() + StepComputeBudget(s.request.config().sample_time_s()));
+    const control::ScopedStepBudget scoped(&budget);
+    if (absl::Status st = s.controller->Step(in, &s.result); !st.ok()) return st;
+  }
 
   const control::StepResult& r = s.result;
   v1::StepReply reply;
@@ -202,10 +221,15 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
 }
 
 v1::SessionSnapshot Session::Snapshot() const {
+  v1::SessionSnapshot snap = StateSnapshot();
+  *snap.mutable_create_request() = impl_->request;
+  return snap;
+}
+
+v1::SessionSnapshot Session::StateSnapshot() const {
   const Impl& s = *impl_;
   v1::SessionSnapshot snap;
   snap.set_format_version(kSnapshotFormatVersion);
-  *snap.mutable_create_request() = s.request;
   snap.set_has_stepped(s.has_stepped);
   snap.set_last_seq(s.last_seq);
   snap.set_last_t_s(s.last_t_s);

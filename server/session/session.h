@@ -4,6 +4,8 @@
 #ifndef SHIPCTL_SERVER_SESSION_SESSION_H_
 #define SHIPCTL_SERVER_SESSION_SESSION_H_
 
+#include <algorithm>
+#include <chrono>
 #include <cstdint>
 #include <memory>
 
@@ -24,6 +26,27 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
 inline constexpr int kMaxHorizon = 200;
 // GA fitness evaluations per step (population x generations): a CPU bound.
 inline constexpr uint64_t kMaxGaEvaluations = 200000;
+
+// GA work per step, population x (generations + 1) x Nc^2: an evaluation
+// costs about Nc^2 (2 Nc variables; rate rows as many), so a bound on the
+// evaluations alone admits steps of minutes at Nc = 200. Checked by
+// Session::Create (InvalidArgument). The worst accepted configuration takes
+// about 0.4 s a step on the reference 2-core VM (docs/reliability.md).
+inline constexpr uint64_t kMaxGaWork = 10'000'000;
+
+// The solver of one step computes for at most the session's sample time Ta,
+// clamped to [kMinStepComputeS, kMaxStepComputeS]: a reply later than Ta is
+// late anyway, and the floor leaves slow (sanitizer) builds and a loaded host
+// room to finish the work the GA cost cap admits. A GA that runs out returns
+// its best individual so far (GaSolver::stopped_early). The caller's own
+// budget (control::StepBudget::Current(): its deadline, a cancelled call)
+// can only make this shorter.
+inline constexpr double kMinStepComputeS = 1.0;
+inline constexpr double kMaxStepComputeS = 5.0;
+inline std::chrono::nanoseconds StepComputeBudget(double sample_time_s) {
+  const double s = std::clamp(sample_time_s, kMinStepComputeS, kMaxStepComputeS);
+  return std::chrono::nanoseconds(static_cast<int64_t>(s * 1e9));
+}
 
 class Session {
  public:
@@ -52,6 +75,9 @@ class Session {
 
   // The complete state, for persistence and migration.
   v1::SessionSnapshot Snapshot() const;
+  // Snapshot() without create_request: the part that a Step changes (the
+  // request, with its path, changes only on Update).
+  v1::SessionSnapshot StateSnapshot() const;
   // Rebuilds a session from a snapshot: the next Step behaves exactly as it
   // would have on the original. InvalidArgument for a snapshot of another
   // format version, whose state does not fit its configuration or is not
