@@ -188,9 +188,9 @@ TEST(AuthenticatorTest, ClientCertificateNameIsThePrincipalWithoutTokens) {
   ASSERT_TRUE(caller.ok()) << caller.status();
   EXPECT_EQ(caller->principal, "alice");
   EXPECT_FALSE(caller->admin);
+  // No identity in the certificate: refused, never the anonymous "".
   caller = auth.Authenticate({}, "");
-  ASSERT_TRUE(caller.ok()) << caller.status();
-  EXPECT_EQ(caller->principal, "");
+  EXPECT_EQ(caller.status().code(), absl::StatusCode::kUnauthenticated) << caller.status();
 }
 
 TEST(AuthenticatorTest, ValidBearerTokenGivesItsPrincipal) {

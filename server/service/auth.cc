@@ -147,23 +147,41 @@ absl::StatusOr<Caller> Authenticator::Authenticate(const grpc::ServerContextBase
   for (auto it = range.first; it != range.second; ++it) {
     authorization.emplace_back(it->second.data(), it->second.size());
   }
-  std::string client_cn;
+  std::string identity;
   if (options_.tokens == nullptr && options_.client_cert_principal) {
     const std::shared_ptr<const grpc::AuthContext> auth = context.auth_context();
     if (auth != nullptr && auth->IsPeerAuthenticated()) {
-      const std::vector<grpc::string_ref> cns =
-          auth->FindPropertyValues(GRPC_X509_CN_PROPERTY_NAME);
-      if (!cns.empty()) client_cn.assign(cns.front().data(), cns.front().size());
+      // The subject's CN, else the first URI SAN (e.g. a SPIFFE id), else the
+      // first DNS SAN: a certificate without any has no identity.
+      for (const char* property :
+           {GRPC_X509_CN_PROPERTY_NAME, GRPC_PEER_URI_PROPERTY_NAME, GRPC_PEER_DNS_PROPERTY_NAME}) {
+        for (const grpc::string_ref& value : auth->FindPropertyValues(property)) {
+          if (value.empty()) continue;
+          identity.assign(value.data(), value.size());
+          break;
+        }
+        if (!identity.empty()) break;
+      }
     }
   }
-  return Authenticate(authorization, client_cn);
+  return Authenticate(authorization, identity);
 }
 
 absl::StatusOr<Caller> Authenticator::Authenticate(
     const std::vector<absl::string_view>& authorization, absl::string_view client_cn) const {
   if (options_.tokens == nullptr) {
     Caller caller;
-    if (options_.client_cert_principal) caller.principal = std::string(client_cn);
+    if (options_.client_cert_principal) {
+      // "" is the anonymous principal, which owns the sessions of servers
+      // without authentication (and their state files): never hand it out
+      // for a certificate.
+      if (client_cn.empty()) {
+        return absl::UnauthenticatedError(
+            "the client certificate has no identity: no subject CN and no URI or DNS subject "
+            "alternative name");
+      }
+      caller.principal = std::string(client_cn);
+    }
     return caller;
   }
   if (authorization.empty()) return absl::UnauthenticatedError(kMissingToken);

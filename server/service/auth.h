@@ -69,8 +69,10 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerTlsCredential
 struct AuthenticatorOptions {
   // Null: no tokens; every call is allowed.
   std::shared_ptr<const TokenTable> tokens;
-  // Without tokens, use the verified client certificate's common name (mTLS)
-  // as the principal; calls without one stay anonymous.
+  // Without tokens, use the verified client certificate's identity (mTLS) as
+  // the principal: its subject CN, else its first URI SAN, else its first
+  // DNS SAN. A call without a verified certificate or one without any of
+  // these is UNAUTHENTICATED (never the anonymous principal "").
   bool client_cert_principal = false;
 };
 
@@ -82,13 +84,13 @@ class Authenticator {
   // With a token table: the call must carry exactly one
   // "authorization: Bearer <token>" metadata entry naming a known token,
   // else UNAUTHENTICATED (the message never echoes the token). Without one:
-  // the client certificate's CN (if enabled and present), else the anonymous
-  // principal "".
+  // the client certificate's identity if enabled (UNAUTHENTICATED without
+  // one), else the anonymous principal "".
   absl::StatusOr<Caller> Authenticate(const grpc::ServerContextBase& context) const;
 
   // The same, from the parts (unit tests): the values of the call's
-  // "authorization" metadata, and the verified client certificate's common
-  // name ("" when none).
+  // "authorization" metadata, and the verified client certificate's identity
+  // (CN, else URI SAN, else DNS SAN; "" when none).
   absl::StatusOr<Caller> Authenticate(const std::vector<absl::string_view>& authorization,
                                       absl::string_view client_cn) const;
 
