@@ -7,6 +7,7 @@
 // evaluations at N = Nc = 200 (seconds a step) if admitted, else the
 // largest configuration within the cost cap.
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -181,7 +182,9 @@ TEST_F(LongStepTest, TheDrainDeadlineHoldsWithALongStepRunning) {
   server_->Shutdown(absl::Seconds(1));
   const absl::Duration took = absl::Now() - start;
   step.join();
-  // The bound: the drain deadline, to within 1 s.
+  std::printf("Shutdown(1 s) with a long step running took %s\n",
+              absl::FormatDuration(took).c_str());
+  // The bound: the drain deadline, to within 1 s.
   EXPECT_LE(took, absl::Seconds(2)) << absl::FormatDuration(took);
 }
 
