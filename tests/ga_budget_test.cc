@@ -114,7 +114,7 @@ TEST(GaBudgetTest, ACancelledCallerStopsItWithinAGeneration) {
     ASSERT_TRUE(ga.Solve(p).ok());
   }
   EXPECT_TRUE(ga.stopped_early());
-  EXPECT_EQ(polls, 1);  // stops at the first look
+  EXPECT_EQ(polls, 1);                     // stops at the first look
   EXPECT_EQ(ga.solution().iterations, 0);  // inside the initial population
   EXPECT_TRUE(ga.solution().x.allFinite());
 }

@@ -71,16 +71,18 @@ class MtlsIdentityTest : public ::testing::Test {
         "cd '", d, "' && openssl req -new -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes",
         " -keyout client-", name, ".key -out ", name, ".csr -subj '/O=shipctl test' 2>/dev/null",
         " && openssl x509 -req -in ", name, ".csr -CA ca.pem -CAkey ca.key -set_serial 0x",
-        name == "uri" ? "1001" : name == "dns" ? "1002" : "1003", " -days 30 -extfile ", name,
-        ".ext -out client-", name, ".pem 2>/dev/null");
+        name == "uri"   ? "1001"
+        : name == "dns" ? "1002"
+                        : "1003",
+        " -days 30 -extfile ", name, ".ext -out client-", name, ".pem 2>/dev/null");
     ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
   }
 
   void SetUp() override {
     ShipServerOptions options;
     options.listen = "127.0.0.1:0";
-    absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds = MakeServerTlsCredentials(
-        Path("server.pem"), Path("server.key"), Path("ca.pem"));
+    absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds =
+        MakeServerTlsCredentials(Path("server.pem"), Path("server.key"), Path("ca.pem"));
     ASSERT_TRUE(creds.ok()) << creds.status();
     options.credentials = *creds;
     AuthenticatorOptions auth;

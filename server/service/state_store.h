@@ -96,9 +96,10 @@ class StateStore {
     std::vector<std::string> problems;
   };
   // Reads every DIR/*.snapshot. A file that cannot be read or parsed, whose
-  // checksum does not match (SnapshotPayload), whose name is not <valid
-  // id>.snapshot or whose session_id differs from its name is renamed to <name>.corrupt (kept for inspection, never loaded
-  // again) and reported in `problems`; nothing here is fatal. Other files
+  // checksum does not match (SnapshotPayload), whose name is not
+  // <valid id>.snapshot or whose session_id differs from its name is renamed
+  // to <name>.corrupt (kept for inspection, never loaded again) and reported
+  // in `problems`; nothing here is fatal. Other files
   // are ignored. Does not check the snapshot's content (Session::Restore
   // does; see Quarantine).
   Loaded Load();

@@ -56,7 +56,8 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
   if (const v1::MpcConfig& m = config->mpc();
       config->kind() != v1::CONTROLLER_KIND_LOS_PID && m.solver() == v1::SOLVER_KIND_GA) {
     const uint64_t nc = m.control_horizon();
-    const uint64_t work = uint64_t{m.ga().population()} * (uint64_t{m.ga().generations()} + 1) * nc * nc;
+    const uint64_t work =
+        uint64_t{m.ga().population()} * (uint64_t{m.ga().generations()} + 1) * nc * nc;
     if (work > kMaxGaWork) {
       return absl::InvalidArgumentError(absl::StrCat(
           "mpc.ga: population x (generations + 1) x control_horizon^2 must be <= ", kMaxGaWork,
