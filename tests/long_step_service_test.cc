@@ -4,8 +4,9 @@
 // 127.0.0.1 port 0, through the raw gRPC stub (exact deadlines, no retries).
 //
 // The long session asks for the most GA work the server accepts: 6,000
-// evaluations at N = Nc = 200 (seconds a step) if admitted, else the
-// largest configuration within the cost cap.
+// evaluations at N = Nc = 200 (seconds a step) if admitted, else a
+// configuration at the cost cap with N = Nc = 50 (at N = 200 the prediction
+// and QP set-up before the GA alone take seconds under ThreadSanitizer).
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -29,14 +30,14 @@ namespace {
 
 using ::shipctl::test_support::TempDir;
 
-v1::CreateSessionRequest GaSession(int population, int generations) {
+v1::CreateSessionRequest GaSession(int horizon, int population, int generations) {
   v1::CreateSessionRequest req;
   v1::ControllerConfig* c = req.mutable_config();
   c->set_sample_time_s(2);  // the step's own compute budget: 2 s
   v1::MpcConfig* m = c->mutable_mpc();
   m->set_solver(v1::SOLVER_KIND_GA);
-  m->set_horizon(200);
-  m->set_control_horizon(200);
+  m->set_horizon(horizon);
+  m->set_control_horizon(horizon);
   m->mutable_ga()->set_population(population);
   m->mutable_ga()->set_generations(generations);
   m->mutable_rate_max()->set_surge_n(50);
@@ -94,8 +95,9 @@ class LongStepTest : public ::testing::Test {
   // The most expensive GA session the server accepts (see the file comment).
   std::string CreateLongSession() {
     grpc::Status s;
-    std::string id = Create(GaSession(200, 30), &s);
-    if (s.error_code() == grpc::StatusCode::INVALID_ARGUMENT) id = Create(GaSession(10, 24), &s);
+    std::string id = Create(GaSession(200, 200, 30), &s);
+    if (s.error_code() == grpc::StatusCode::INVALID_ARGUMENT)
+      id = Create(GaSession(50, 60, 65), &s);
     EXPECT_TRUE(s.ok()) << s.error_message();
     return id;
   }
@@ -190,9 +192,9 @@ TEST_F(LongStepTest, TheDrainDeadlineHoldsWithALongStepRunning) {
 
 TEST_F(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
   Start();
-  // The largest accepted configuration: about 0.4 s a step in an optimised
-  // build, far more under sanitizers; the client waits 100 ms.
-  const std::string slow = Create(GaSession(10, 24));
+  // At the cost cap: about 0.5 s a step in an optimised build, more under
+  // sanitizers; the client waits 100 ms.
+  const std::string slow = Create(GaSession(50, 60, 65));
   ASSERT_FALSE(slow.empty());
   bool cut = false;
   // A request handled only after its deadline is not processed at all (and
@@ -205,7 +207,7 @@ TEST_F(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
     // The retry of the same seq returns what the server did with it.
     const grpc::Status retry = Step(StepAt(slow, seq), &reply);
     ASSERT_TRUE(retry.ok()) << retry.error_message();
-    cut = reply.solver_iterations() < 24;
+    cut = reply.solver_iterations() < 65;
   }
   EXPECT_TRUE(cut) << "the GA ran all its generations for a client that had gone";
 }
