@@ -192,16 +192,16 @@ TEST_F(LongStepTest, TheDrainDeadlineHoldsWithALongStepRunning) {
 
 TEST_F(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
   Start();
-  // At the cost cap: about 0.5 s a step in an optimised build, more under
-  // sanitizers; the client waits 100 ms.
+  // At the cost cap: 0.1-0.5 s a step in an optimised build on the 2-core
+  // VM, more under sanitizers; the client waits 20 ms.
   const std::string slow = Create(GaSession(50, 60, 65));
   ASSERT_FALSE(slow.empty());
   bool cut = false;
   // A request handled only after its deadline is not processed at all (and
   // the retry below would then run the whole step): try a few times.
-  for (uint64_t seq = 0; seq < 3 && !cut; ++seq) {
+  for (uint64_t seq = 0; seq < 5 && !cut; ++seq) {
     v1::StepReply reply;
-    const grpc::Status late = Step(StepAt(slow, seq), &reply, absl::Milliseconds(100));
+    const grpc::Status late = Step(StepAt(slow, seq), &reply, absl::Milliseconds(20));
     EXPECT_EQ(late.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED)
         << "iterations " << reply.solver_iterations() << ", " << reply.compute_time_us() << " us";
     // The retry of the same seq returns what the server did with it.
