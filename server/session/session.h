@@ -31,7 +31,7 @@ inline constexpr uint64_t kMaxGaEvaluations = 200000;
 // costs about Nc^2 (2 Nc variables; rate rows as many), so a bound on the
 // evaluations alone admits steps of minutes at Nc = 200. Checked by
 // Session::Create (InvalidArgument). The worst accepted configuration takes
-// about 0.4 s a step on the reference 2-core VM (docs/reliability.md).
+// 0.12-0.16 s a step on the quiet 2-core test VM (docs/reliability.md).
 inline constexpr uint64_t kMaxGaWork = 10'000'000;
 
 // The solver of one step computes for at most the session's sample time Ta,
