@@ -4,11 +4,15 @@
 #ifndef SHIPCTL_SERVER_SESSION_SESSION_H_
 #define SHIPCTL_SERVER_SESSION_SESSION_H_
 
+#include <algorithm>
+#include <chrono>
 #include <cstdint>
 #include <memory>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+
+#include "server/control/reference.h"
 
 #include "shipctl/v1/control_service.pb.h"
 #include "shipctl/v1/snapshot.pb.h"
@@ -30,6 +34,27 @@ inline constexpr uint64_t kMaxGaEvaluations = 200000;
 // it); not a security boundary (a collision only lets a client get its own
 // session's cached reply for a different request).
 uint64_t StepRequestFingerprint(const v1::StepRequest& request);
+
+// GA work per step, population x (generations + 1) x Nc^2: an evaluation
+// costs about Nc^2 (2 Nc variables; rate rows as many), so a bound on the
+// evaluations alone admits steps of minutes at Nc = 200. Checked by
+// Session::Create (InvalidArgument). The worst accepted configuration takes
+// 0.12-0.16 s a step on the quiet 2-core test VM (docs/reliability.md).
+inline constexpr uint64_t kMaxGaWork = 10'000'000;
+
+// The solver of one step computes for at most the session's sample time Ta,
+// clamped to [kMinStepComputeS, kMaxStepComputeS]: a reply later than Ta is
+// late anyway, and the floor leaves slow (sanitizer) builds and a loaded host
+// room to finish the work the GA cost cap admits. A GA that runs out returns
+// its best individual so far (GaSolver::stopped_early). The caller's own
+// budget (control::StepBudget::Current(): its deadline, a cancelled call)
+// can only make this shorter.
+inline constexpr double kMinStepComputeS = 1.0;
+inline constexpr double kMaxStepComputeS = 5.0;
+inline std::chrono::nanoseconds StepComputeBudget(double sample_time_s) {
+  const double s = std::clamp(sample_time_s, kMinStepComputeS, kMaxStepComputeS);
+  return std::chrono::nanoseconds(static_cast<int64_t>(s * 1e9));
+}
 
 class Session {
  public:
@@ -63,6 +88,9 @@ class Session {
   // `path_elements` the path's segments and waypoints are left out (for
   // size estimates that should not copy a long path).
   v1::SessionSnapshot Snapshot(bool path_elements = true) const;
+  // Snapshot() without create_request: the part that a Step changes (the
+  // request, with its path, changes only on Update).
+  v1::SessionSnapshot StateSnapshot() const;
   // Rebuilds a session from a snapshot: the next Step behaves exactly as it
   // would have on the original. InvalidArgument for a snapshot of another
   // format version, whose state does not fit its configuration or is not
@@ -80,6 +108,9 @@ class Session {
   // the current path, except the path's segments and waypoints (Snapshot()
   // has them): the session keeps those only in its reference.
   const v1::CreateSessionRequest& create_request() const;
+  // The reference the session tracks (null: previews only). Immutable, and
+  // replaced (not changed) by Update: safe to read without the session's lock.
+  std::shared_ptr<const control::Reference> reference() const;
   bool has_stepped() const;
   uint64_t last_seq() const;
   double last_t_s() const;
