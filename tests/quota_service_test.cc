@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -416,6 +417,9 @@ TEST(QuotaBinaryTest, TheFlagsSetTheDefaultQuotaAndNeedPrincipals) {
 
   // A running server: --principal_max_sessions=1 holds alice to one session.
   std::ofstream(tokens) << kAliceToken << " alice\n" << kBobToken << " bob\n";
+  // ship_server refuses a tokens file that others can read.
+  std::filesystem::permissions(tokens, std::filesystem::perms::owner_read |
+                                           std::filesystem::perms::owner_write);
   const std::string port_file = TempPath("port");
   const std::string pid_file = TempPath("pid");
   std::remove(port_file.c_str());

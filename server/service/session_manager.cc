@@ -17,6 +17,7 @@
 
 #include "server/control/step_budget.h"
 #include "server/service/quota.h"
+#include "server/session/config_convert.h"
 #include "server/service/state_store.h"
 
 namespace shipctl {
