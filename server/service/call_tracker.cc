@@ -4,19 +4,7 @@
 
 #include <grpcpp/server_context.h>
 
-#if defined(__SANITIZE_THREAD__)
-#define SHIPCTL_TSAN 1
-#elif defined(__has_feature)
-#if __has_feature(thread_sanitizer)
-#define SHIPCTL_TSAN 1
-#endif
-#endif
-#ifndef SHIPCTL_TSAN
-#define SHIPCTL_TSAN 0
-#endif
-#if SHIPCTL_TSAN
-#include <sanitizer/tsan_interface.h>
-#endif
+#include "server/service/tsan.h"
 
 namespace shipctl {
 namespace {
