@@ -60,7 +60,8 @@ export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1${UBSAN_OPTIONS:+:$UBSAN
 export LSAN_OPTIONS="$lsan"
 
 if [[ $mode == seeds ]]; then
-  rm -f tests/fuzz/corpus/step/*.pb
+  # The generated seeds only: step-*.pb are inputs of past findings, kept as regression seeds.
+  find tests/fuzz/corpus/step -name '*.pb' ! -name 'step-*.pb' -delete
   "$bin/fuzz_write_seeds" sim/scenarios tests/fuzz/corpus/step tests/fuzz/scenario.dict
   exit 0
 fi
