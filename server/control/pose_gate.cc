@@ -109,7 +109,8 @@ void PoseGate::Accept(double t, const Vector3d& pose) {
   has_rejected_ = false;
 }
 
-PoseGate::Verdict PoseGate::Judge(double t, const Vector3d& pose) const {
+PoseGate::Verdict PoseGate::Judge(double t, const Vector3d& pose,
+                                  const StateObserver& observer) const {
   if (!InRange(pose)) return Verdict::kReject;  // never a ship's fix; never believed
   if (phase_ == kNoFix) return Verdict::kAccept;
   const Vector3d p = Unwrapped(pose);
@@ -122,7 +123,16 @@ PoseGate::Verdict PoseGate::Judge(double t, const Vector3d& pose) const {
   if (plausible && phase_ == kSettling) return Verdict::kAccept;
   if (plausible) {
     // Layer 2: against the tracker's prediction.
-    const Vector3d predicted = Predict(t);
+    Vector3d predicted = Predict(t);
+    if (const std::optional<double> t_obs = observer.time();
+        config_.predict_from_estimate && t_obs.has_value()) {
+      // The estimate dead-reckoned to the fix's time (heading at mid-interval).
+      const Vector6d& x = observer.estimate().state;
+      const double dt = t - *t_obs;
+      const Vector3d nu = x.tail<3>();
+      predicted = x.head<3>() + RotationJ(x[kPsi] + 0.5 * nu[2] * dt) * nu * dt;
+      predicted[2] = UnwrapNear(predicted[2], p[2]);
+    }
     const double position_error = std::hypot(p[0] - predicted[0], p[1] - predicted[1]);
     const double heading_error = std::abs(WrapToPi(p[2] - predicted[2]));
     if (position_error <= config_.position_gate_m + config_.position_gate_growth_mps * since &&
@@ -150,7 +160,7 @@ absl::Status PoseGate::Observe(const PoseMeasurement& z, const Vector2d& applied
   PoseMeasurement used = z;
   Verdict verdict = Verdict::kAccept;
   if (z.valid) {
-    verdict = Judge(z.t, z.pose);
+    verdict = Judge(z.t, z.pose, observer);
     if (verdict == Verdict::kReject) {
       used.valid = false;
       outcome->pose_rejected = true;

@@ -69,6 +69,11 @@ struct PoseGateConfig {
   // Plausible envelope of the estimate (speed over ground, yaw rate); > 0.
   double max_speed_mps = 25.0;
   double max_yaw_rate_radps = 1.0;
+  // The observer filters the fixes (the EKF): layer 2 predicts the fix from
+  // its estimate, dead-reckoned to the fix's time, which is closer to the
+  // truth than the last raw fix (about 1.05 sigma of error instead of 1.4
+  // with white noise), so fewer genuine fixes fall outside the gate.
+  bool predict_from_estimate = false;
 
   // OK when every field is finite and in its range.
   absl::Status Validate() const;
@@ -128,7 +133,7 @@ class PoseGate {
  private:
   enum class Verdict { kAccept, kReject, kReinitialize };
   enum Phase { kNoFix = 0, kSettling = 1, kTracking = 2 };
-  Verdict Judge(double t, const Vector3d& pose) const;
+  Verdict Judge(double t, const Vector3d& pose, const StateObserver& observer) const;
   void Accept(double t, const Vector3d& pose);  // pose's heading unwrapped
   // The heading of `pose` unwrapped near the tracker's.
   Vector3d Unwrapped(const Vector3d& pose) const;

@@ -470,6 +470,7 @@ control::PoseGateConfig ToPoseGateConfig(const v1::ControllerConfig& c) {
   constexpr double kDegToRad = 0.017453292519943295;
   const v1::PoseGateConfig& g = c.pose_gate();
   control::PoseGateConfig out;
+  out.predict_from_estimate = c.observer() == v1::OBSERVER_KIND_EKF;
   out.position_gate_m = g.position_gate_m();
   out.position_gate_growth_mps = g.position_gate_growth_mps();
   out.heading_gate_rad = g.heading_gate_deg() * kDegToRad;
