@@ -153,6 +153,49 @@ TEST(PoseGateTest, RarelyRejectsNoisyFixesAndNeverResets) {
   EXPECT_LT(rejected, n / 100);
 }
 
+// In front of the EKF the gate predicts from the filter's estimate: with
+// 1 m of white noise at 4 Hz and a 4 m gate, far fewer genuine fixes are
+// rejected than with the raw-fix tracker, and a 5 m glitch still is.
+TEST(PoseGateTest, PredictingFromTheEkfRejectsFewerGenuineFixes) {
+  auto rejected_of = [](bool predict_from_estimate, int* glitch_rejected) {
+    EkfObserver ekf{EkfObserverConfig{}};
+    PoseGateConfig config;
+    config.predict_from_estimate = predict_from_estimate;
+    PoseGate gate(config);
+    uint64_t state = 7;
+    auto normal = [&]() {
+      auto uniform = [&]() {
+        state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+        return (static_cast<double>(state >> 11) + 0.5) / 9007199254740992.0;
+      };
+      return std::sqrt(-2 * std::log(uniform())) * std::cos(2 * std::numbers::pi * uniform());
+    };
+    ekf.Reset(0, Vector3d::Zero());
+    gate.Reset(0, Vector3d::Zero());
+    GateOutcome out;
+    int rejected = 0;
+    for (int k = 1; k <= 8000; ++k) {
+      const double t = 0.25 * k;
+      const Vector3d z(normal(), normal(), 0.5 * std::numbers::pi / 180 * normal());
+      EXPECT_TRUE(gate.Observe({t, true, z}, Vector2d::Zero(), ekf, &out).ok());
+      if (k > 100) rejected += out.pose_rejected ? 1 : 0;
+    }
+    EXPECT_TRUE(gate.Observe({8000 * 0.25 + 0.02, true, Vector3d(3, 4, 0)}, Vector2d::Zero(), ekf,
+                             &out)
+                    .ok());
+    *glitch_rejected = out.pose_rejected ? 1 : 0;
+    return rejected;
+  };
+  int glitch_a = 0, glitch_b = 0;
+  const int raw = rejected_of(false, &glitch_a);
+  const int filtered = rejected_of(true, &glitch_b);
+  std::printf("genuine fixes rejected: %d (last-fix tracker), %d (EKF prediction) of 7900\n", raw,
+              filtered);
+  EXPECT_LT(filtered, 8);  // 1e-3
+  EXPECT_LT(filtered, raw);
+  EXPECT_EQ(glitch_b, 1);
+}
+
 TEST(PoseGateTest, OutOfRangePosesAreNeverUsed) {
   GatedDirect g;
   for (double x : {1.1e8, 1e155, -1e300}) {
