@@ -91,13 +91,14 @@ absl::StatusOr<control::PoseMeasurement> PoseSensor::Measure(double t, const Vec
   const bool dropped = dropout_rng_.Uniform() < params_.dropout_probability;
   if (outlier_left_ == 0 && params_.outlier_probability > 0 &&
       outlier_rng_.Uniform() < params_.outlier_probability) {
-    const double magnitude = params_.outlier_min_m + (params_.outlier_max_m - params_.outlier_min_m) *
-                                                         outlier_rng_.Uniform();
+    const double magnitude =
+        params_.outlier_min_m +
+        (params_.outlier_max_m - params_.outlier_min_m) * outlier_rng_.Uniform();
     const double direction = 2.0 * std::numbers::pi * outlier_rng_.Uniform();
     outlier_offset_ << magnitude * std::cos(direction), magnitude * std::sin(direction), 0.0;
-    outlier_left_ = 1 + std::min(params_.outlier_burst_max_samples - 1,
-                                 static_cast<int>(params_.outlier_burst_max_samples *
-                                                  outlier_rng_.Uniform()));
+    outlier_left_ =
+        1 + std::min(params_.outlier_burst_max_samples - 1,
+                     static_cast<int>(params_.outlier_burst_max_samples * outlier_rng_.Uniform()));
   }
   Vector3d outlier = Vector3d::Zero();
   if (outlier_left_ > 0) {

@@ -47,9 +47,10 @@ TEST(GnssOutliersScenarioTest, TracksAsWellAsWithoutOutliers) {
   EXPECT_EQ(a.all.estimate_resets, 0);
   EXPECT_EQ(a.all.bound_violations, 0);
   const double ra = a.window.position_error_m.rms(), rb = b.window.position_error_m.rms();
-  std::printf("position RMS with outliers %.4f m, without %.4f m (ratio %.3f); %lld fixes "
-              "rejected\n",
-              ra, rb, ra / rb, static_cast<long long>(a.all.pose_rejections));
+  std::printf(
+      "position RMS with outliers %.4f m, without %.4f m (ratio %.3f); %lld fixes "
+      "rejected\n",
+      ra, rb, ra / rb, static_cast<long long>(a.all.pose_rejections));
   EXPECT_LE(ra, 1.2 * rb);
   EXPECT_LE(a.window.position_error_m.max(), 1.2 * b.window.position_error_m.max() + 0.05);
 }

@@ -132,7 +132,8 @@ struct Trace {
 // sample `offset` after the sample at kGlitchAfterS carries a pose `glitch`
 // metres off (north-east) instead of the truth (for offset == Ta it replaces
 // the regular sample).
-absl::StatusOr<Trace> RunLoop(const Combo& c, double glitch, double offset, int* rejected = nullptr) {
+absl::StatusOr<Trace> RunLoop(const Combo& c, double glitch, double offset,
+                              int* rejected = nullptr) {
   Loop loop(Make(Request(c)));
   Trace trace;
   const int n = static_cast<int>(std::lround(kEndS / kTa));
@@ -147,7 +148,8 @@ absl::StatusOr<Trace> RunLoop(const Combo& c, double glitch, double offset, int*
     }
     const bool glitch_follows = glitch > 0 && std::abs(t - kGlitchAfterS) < 1e-9 && offset < kTa;
     if (absl::Status s = loop.Step(t, glitch_follows ? t + offset : t + kTa); !s.ok()) {
-      return absl::Status(s.code(), "at t = " + std::to_string(t) + ": " + std::string(s.message()));
+      return absl::Status(s.code(),
+                          "at t = " + std::to_string(t) + ": " + std::string(s.message()));
     }
     if (glitch_follows) {
       Vector3d bad = loop.x().head<3>();
@@ -155,7 +157,8 @@ absl::StatusOr<Trace> RunLoop(const Combo& c, double glitch, double offset, int*
       bad[1] += glitch / std::sqrt(2.0);
       if (absl::Status s = loop.StepAt(t + offset, bad, t + kTa); !s.ok()) return s;
     }
-    if (t >= 30 && t <= kGlitchAfterS) trace.max_before = std::max(trace.max_before, loop.Error(t + kTa));
+    if (t >= 30 && t <= kGlitchAfterS)
+      trace.max_before = std::max(trace.max_before, loop.Error(t + kTa));
     if (t + kTa >= kGlitchAfterS + kRecoverS) trace.errors.push_back(loop.Error(t + kTa));
   }
   if (rejected != nullptr) *rejected = loop.rejected();
@@ -316,8 +319,7 @@ TEST(OutlierRecoveryTest, ASnapshotWithoutGateStateStillRestores) {
 TEST(OutlierRecoveryTest, AnAbsurdFirstPoseIsRefusedAndChangesNothing) {
   for (const Combo& c : Combos()) {
     Loop loop(Make(Request(c)));
-    EXPECT_EQ(loop.StepAt(0, Vector3d(1e155, 0, 0), kTa).code(),
-              absl::StatusCode::kInvalidArgument)
+    EXPECT_EQ(loop.StepAt(0, Vector3d(1e155, 0, 0), kTa).code(), absl::StatusCode::kInvalidArgument)
         << c.name;
     EXPECT_FALSE(loop.session().has_stepped());
     EXPECT_TRUE(loop.Step(0.0, kTa).ok()) << c.name;

@@ -76,8 +76,8 @@ TEST(PoseGateTest, AcceptsOrdinaryNoiseAndRejectsHeadingGlitches) {
     t += kTa;
     EXPECT_FALSE(g.Observe(t, GatedDirect::Truth(t)).pose_rejected) << k;
   }
-  EXPECT_FALSE(g.Observe(t + kTa, GatedDirect::Truth(t + kTa) + Vector3d(-2.5, 2.5, -0.2))
-                   .pose_rejected);
+  EXPECT_FALSE(
+      g.Observe(t + kTa, GatedDirect::Truth(t + kTa) + Vector3d(-2.5, 2.5, -0.2)).pose_rejected);
   t += kTa;
   t += kTa;
   EXPECT_FALSE(g.Observe(t, GatedDirect::Truth(t)).pose_rejected);
@@ -180,9 +180,9 @@ TEST(PoseGateTest, PredictingFromTheEkfRejectsFewerGenuineFixes) {
       EXPECT_TRUE(gate.Observe({t, true, z}, Vector2d::Zero(), ekf, &out).ok());
       if (k > 100) rejected += out.pose_rejected ? 1 : 0;
     }
-    EXPECT_TRUE(gate.Observe({8000 * 0.25 + 0.02, true, Vector3d(3, 4, 0)}, Vector2d::Zero(), ekf,
-                             &out)
-                    .ok());
+    EXPECT_TRUE(
+        gate.Observe({8000 * 0.25 + 0.02, true, Vector3d(3, 4, 0)}, Vector2d::Zero(), ekf, &out)
+            .ok());
     *glitch_rejected = out.pose_rejected ? 1 : 0;
     return rejected;
   };
@@ -289,8 +289,7 @@ TEST(PoseGateTest, WorksInFrontOfTheEkf) {
   GateOutcome out;
   for (int k = 1; k <= 14; ++k) {
     t = k * kTa;
-    ASSERT_TRUE(
-        gate.Observe({t, true, Vector3d::Zero()}, Vector2d::Zero(), ekf, &out).ok());
+    ASSERT_TRUE(gate.Observe({t, true, Vector3d::Zero()}, Vector2d::Zero(), ekf, &out).ok());
     EXPECT_FALSE(out.pose_rejected);
   }
   ASSERT_TRUE(

@@ -232,8 +232,7 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   if (first) {
     observer_->Reset(in.t, in.pose);
     gate_.Reset(in.t, in.pose);
-  } else if (absl::Status s = gate_.Observe(z, applied_prev_, *observer_, &gate);
-             !s.ok()) {
+  } else if (absl::Status s = gate_.Observe(z, applied_prev_, *observer_, &gate); !s.ok()) {
     return reject(s);
   }
   // The estimators start again with the observer (a reset observer's
@@ -289,9 +288,8 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
         "measured pose rejected: the disturbance or velocity estimate would not be finite"));
   }
   for (int c = 0; c < 2; ++c) {
-    const double limit =
-        kDisturbanceEnvelope *
-        std::max(std::abs(config_.tuning.bounds.min[c]), std::abs(config_.tuning.bounds.max[c]));
+    const double limit = kDisturbanceEnvelope * std::max(std::abs(config_.tuning.bounds.min[c]),
+                                                         std::abs(config_.tuning.bounds.max[c]));
     d_hat[c] = std::clamp(d_hat[c], -limit, limit);
   }
   const Vector3d nu_hat = x_hat.tail<3>();

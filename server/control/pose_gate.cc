@@ -37,10 +37,11 @@ absl::Status PoseGateConfig::Validate() const {
 
 PoseGate::PoseGate(const PoseGateConfig& config)
     : config_(config),
-      velocity_tau_(config.position_gate_growth_mps > 0
-                        ? std::clamp(1.25 * config.position_gate_m / config.position_gate_growth_mps,
-                                     1.0, 30.0)
-                        : 30.0) {}
+      velocity_tau_(
+          config.position_gate_growth_mps > 0
+              ? std::clamp(1.25 * config.position_gate_m / config.position_gate_growth_mps, 1.0,
+                           30.0)
+              : 30.0) {}
 
 void PoseGate::Reset(double t, const Vector3d& pose) {
   phase_ = kNoFix;
@@ -99,8 +100,8 @@ void PoseGate::Accept(double t, const Vector3d& pose) {
     raw << BodyVelocity(p_fix_, p, dt), (p[2] - p_fix_[2]) / dt;
     // Settling: the running mean since the first fix (weighted by time);
     // tracking: a first-order low-pass.
-    const double alpha = phase_ == kSettling ? dt / (t - t_settle_)
-                                             : 1.0 - std::exp(-dt / velocity_tau_);
+    const double alpha =
+        phase_ == kSettling ? dt / (t - t_settle_) : 1.0 - std::exp(-dt / velocity_tau_);
     velocity_ += alpha * (raw - velocity_);
     if (phase_ == kSettling && t - t_settle_ >= velocity_tau_) phase_ = kTracking;
   }
@@ -246,8 +247,8 @@ absl::Status PoseGate::RestoreState(StateReader& r) {
   }
   next.phase_ = static_cast<int>(phase);
   if (!std::isfinite(next.t_fix_) || !std::isfinite(next.t_settle_) ||
-      !std::isfinite(next.t_rejected_) || !next.p_fix_.allFinite() ||
-      !next.velocity_.allFinite() || !next.rejected_pose_.allFinite()) {
+      !std::isfinite(next.t_rejected_) || !next.p_fix_.allFinite() || !next.velocity_.allFinite() ||
+      !next.rejected_pose_.allFinite()) {
     return absl::InvalidArgumentError("pose gate: restored state is not finite");
   }
   *this = next;

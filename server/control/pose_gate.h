@@ -16,8 +16,8 @@
 //     the last accepted one, beyond the gate's radius.
 //  2. Innovation gate: the gate tracks the accepted fixes itself (the last
 //     accepted fix, and the body-frame velocity and yaw rate low-passed
-//     over velocity_time_constant_s(): constant through a steady turn), so that its judgement does not depend on
-//     how noisy the protected observer's velocity is (the direct observer
+//     over velocity_time_constant_s(): constant through a steady turn), so that its judgement does
+//     not depend on how noisy the protected observer's velocity is (the direct observer
 //     differentiates raw fixes). A fix is rejected when it lies farther from
 //     the fix predicted at its time than
 //       position_gate_m + position_gate_growth_mps * (t - t_accepted),
@@ -61,9 +61,9 @@ inline constexpr double kMaxAbsPositionM = 1e8;
 inline constexpr double kMaxAbsHeadingRad = 1e6;
 
 struct PoseGateConfig {
-  double position_gate_m = 4.0;           // innovation radius after an accepted fix, m, > 0
-  double position_gate_growth_mps = 1.0;  // + per second since the last accepted fix, >= 0
-  double heading_gate_rad = 0.5235987755982988;         // 30 deg, in (0, pi]
+  double position_gate_m = 4.0;                  // innovation radius after an accepted fix, m, > 0
+  double position_gate_growth_mps = 1.0;         // + per second since the last accepted fix, >= 0
+  double heading_gate_rad = 0.5235987755982988;  // 30 deg, in (0, pi]
   double heading_gate_growth_radps = 0.17453292519943295;  // 10 deg/s, >= 0
   double reinitialize_after_s = 5.0;  // s without an accepted fix before a shift is believed, > 0
   // Plausible envelope of the estimate (speed over ground, yaw rate); > 0.
@@ -145,11 +145,11 @@ class PoseGate {
   PoseGateConfig config_;
   double velocity_tau_;
   int phase_ = kNoFix;
-  double t_fix_ = 0.0;                       // last accepted fix
-  Vector3d p_fix_ = Vector3d::Zero();        // its pose, heading unwrapped
-  Vector3d velocity_ = Vector3d::Zero();     // [u, v] in the body frame, psi_dot
-  double t_settle_ = 0.0;                    // first fix of the settling phase
-  bool has_rejected_ = false;                // the previous valid fix was rejected
+  double t_fix_ = 0.0;                    // last accepted fix
+  Vector3d p_fix_ = Vector3d::Zero();     // its pose, heading unwrapped
+  Vector3d velocity_ = Vector3d::Zero();  // [u, v] in the body frame, psi_dot
+  double t_settle_ = 0.0;                 // first fix of the settling phase
+  bool has_rejected_ = false;             // the previous valid fix was rejected
   double t_rejected_ = 0.0;
   Vector3d rejected_pose_ = Vector3d::Zero();
 };

@@ -87,9 +87,9 @@ absl::Status CheckSteppableShip(const control::ShipParams& p) {
               {p.m33, p.d33, "ship.m33_kgm2 / ship.d33_kgm2ps"}};
   for (const auto& a : axes) {
     if (!(a.m / a.d >= kMinDampingTimeConstantS)) {
-      return absl::InvalidArgumentError(absl::StrCat(a.name, " (damping time constant) must be >= ",
-                                                     kMinDampingTimeConstantS, " s, got ",
-                                                     a.m / a.d, " s"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(a.name, " (damping time constant) must be >= ", kMinDampingTimeConstantS,
+                       " s, got ", a.m / a.d, " s"));
     }
   }
   return absl::OkStatus();
@@ -99,14 +99,14 @@ absl::Status CheckSteppableBounds(const control::InputBounds& b, const control::
   const double surge = std::max(std::abs(b.min[0]), std::abs(b.max[0])) / p.m11;
   const double yaw = std::max(std::abs(b.min[1]), std::abs(b.max[1])) / p.m33;
   if (!(surge <= kMaxSurgeAccelerationMps2)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("bounds: the surge bound over ship.m11_kg must be <= ",
-                     kMaxSurgeAccelerationMps2, " m/s^2, got ", surge));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "bounds: the surge bound over ship.m11_kg must be <= ", kMaxSurgeAccelerationMps2,
+        " m/s^2, got ", surge));
   }
   if (!(yaw <= kMaxYawAccelerationRadps2)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("bounds: the yaw bound over ship.m33_kgm2 must be <= ",
-                     kMaxYawAccelerationRadps2, " rad/s^2, got ", yaw));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "bounds: the yaw bound over ship.m33_kgm2 must be <= ", kMaxYawAccelerationRadps2,
+        " rad/s^2, got ", yaw));
   }
   return absl::OkStatus();
 }
@@ -386,8 +386,7 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
     for (const auto& sg : sigmas) SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(sg.value, sg.def, sg.name));
     // 0 is allowed here (a known current); only the upper end matters.
     if (e.initial_current_sigma_mps() > ed.initial_current_sigma * kMaxEkfSigmaFactor) {
-      SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(e.initial_current_sigma_mps(),
-                                            ed.initial_current_sigma,
+      SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(e.initial_current_sigma_mps(), ed.initial_current_sigma,
                                             "ekf.initial_current_sigma_mps"));
     }
   }
@@ -425,10 +424,10 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
     const double max_yaw = std::max(std::abs(bounds->min[1]), std::abs(bounds->max[1]));
     // With the EKF the fixes' noise is known: at least 4 sigma.
     const bool ekf = c.observer() == v1::OBSERVER_KIND_EKF;
-    SHIPCTL_DEFAULT(g, position_gate_m,
-                    ekf ? std::max(gd.position_gate_m, 4.0 * e.position_sigma_m())
-                        : gd.position_gate_m,
-                    "pose_gate.position_gate_m");
+    SHIPCTL_DEFAULT(
+        g, position_gate_m,
+        ekf ? std::max(gd.position_gate_m, 4.0 * e.position_sigma_m()) : gd.position_gate_m,
+        "pose_gate.position_gate_m");
     SHIPCTL_DEFAULT(g, position_gate_growth_mps, gd.position_gate_growth_mps,
                     "pose_gate.position_gate_growth_mps");
     SHIPCTL_DEFAULT(g, heading_gate_deg,
