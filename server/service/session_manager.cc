@@ -621,11 +621,11 @@ std::vector<v1::SessionSnapshot> SessionManager::SnapshotsToSave(bool all) {
   }
   std::vector<v1::SessionSnapshot> out;
   for (const auto& entry : entries) {
-    // The published copy, not the session: a step in progress holds the
-    // step lock for as long as it computes.
     // A shadow session is not written: the file for its id belongs to the
     // other session.
     if (entry->shadow()) continue;
+    // The published copy, not the session: a step in progress holds the
+    // step lock for as long as it computes.
     std::shared_ptr<const Published> published;
     {
       std::lock_guard<std::mutex> lock(entry->published_mu);
