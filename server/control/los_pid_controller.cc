@@ -173,10 +173,9 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
   double dt = 0.0;  // time since the previous step; no integration at the start
   GateOutcome gate;
   if (!started_) {
-    if (!PoseGate::InRange(in.pose)) {
-      return absl::InvalidArgumentError(
-          "los_pid: the first sample must carry a plausible pose (|x|, |y| <= 1e8 m, "
-          "|psi| <= 1e6 rad)");
+    if (absl::Status s = PoseGate::CheckStartPose(in.pose, "los_pid: the first sample's pose");
+        !s.ok()) {
+      return s;
     }
     Reset(in.t, in.pose);
   } else {

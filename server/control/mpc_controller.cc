@@ -163,11 +163,7 @@ absl::Status MpcController::ValidateInput(const StepInput& in) const {
   if (!initialized_ && !in.pose_valid) {
     return absl::FailedPreconditionError("the first sample of a session must carry a pose");
   }
-  if (!initialized_ && !PoseGate::InRange(in.pose)) {
-    return absl::InvalidArgumentError(
-        "the first sample of a session must carry a plausible pose (|x|, |y| <= 1e8 m, "
-        "|psi| <= 1e6 rad)");
-  }
+  if (!initialized_) return PoseGate::CheckStartPose(in.pose, "the first sample's pose");
   return absl::OkStatus();
 }
 

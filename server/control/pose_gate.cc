@@ -4,6 +4,8 @@
 #include <cmath>
 #include <numbers>
 
+#include "absl/strings/str_cat.h"
+
 #include "server/control/angles.h"
 #include "server/control/ship_model.h"
 
@@ -55,6 +57,13 @@ void PoseGate::Reset(double t, const Vector3d& pose) {
 bool PoseGate::InRange(const Vector3d& pose) {
   return pose.allFinite() && std::abs(pose[0]) <= kMaxAbsPositionM &&
          std::abs(pose[1]) <= kMaxAbsPositionM && std::abs(pose[2]) <= kMaxAbsHeadingRad;
+}
+
+absl::Status PoseGate::CheckStartPose(const Vector3d& pose, const char* what) {
+  if (InRange(pose)) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat(what, " is out of any plausible range (|x|, |y| <= ", kMaxAbsPositionM,
+                   " m, |psi| <= ", kMaxAbsHeadingRad, " rad)"));
 }
 
 bool PoseGate::Plausible(const Vector6d& x) const {

@@ -118,6 +118,9 @@ class PoseGate {
   bool Plausible(const Vector6d& x) const;
   // Whether a pose lies in the plausible range (layer 1).
   static bool InRange(const Vector3d& pose);
+  // A pose a session starts from (its first sample, its initial pose) must be
+  // in range: OK, or InvalidArgument naming `what` and the range.
+  static absl::Status CheckStartPose(const Vector3d& pose, const char* what);
 
   const PoseGateConfig& config() const { return config_; }
 

@@ -153,9 +153,10 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
   }
   if (!Finite(request.initial_pose()))
     return absl::InvalidArgumentError("initial_pose is not finite");
-  if (!control::PoseGate::InRange(ToVector(request.initial_pose()))) {
-    return absl::InvalidArgumentError(
-        "initial_pose is out of range (|x|, |y| <= 1e8 m, |psi| <= 1e6 rad)");
+  if (absl::Status st =
+          control::PoseGate::CheckStartPose(ToVector(request.initial_pose()), "initial_pose");
+      !st.ok()) {
+    return st;
   }
   if (!std::isfinite(request.start_time_s())) {
     return absl::InvalidArgumentError("start_time_s is not finite");
