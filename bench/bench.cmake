@@ -1,4 +1,4 @@
-# Benchmarks (issue 6): ship_bench (Google Benchmark over the control library,
+# Benchmarks: ship_bench (Google Benchmark over the control library,
 # replaying recorded closed loops of the paper scenario) and ship_load (a gRPC
 # load generator for ship_server). Included from bench/CMakeLists.txt.
 # docs/performance.md has the figures; scripts/bench.sh produces them.

@@ -1,4 +1,4 @@
-// ship_bench: Google Benchmark suite over the control library (issue 6 item 1).
+// ship_bench: Google Benchmark suite over the control library.
 //
 // Every controller-level benchmark replays a closed loop of the paper
 // scenario (sim/scenarios/paper.textproto, or $SHIPCTL_SCENARIO) recorded once

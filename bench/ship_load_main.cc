@@ -1,4 +1,4 @@
-// ship_load: a load generator for ship_server (issue 6 item 2).
+// ship_load: a load generator for ship_server.
 //
 //   ship_load --server=127.0.0.1:50051 --sessions=1000 --rate_hz=10 --duration_s=60
 //             --mode=stream --server_pid=$(pidof ship_server) --report_json=out/load.json

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs the benchmark set of issue 6 and writes JSON, console logs and a
+# Runs the benchmark set (docs/performance.md) and writes JSON, console logs and a
 # summary (tables, ratios, fitted exponents) under out/bench/.
 #
 #   scripts/bench.sh [all|micro|load|sim|summary]

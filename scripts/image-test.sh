@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The runtime-image test without Docker (issue 2, item 6).
+# The runtime-image test without Docker.
 #
 # Builds a Debian bookworm root filesystem with mmdebstrap from deploy/runtime-packages.txt (the
 # list deploy/Dockerfile installs), adds the non-root user and the project's binaries as the

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Soak test (issue 7 item 6): 1,000 sessions stepped at 10 Hz over Control
+# Soak test: 1,000 sessions stepped at 10 Hz over Control
 # streams for 10 minutes against a Release ship_server, with zero errors and
 # flat memory. Not part of the default test run.
 #

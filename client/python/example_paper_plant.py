@@ -24,7 +24,7 @@ from google.protobuf import text_format
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from shipctl_client import ShipControlClient, pb  # noqa: E402
 
-# Table 1 (notes section 1).
+# Table 1 of the paper.
 M = np.diag([120e3, 177.9e3, 636e5])
 D = np.diag([215e2, 177e3, 802e4])
 M_INV = np.linalg.inv(M)

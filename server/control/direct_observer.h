@@ -1,4 +1,4 @@
-// The paper's direct observer (eq. 9-10, notes section 4): the body velocity
+// The paper's direct observer (eq. 9-10): the body velocity
 // is the rotated, filtered derivative of the measured pose,
 //
 //   nu = J(psi)^T eta_dot,     eta_dot = D_T(s) eta,     D_T(s) = s / (1 + T s).
