@@ -1,6 +1,7 @@
 #include "server/service/call_tracker.h"
 
 #include <cstring>
+#include <utility>
 
 #include <grpcpp/server_context.h>
 
@@ -30,20 +31,20 @@ inline void Release([[maybe_unused]] void* self) {
 
 class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
  public:
-  Interceptor(CallTracker* tracker, grpc::experimental::ServerRpcInfo* info)
-      : tracker_(tracker), info_(info) {
-    tracker_->calls_.fetch_add(1, std::memory_order_acq_rel);
+  Interceptor(std::shared_ptr<Counters> counters, grpc::experimental::ServerRpcInfo* info)
+      : counters_(std::move(counters)), info_(info) {
+    counters_->calls.fetch_add(1, std::memory_order_acq_rel);
     if (info->method() != nullptr && std::strcmp(info->method(), kHealthWatch) == 0) {
-      const int before = tracker_->watchers_.fetch_add(1, std::memory_order_relaxed);
+      const int before = counters_->watchers.fetch_add(1, std::memory_order_relaxed);
       watch_ = true;
-      over_cap_ = before >= tracker_->max_health_watchers_;
+      over_cap_ = before >= counters_->max_health_watchers;
     }
     Release(this);
   }
   ~Interceptor() override {
     Acquire(this);
-    if (watch_) tracker_->watchers_.fetch_sub(1, std::memory_order_relaxed);
-    tracker_->calls_.fetch_sub(1, std::memory_order_acq_rel);
+    if (watch_) counters_->watchers.fetch_sub(1, std::memory_order_relaxed);
+    counters_->calls.fetch_sub(1, std::memory_order_acq_rel);
   }
 
   void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
@@ -54,7 +55,7 @@ class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
       // ends the stream at once (the client sees CANCELLED) and the health
       // service frees it.
       over_cap_ = false;
-      tracker_->watchers_refused_.fetch_add(1, std::memory_order_relaxed);
+      counters_->watchers_refused.fetch_add(1, std::memory_order_relaxed);
       info_->server_context()->TryCancel();
     }
     Release(this);
@@ -62,7 +63,7 @@ class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
   }
 
  private:
-  CallTracker* const tracker_;
+  const std::shared_ptr<Counters> counters_;
   grpc::experimental::ServerRpcInfo* const info_;
   bool watch_ = false;
   bool over_cap_ = false;
@@ -70,18 +71,21 @@ class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
 
 class CallTracker::Factory final : public grpc::experimental::ServerInterceptorFactoryInterface {
  public:
-  explicit Factory(CallTracker* tracker) : tracker_(tracker) {}
+  explicit Factory(std::shared_ptr<Counters> counters) : counters_(std::move(counters)) {}
   grpc::experimental::Interceptor* CreateServerInterceptor(
       grpc::experimental::ServerRpcInfo* info) override {
-    return new Interceptor(tracker_, info);
+    return new Interceptor(counters_, info);
   }
 
  private:
-  CallTracker* const tracker_;
+  const std::shared_ptr<Counters> counters_;
 };
 
+CallTracker::CallTracker(int max_health_watchers)
+    : counters_(std::make_shared<Counters>(max_health_watchers)) {}
+
 std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface> CallTracker::MakeFactory() {
-  return std::make_unique<Factory>(this);
+  return std::make_unique<Factory>(counters_);
 }
 
 }  // namespace shipctl

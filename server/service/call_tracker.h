@@ -19,27 +19,36 @@ namespace shipctl {
 class CallTracker {
  public:
   // max_health_watchers >= 0; 0: no Watch stream is allowed.
-  explicit CallTracker(int max_health_watchers) : max_health_watchers_(max_health_watchers) {}
+  explicit CallTracker(int max_health_watchers);
   CallTracker(const CallTracker&) = delete;
   CallTracker& operator=(const CallTracker&) = delete;
 
-  // For ServerBuilder::experimental().SetInterceptorCreators; the factory
-  // and its interceptors use *this, which must outlive the gRPC server.
+  // For ServerBuilder::experimental().SetInterceptorCreators. The factory
+  // and its interceptors share the counters with *this, so neither has to
+  // outlive the other (gRPC destroys a call's interceptor on its own threads,
+  // ordered before the server's destruction only by its own, uninstrumented,
+  // locks).
   std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface> MakeFactory();
 
-  int64_t calls_in_flight() const { return calls_.load(std::memory_order_acquire); }
-  int health_watchers() const { return watchers_.load(std::memory_order_relaxed); }
+  int64_t calls_in_flight() const { return counters_->calls.load(std::memory_order_acquire); }
+  int health_watchers() const { return counters_->watchers.load(std::memory_order_relaxed); }
   // Watch streams cancelled at once because max_health_watchers were open.
-  uint64_t watchers_refused() const { return watchers_refused_.load(std::memory_order_relaxed); }
+  uint64_t watchers_refused() const {
+    return counters_->watchers_refused.load(std::memory_order_relaxed);
+  }
 
  private:
   class Interceptor;
   class Factory;
+  struct Counters {
+    explicit Counters(int max) : max_health_watchers(max) {}
+    const int max_health_watchers;
+    std::atomic<int64_t> calls{0};
+    std::atomic<int> watchers{0};
+    std::atomic<uint64_t> watchers_refused{0};
+  };
 
-  const int max_health_watchers_;
-  std::atomic<int64_t> calls_{0};
-  std::atomic<int> watchers_{0};
-  std::atomic<uint64_t> watchers_refused_{0};
+  std::shared_ptr<Counters> counters_;
 };
 
 }  // namespace shipctl
