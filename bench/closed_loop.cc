@@ -5,8 +5,8 @@
 
 #include "absl/strings/str_cat.h"
 
-#include "server/session/config_convert.h"
-#include "server/session/session.h"
+#include "config/config_convert.h"
+#include "session/session.h"
 #include "sim/scenario.h"
 
 namespace shipctl::bench {
@@ -22,13 +22,13 @@ std::string DefaultScenarioPath() {
 #endif
 }
 
-absl::StatusOr<v1::Scenario> LoadEffectiveScenario(const std::string& path) {
-  absl::StatusOr<v1::Scenario> raw = sim::LoadScenarioFile(path);
+absl::StatusOr<sim::v1::Scenario> LoadEffectiveScenario(const std::string& path) {
+  absl::StatusOr<sim::v1::Scenario> raw = sim::LoadScenarioFile(path);
   if (!raw.ok()) return raw.status();
   return sim::EffectiveScenario(*raw);
 }
 
-absl::StatusOr<v1::ControllerConfig> ControllerVariant(const v1::Scenario& effective,
+absl::StatusOr<v1::ControllerConfig> ControllerVariant(const sim::v1::Scenario& effective,
                                                        v1::LinearizationMode mode, int horizon,
                                                        int control_horizon, v1::SolverKind solver) {
   v1::ControllerConfig c = effective.controller();
@@ -40,13 +40,13 @@ absl::StatusOr<v1::ControllerConfig> ControllerVariant(const v1::Scenario& effec
 }
 
 absl::StatusOr<std::unique_ptr<control::Controller>> BuildScenarioController(
-    const v1::Scenario& effective, const v1::ControllerConfig& config) {
+    const sim::v1::Scenario& effective, const v1::ControllerConfig& config) {
   absl::StatusOr<std::shared_ptr<const control::Reference>> ref = ToReference(effective.path());
   if (!ref.ok()) return ref.status();
   return BuildController(config, *std::move(ref));
 }
 
-absl::StatusOr<Recording> RecordClosedLoop(const v1::Scenario& effective,
+absl::StatusOr<Recording> RecordClosedLoop(const sim::v1::Scenario& effective,
                                            const v1::ControllerConfig& config, double duration_s,
                                            const StepHook& hook) {
   absl::StatusOr<sim::World> world = sim::BuildWorld(effective);

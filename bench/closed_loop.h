@@ -14,12 +14,12 @@
 
 #include "absl/status/statusor.h"
 
-#include "server/control/controller.h"
-#include "server/control/mpc_controller.h"
-#include "server/control/reference.h"
-#include "server/control/types.h"
+#include "control/controller.h"
+#include "control/mpc_controller.h"
+#include "control/reference.h"
+#include "control/types.h"
 #include "shipctl/v1/controller.pb.h"
-#include "shipctl/v1/scenario.pb.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 
 namespace shipctl::bench {
 
@@ -27,11 +27,11 @@ namespace shipctl::bench {
 std::string DefaultScenarioPath();
 
 // Loads a scenario file and returns its effective form.
-absl::StatusOr<v1::Scenario> LoadEffectiveScenario(const std::string& path);
+absl::StatusOr<sim::v1::Scenario> LoadEffectiveScenario(const std::string& path);
 
 // The scenario's effective controller config with the linearisation mode,
 // horizon N, control horizon Nc and solver replaced (validated again).
-absl::StatusOr<v1::ControllerConfig> ControllerVariant(const v1::Scenario& effective,
+absl::StatusOr<v1::ControllerConfig> ControllerVariant(const sim::v1::Scenario& effective,
                                                        v1::LinearizationMode mode, int horizon,
                                                        int control_horizon,
                                                        v1::SolverKind solver = v1::SOLVER_KIND_QP);
@@ -55,11 +55,11 @@ using StepHook = std::function<void(int k, const control::MpcController* mpc)>;
 // Builds the controller of `config` (shipctl::BuildController) against the
 // scenario's path.
 absl::StatusOr<std::unique_ptr<control::Controller>> BuildScenarioController(
-    const v1::Scenario& effective, const v1::ControllerConfig& config);
+    const sim::v1::Scenario& effective, const v1::ControllerConfig& config);
 
 // Runs `effective` (world from sim::BuildWorld) in closed loop with the
 // controller of `config` for duration_s (<= 0: the scenario's duration).
-absl::StatusOr<Recording> RecordClosedLoop(const v1::Scenario& effective,
+absl::StatusOr<Recording> RecordClosedLoop(const sim::v1::Scenario& effective,
                                            const v1::ControllerConfig& config, double duration_s,
                                            const StepHook& hook = nullptr);
 

@@ -13,7 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include <grpcpp/grpcpp.h>
 
-#include "server/session/config_convert.h"
+#include "config/config_convert.h"
 #include "sim/scenario.h"
 
 namespace shipctl::bench {

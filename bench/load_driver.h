@@ -34,7 +34,7 @@
 
 #include "client/ship_control_client.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
-#include "shipctl/v1/scenario.pb.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 
 namespace shipctl::bench {
 
@@ -49,7 +49,7 @@ struct LoadOptions {
   LoadMode mode = LoadMode::kStream;
   int threads = 2;        // client worker threads
   int channels = 0;       // gRPC channels (TCP connections); 0 = threads
-  v1::Scenario scenario;  // effective; controller + path + world per session
+  sim::v1::Scenario scenario;  // effective; controller + path + world per session
   absl::Duration call_timeout = absl::Seconds(5);  // unary deadline, end-of-run grace
   bool idle = false;                               // create sessions, never step
   // Token and TLS of every channel (its target and call_timeout are the fields above).

@@ -41,14 +41,14 @@
 #include <benchmark/benchmark.h>
 
 #include "bench/closed_loop.h"
-#include "server/control/direct_observer.h"
-#include "server/control/ekf_observer.h"
-#include "server/control/ga_solver.h"
-#include "server/control/mpc_controller.h"
-#include "server/control/prediction.h"
-#include "server/control/qp_solver.h"
-#include "server/session/config_convert.h"
-#include "server/session/session.h"
+#include "control/direct_observer.h"
+#include "control/ekf_observer.h"
+#include "control/ga_solver.h"
+#include "control/mpc_controller.h"
+#include "control/prediction.h"
+#include "control/qp_solver.h"
+#include "config/config_convert.h"
+#include "session/session.h"
 #include "shipctl/v1/control_service.pb.h"
 
 namespace shipctl::bench {
@@ -64,9 +64,9 @@ constexpr int kRecordedQps = 200;
 // ---------------------------------------------------------------------------
 // Shared fixtures, computed once per process on first use (outside timing).
 
-const v1::Scenario* Scenario(std::string* error) {
-  static absl::StatusOr<v1::Scenario>* scenario =
-      new absl::StatusOr<v1::Scenario>(LoadEffectiveScenario(DefaultScenarioPath()));
+const sim::v1::Scenario* Scenario(std::string* error) {
+  static absl::StatusOr<sim::v1::Scenario>* scenario =
+      new absl::StatusOr<sim::v1::Scenario>(LoadEffectiveScenario(DefaultScenarioPath()));
   if (!scenario->ok()) {
     *error = std::string(scenario->status().message());
     return nullptr;
@@ -74,12 +74,12 @@ const v1::Scenario* Scenario(std::string* error) {
   return &**scenario;
 }
 
-int ScenarioNc(const v1::Scenario& s) {
+int ScenarioNc(const sim::v1::Scenario& s) {
   const int nc = static_cast<int>(s.controller().mpc().control_horizon());
   return nc > 0 ? nc : static_cast<int>(s.controller().mpc().horizon());
 }
 
-int WarmSteps(const v1::Scenario& s) {
+int WarmSteps(const sim::v1::Scenario& s) {
   return static_cast<int>(std::lround(s.metrics_start_s() / s.controller().sample_time_s()));
 }
 
@@ -140,7 +140,7 @@ const Fixture* GetFixture(v1::LinearizationMode mode, int n, int nc, std::string
   const std::string key = absl::StrCat(ModeName(mode), "/", n, "/", nc);
   auto it = cache->find(key);
   if (it == cache->end()) {
-    const v1::Scenario* s = Scenario(error);
+    const sim::v1::Scenario* s = Scenario(error);
     if (s == nullptr) return nullptr;
     absl::StatusOr<Fixture> fixture = [&]() -> absl::StatusOr<Fixture> {
       absl::StatusOr<v1::ControllerConfig> config = ControllerVariant(*s, mode, n, nc);
@@ -221,7 +221,7 @@ class IterationTimes {
 
 void BM_ControllerStep(benchmark::State& state, v1::LinearizationMode mode, bool full_nc) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   const int n = static_cast<int>(state.range(0));
   const int nc = full_nc ? n : std::min(ScenarioNc(*s), n);
@@ -281,7 +281,7 @@ void BM_ControllerStep(benchmark::State& state, v1::LinearizationMode mode, bool
 // reply message, i.e. the server's work per step without gRPC.
 void BM_SessionStep(benchmark::State& state, v1::LinearizationMode mode) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   const int n = static_cast<int>(state.range(0));
   const Fixture* f = GetFixture(mode, n, std::min(ScenarioNc(*s), n), &error);
@@ -337,7 +337,7 @@ void BM_SessionStep(benchmark::State& state, v1::LinearizationMode mode) {
 // Linearise and condense (eq. 16-17) only, at the recorded states.
 void BM_PredictionBuild(benchmark::State& state, v1::LinearizationMode mode) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   const int n = static_cast<int>(state.range(0));
   // The states of the N = 20 closed loop: the prediction's cost does not
@@ -387,7 +387,7 @@ const QpSet* GetQpSet(const std::string& window, int nc, std::string* error) {
 
 void BM_QpSolve(benchmark::State& state, bool hot, const std::string& window, int nc_override) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   const int nc = nc_override > 0 ? nc_override : ScenarioNc(*s);
   const QpSet* set = GetQpSet(window, nc, &error);
@@ -435,7 +435,7 @@ void BM_QpSolve(benchmark::State& state, bool hot, const std::string& window, in
 // The GA on the same QPs; quality counters from ScoreGa.
 void BM_GaSolve(benchmark::State& state, const std::string& window, int nc_override) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   const int nc = nc_override > 0 ? nc_override : ScenarioNc(*s);
   const QpSet* set = GetQpSet(window, nc, &error);
@@ -466,7 +466,7 @@ void BM_GaSolve(benchmark::State& state, const std::string& window, int nc_overr
 template <typename Observer>
 void RunObserver(benchmark::State& state, Observer& observer) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   const Fixture* f =
       GetFixture(v1::LINEARIZATION_MODE_LTV, 20, std::min(ScenarioNc(*s), 20), &error);
@@ -502,7 +502,7 @@ void BM_EkfUpdate(benchmark::State& state) {
 
 void BM_DirectObserverUpdate(benchmark::State& state) {
   std::string error;
-  const v1::Scenario* s = Scenario(&error);
+  const sim::v1::Scenario* s = Scenario(&error);
   if (s == nullptr) return state.SkipWithError(error.c_str());
   control::DirectObserverConfig config;
   config.filter_time_constant_s = s->controller().direct_observer().filter_time_constant_s();
@@ -525,7 +525,7 @@ const Messages* GetMessages(std::string* error) {
   static absl::StatusOr<Messages>* cache = nullptr;
   if (cache == nullptr) {
     cache = new absl::StatusOr<Messages>([&]() -> absl::StatusOr<Messages> {
-      const v1::Scenario* s = Scenario(error);
+      const sim::v1::Scenario* s = Scenario(error);
       if (s == nullptr) return absl::InternalError(*error);
       const Fixture* f =
           GetFixture(v1::LINEARIZATION_MODE_LTV, 20, std::min(ScenarioNc(*s), 20), error);

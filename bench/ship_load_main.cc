@@ -211,7 +211,7 @@ int main(int argc, char** argv) {
 
   std::string scenario_path = absl::GetFlag(FLAGS_scenario);
   if (scenario_path.empty()) scenario_path = shipctl::bench::DefaultScenarioPath();
-  absl::StatusOr<shipctl::v1::Scenario> scenario =
+  absl::StatusOr<shipctl::sim::v1::Scenario> scenario =
       shipctl::bench::LoadEffectiveScenario(scenario_path);
   if (!scenario.ok()) return Fail(std::string(scenario.status().message()));
   o.scenario = *std::move(scenario);

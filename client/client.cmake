@@ -9,5 +9,5 @@ target_link_libraries(shipctl_client PUBLIC shipctl_proto gRPC::grpc++ protobuf:
 
 # ship_client: the operator CLI.
 add_executable(ship_client ship_client_main.cc)
-target_link_libraries(ship_client PRIVATE shipctl_client absl::flags absl::flags_reflection
+target_link_libraries(ship_client PRIVATE shipctl_client shipctl_sim_proto absl::flags absl::flags_reflection
   absl::strings absl::time)

@@ -6,7 +6,7 @@
 //
 // Commands:
 //   health [--service=NAME]        prints SERVING / NOT_SERVING / ...; exit 0 iff SERVING
-//   create --scenario=FILE         creates a session from a shipctl.v1.Scenario textproto
+//   create --scenario=FILE         creates a session from a shipctl.sim.v1.Scenario textproto
 //                                  (controller, path, initial_pose); prints the
 //                                  CreateSessionResponse (id + effective config) as text proto
 //   list                           prints the ListSessionsResponse
@@ -48,12 +48,12 @@
 
 #include "client/client_flags.h"
 #include "client/ship_control_client.h"
-#include "shipctl/v1/scenario.pb.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "ship_server address, HOST:PORT");
 ABSL_FLAG(double, timeout_s, 5.0, "deadline of each call, s");
 ABSL_FLAG(std::string, service, "", "health: service name ('' = the whole server)");
-ABSL_FLAG(std::string, scenario, "", "create: shipctl.v1.Scenario textproto file");
+ABSL_FLAG(std::string, scenario, "", "create: shipctl.sim.v1.Scenario textproto file");
 ABSL_FLAG(std::string, label, "", "create: session label (default: the scenario name)");
 ABSL_FLAG(double, start_time_s, 0.0, "create: time of the first step, s");
 ABSL_FLAG(std::string, session, "", "get/step/update/close: session id");
@@ -256,7 +256,7 @@ int Run(int argc, char** argv) {
   const double timeout_s = absl::GetFlag(FLAGS_timeout_s);
   if (!(timeout_s > 0)) return UsageError("--timeout_s must be > 0");
 
-  shipctl::v1::Scenario scenario;
+  shipctl::sim::v1::Scenario scenario;
   if (command == "create") {
     absl::Status read = ReadTextProto(absl::GetFlag(FLAGS_scenario), &scenario);
     if (!read.ok()) return UsageError(read.message());

@@ -1,24 +1,24 @@
 #include "sim/control_link.h"
 
 #include "client/ship_control_client.h"
-#include "server/session/session.h"
+#include "session/session.h"
 
 namespace shipctl::sim {
 namespace {
 
 class InProcessLink : public ControlLink {
  public:
-  absl::StatusOr<v1::CreateSessionResponse> CreateSession(
-      const v1::CreateSessionRequest& request) override {
+  absl::StatusOr<shipctl::v1::CreateSessionResponse> CreateSession(
+      const shipctl::v1::CreateSessionRequest& request) override {
     absl::StatusOr<std::unique_ptr<Session>> s = Session::Create(request);
     if (!s.ok()) return s.status();
     session_ = *std::move(s);
-    v1::CreateSessionResponse response;
+    shipctl::v1::CreateSessionResponse response;
     response.set_session_id("in-process");
     *response.mutable_effective_config() = session_->effective_config();
     return response;
   }
-  absl::StatusOr<v1::StepReply> Step(v1::StepRequest& request) override {
+  absl::StatusOr<shipctl::v1::StepReply> Step(shipctl::v1::StepRequest& request) override {
     if (session_ == nullptr) return absl::FailedPreconditionError("no session");
     request.set_session_id("in-process");
     return session_->Step(request);
@@ -37,15 +37,15 @@ class RemoteLink : public ControlLink {
  public:
   explicit RemoteLink(std::unique_ptr<ShipControlClient> client) : client_(std::move(client)) {}
 
-  absl::StatusOr<v1::CreateSessionResponse> CreateSession(
-      const v1::CreateSessionRequest& request) override {
-    absl::StatusOr<v1::CreateSessionResponse> r = client_->CreateSession(request);
+  absl::StatusOr<shipctl::v1::CreateSessionResponse> CreateSession(
+      const shipctl::v1::CreateSessionRequest& request) override {
+    absl::StatusOr<shipctl::v1::CreateSessionResponse> r = client_->CreateSession(request);
     if (!r.ok()) return r.status();
     session_id_ = r->session_id();
     stream_ = client_->OpenStream();
     return r;
   }
-  absl::StatusOr<v1::StepReply> Step(v1::StepRequest& request) override {
+  absl::StatusOr<shipctl::v1::StepReply> Step(shipctl::v1::StepRequest& request) override {
     if (stream_ == nullptr) return absl::FailedPreconditionError("no session");
     request.set_session_id(session_id_);
     return stream_->Step(request);

@@ -18,10 +18,10 @@ namespace shipctl::sim {
 class ControlLink {
  public:
   virtual ~ControlLink() = default;
-  virtual absl::StatusOr<v1::CreateSessionResponse> CreateSession(
-      const v1::CreateSessionRequest& request) = 0;
+  virtual absl::StatusOr<shipctl::v1::CreateSessionResponse> CreateSession(
+      const shipctl::v1::CreateSessionRequest& request) = 0;
   // Steps the session created last; fills request.session_id itself.
-  virtual absl::StatusOr<v1::StepReply> Step(v1::StepRequest& request) = 0;
+  virtual absl::StatusOr<shipctl::v1::StepReply> Step(shipctl::v1::StepRequest& request) = 0;
   virtual absl::Status CloseSession() = 0;
   virtual bool remote() const = 0;
 };

@@ -19,7 +19,7 @@
 
 #include "absl/status/statusor.h"
 
-#include "server/control/types.h"
+#include "control/types.h"
 
 namespace shipctl::sim {
 

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "server/control/ship_model.h"
+#include "control/ship_model.h"
 
 namespace shipctl::sim {
 

@@ -9,7 +9,7 @@
 
 #include "absl/status/statusor.h"
 
-#include "server/control/types.h"
+#include "control/types.h"
 #include "sim/disturbances.h"
 
 namespace shipctl::sim {

@@ -13,8 +13,8 @@
 #include "absl/strings/str_format.h"
 #include "google/protobuf/util/json_util.h"
 
-#include "server/control/angles.h"
-#include "server/session/config_convert.h"
+#include "control/angles.h"
+#include "config/config_convert.h"
 #include "sim/scenario.h"
 
 namespace shipctl::sim {
@@ -59,13 +59,13 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
   result.scenario = scenario;
   result.remote = link.remote();
 
-  v1::CreateSessionRequest create;
+  shipctl::v1::CreateSessionRequest create;
   *create.mutable_config() = scenario.controller();
   *create.mutable_path() = scenario.path();
   *create.mutable_initial_pose() = scenario.initial_pose();
   create.set_start_time_s(0.0);
   create.set_label(scenario.name());
-  absl::StatusOr<v1::CreateSessionResponse> created = link.CreateSession(create);
+  absl::StatusOr<shipctl::v1::CreateSessionResponse> created = link.CreateSession(create);
   if (!created.ok()) return created.status();
   result.session_id = created->session_id();
   result.effective_config = created->effective_config();
@@ -99,13 +99,13 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
     absl::StatusOr<control::PoseMeasurement> z = world->sensor->Measure(t, x.head<3>());
     if (!z.ok()) return z.status();
 
-    v1::StepRequest req;
+    shipctl::v1::StepRequest req;
     req.set_seq(static_cast<uint64_t>(k));
     req.set_t_s(t);
     req.set_pose_missing(!z->valid);
     if (z->valid) *req.mutable_pose() = ToPose(z->pose);
     const auto sent = Clock::now();
-    absl::StatusOr<v1::StepReply> reply = link.Step(req);
+    absl::StatusOr<shipctl::v1::StepReply> reply = link.Step(req);
     const double rtt_us = std::chrono::duration<double, std::micro>(Clock::now() - sent).count();
     if (!reply.ok()) {
       return absl::Status(reply.status().code(), absl::StrCat("step ", k, " at t = ", t,
@@ -198,19 +198,19 @@ void AppendWindow(const TrackingMetrics& m, const std::string& suffix, bool remo
   if (remote) absl::StrAppend(out, "  \"rtt_us", suffix, "\": ", PercentilesJson(m.rtt_us), ",\n");
 }
 
-const char* KindName(const v1::ControllerConfig& c) {
-  return c.kind() == v1::CONTROLLER_KIND_LOS_PID ? "los_pid" : "mpc";
+const char* KindName(const shipctl::v1::ControllerConfig& c) {
+  return c.kind() == shipctl::v1::CONTROLLER_KIND_LOS_PID ? "los_pid" : "mpc";
 }
-const char* ModeName(const v1::ControllerConfig& c) {
-  if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) return "none";
-  return c.mpc().linearization() == v1::LINEARIZATION_MODE_PAPER ? "paper" : "ltv";
+const char* ModeName(const shipctl::v1::ControllerConfig& c) {
+  if (c.kind() == shipctl::v1::CONTROLLER_KIND_LOS_PID) return "none";
+  return c.mpc().linearization() == shipctl::v1::LINEARIZATION_MODE_PAPER ? "paper" : "ltv";
 }
-const char* ObserverName(const v1::ControllerConfig& c) {
-  return c.observer() == v1::OBSERVER_KIND_EKF ? "ekf" : "direct";
+const char* ObserverName(const shipctl::v1::ControllerConfig& c) {
+  return c.observer() == shipctl::v1::OBSERVER_KIND_EKF ? "ekf" : "direct";
 }
-const char* SolverName(const v1::ControllerConfig& c) {
-  if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) return "none";
-  return c.mpc().solver() == v1::SOLVER_KIND_GA ? "ga" : "qp";
+const char* SolverName(const shipctl::v1::ControllerConfig& c) {
+  if (c.kind() == shipctl::v1::CONTROLLER_KIND_LOS_PID) return "none";
+  return c.mpc().solver() == shipctl::v1::SOLVER_KIND_GA ? "ga" : "qp";
 }
 
 }  // namespace
@@ -221,7 +221,7 @@ std::string ReportJson(const RunResult& r) {
   absl::StrAppend(&out, "  \"seed\": ", r.scenario.seed(), ",\n");
   absl::StrAppend(&out, "  \"metrics_start_s\": ", Num(r.scenario.metrics_start_s()), ",\n");
   absl::StrAppend(&out, "  \"remote\": ", r.remote ? "true" : "false", ",\n");
-  const v1::ControllerConfig& c = r.effective_config;
+  const shipctl::v1::ControllerConfig& c = r.effective_config;
   absl::StrAppend(&out, "  \"controller\": {\"kind\": \"", KindName(c), "\", \"mode\": \"",
                   ModeName(c), "\", \"observer\": \"", ObserverName(c), "\", \"solver\": \"",
                   SolverName(c), "\"},\n");
@@ -240,7 +240,7 @@ std::string ReportJson(const RunResult& r) {
 std::string MetricsTable(const RunResult& r) {
   const TrackingMetrics& w = r.window;
   const TrackingMetrics& a = r.all;
-  const v1::ControllerConfig& c = r.effective_config;
+  const shipctl::v1::ControllerConfig& c = r.effective_config;
   std::string out = absl::StrFormat(
       "scenario %s  controller %s/%s  observer %s  solver %s  N=%d Nc=%d Ta=%.2fs  %s\n",
       r.scenario.name(), KindName(c), ModeName(c), ObserverName(c), SolverName(c),

@@ -13,7 +13,7 @@
 
 #include "absl/status/statusor.h"
 
-#include "shipctl/v1/scenario.pb.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 #include "sim/control_link.h"
 #include "sim/metrics.h"
 
@@ -27,7 +27,7 @@ struct RunOptions {
 
 struct RunResult {
   v1::Scenario scenario;                  // effective
-  v1::ControllerConfig effective_config;  // as returned by CreateSession
+  shipctl::v1::ControllerConfig effective_config;  // as returned by CreateSession
   std::string session_id;
   bool remote = false;
   TrackingMetrics window;  // t >= metrics_start_s

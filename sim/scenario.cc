@@ -11,8 +11,8 @@
 #include "google/protobuf/io/tokenizer.h"
 #include "google/protobuf/text_format.h"
 
-#include "server/session/config_convert.h"
-#include "server/session/session.h"
+#include "config/config_convert.h"
+#include "session/session.h"
 
 namespace shipctl::sim {
 namespace {
@@ -27,7 +27,7 @@ class FirstError : public google::protobuf::io::ErrorCollector {
   std::string error;
 };
 
-bool Finite(const v1::Pose& p) {
+bool Finite(const shipctl::v1::Pose& p) {
   return std::isfinite(p.x_m()) && std::isfinite(p.y_m()) && std::isfinite(p.psi_rad());
 }
 
@@ -90,7 +90,7 @@ absl::StatusOr<v1::Scenario> LoadScenarioFile(const std::string& path) {
 
 absl::StatusOr<v1::Scenario> EffectiveScenario(const v1::Scenario& scenario) {
   v1::Scenario s = scenario;
-  absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(s.controller());
+  absl::StatusOr<shipctl::v1::ControllerConfig> config = EffectiveControllerConfig(s.controller());
   if (!config.ok())
     return absl::InvalidArgumentError(absl::StrCat("controller: ", config.status().message()));
   *s.mutable_controller() = *config;
@@ -115,8 +115,8 @@ absl::StatusOr<v1::Scenario> EffectiveScenario(const v1::Scenario& scenario) {
     if (sigma > 1e6) return absl::InvalidArgumentError("sensors: sigmas must be <= 1e6");
   }
   // The plant defaults to the controller's nominal model (no mismatch).
-  const v1::ShipParameters& nominal = s.controller().ship();
-  v1::ShipParameters* plant = s.mutable_plant();
+  const shipctl::v1::ShipParameters& nominal = s.controller().ship();
+  shipctl::v1::ShipParameters* plant = s.mutable_plant();
   if (plant->m11_kg() == 0) plant->set_m11_kg(nominal.m11_kg());
   if (plant->m22_kg() == 0) plant->set_m22_kg(nominal.m22_kg());
   if (plant->m33_kgm2() == 0) plant->set_m33_kgm2(nominal.m33_kgm2());

@@ -1,4 +1,4 @@
-// Scenario files: shipctl.v1.Scenario as protobuf text (sim/scenarios/).
+// Scenario files: shipctl.sim.v1.Scenario as protobuf text (sim/scenarios/).
 // Loading fills the simulator's defaults and validates, so a scenario that
 // loads is one the runner can run.
 #ifndef SHIPCTL_SIM_SCENARIO_H_
@@ -9,7 +9,7 @@
 
 #include "absl/status/statusor.h"
 
-#include "shipctl/v1/scenario.pb.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 #include "sim/disturbances.h"
 #include "sim/plant.h"
 #include "sim/sensors.h"

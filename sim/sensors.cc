@@ -5,7 +5,7 @@
 #include <limits>
 #include <numbers>
 
-#include "server/control/angles.h"
+#include "control/angles.h"
 
 namespace shipctl::sim {
 namespace {

@@ -9,8 +9,8 @@
 
 #include "absl/status/statusor.h"
 
-#include "server/control/observer.h"
-#include "server/control/types.h"
+#include "control/observer.h"
+#include "control/types.h"
 #include "sim/disturbances.h"
 
 namespace shipctl::sim {

@@ -22,7 +22,7 @@
 #include "sim/runner.h"
 #include "sim/scenario.h"
 
-ABSL_FLAG(std::string, scenario, "", "Scenario file (shipctl.v1.Scenario, protobuf text).");
+ABSL_FLAG(std::string, scenario, "", "Scenario file (shipctl.sim.v1.Scenario, protobuf text).");
 ABSL_FLAG(std::string, server, "", "Drive the controller on this ship_server (HOST:PORT).");
 ABSL_FLAG(bool, in_process, false, "Run the controller in this process instead of a server.");
 ABSL_FLAG(std::string, controller, "", "Override: ltv | paper | los_pid.");
@@ -72,7 +72,7 @@ int main(int argc, char** argv) {
       "ship_sim --scenario=FILE (--server=HOST:PORT | --in_process) [--report_json=F] [--csv=F] "
       "[--plot_dir=D]");
   absl::ParseCommandLine(argc, argv);
-  using shipctl::v1::Scenario;
+  using shipctl::sim::v1::Scenario;
 
   const std::string file = absl::GetFlag(FLAGS_scenario);
   if (file.empty()) return Fail("--scenario=FILE is required");

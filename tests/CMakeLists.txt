@@ -4,7 +4,7 @@
 include(GoogleTest)
 
 set(SHIPCTL_TEST_LIBS GTest::gtest GTest::gmock GTest::gtest_main Threads::Threads)
-foreach(lib shipctl_control shipctl_session shipctl_sim shipctl_service shipctl_client)
+foreach(lib shipctl_control shipctl_config shipctl_session shipctl_sim_proto shipctl_sim shipctl_service shipctl_client)
   if(TARGET ${lib})
     list(APPEND SHIPCTL_TEST_LIBS ${lib})
   endif()

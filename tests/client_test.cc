@@ -28,7 +28,7 @@
 
 #include "client/ship_control_client.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
-#include "shipctl/v1/scenario.pb.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 
 // The real server, when the service library is there (it is written
 // concurrently with this client).
@@ -918,7 +918,7 @@ TEST(ShipClientCliTest, CreateSendsTheScenarioControllerPathAndInitialPose) {
       }
     )pb";
   }
-  v1::Scenario scenario;
+  sim::v1::Scenario scenario;
   ASSERT_TRUE(google::protobuf::TextFormat::ParseFromString(ReadAll(path), &scenario));
 
   CliResult r = RunCli(absl::StrCat("--server=", server.target(), " create --scenario=", path));

@@ -1,7 +1,7 @@
 // Protobuf configuration -> control library: the effective configuration
 // (documented defaults, validation, idempotence), conversions, and the
 // reference built from a path spec.
-#include "server/session/config_convert.h"
+#include "config/config_convert.h"
 
 #include <cmath>
 #include <limits>
@@ -11,9 +11,9 @@
 #include "google/protobuf/util/message_differencer.h"
 #include <gtest/gtest.h>
 
-#include "server/control/ekf_observer.h"
-#include "server/control/los_pid_controller.h"
-#include "server/session/session.h"
+#include "control/ekf_observer.h"
+#include "control/los_pid_controller.h"
+#include "session/session.h"
 
 namespace shipctl {
 namespace {

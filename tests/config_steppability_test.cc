@@ -16,10 +16,10 @@
 #include "absl/strings/str_cat.h"
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/discretization.h"
-#include "server/session/config_convert.h"
-#include "server/session/session.h"
+#include "control/angles.h"
+#include "control/discretization.h"
+#include "config/config_convert.h"
+#include "session/session.h"
 
 namespace shipctl {
 namespace {

@@ -2,7 +2,7 @@
 // fed with the direct observer's lagged velocity, against a fine RK4
 // simulation of the plant with zero-order-hold inputs that change every
 // sample and constant or sinusoidal disturbances.
-#include "server/control/delay_compensated_estimator.h"
+#include "control/delay_compensated_estimator.h"
 
 #include <algorithm>
 #include <cmath>
@@ -12,10 +12,10 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/direct_observer.h"
-#include "server/control/discretization.h"
-#include "server/control/ship_model.h"
+#include "control/angles.h"
+#include "control/direct_observer.h"
+#include "control/discretization.h"
+#include "control/ship_model.h"
 
 namespace shipctl::control {
 namespace {
@@ -101,7 +101,7 @@ std::vector<Sample> Simulate(const DisturbanceFn& d, double duration,
   return out;
 }
 
-// BUG (server/control/delay_compensated_estimator.cc, Update): fails in the
+// BUG (control/delay_compensated_estimator.cc, Update): fails in the
 // yaw channel (worst 7-11 % instead of < 1 %). The least-squares fit uses
 // all three rows of the model sensitivity d nu / d d, unweighted. Its sway
 // row is not zero for d_r (r -> v coupling over the interval; about 2/3 of

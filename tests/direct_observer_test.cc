@@ -1,6 +1,6 @@
 // The direct observer of eq. 9-10 against an RK4 simulation of the ship with
 // exact poses.
-#include "server/control/direct_observer.h"
+#include "control/direct_observer.h"
 
 #include <cmath>
 #include <numbers>
@@ -8,9 +8,9 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/ship_model.h"
-#include "server/control/state_codec.h"
+#include "control/angles.h"
+#include "control/ship_model.h"
+#include "control/state_codec.h"
 
 namespace shipctl::control {
 namespace {

@@ -1,7 +1,7 @@
 // RK4 discretisation of the ship model with zero-order hold, and the exact
 // Jacobians of the RK4 map (variational equations) that the LTV prediction
 // uses.
-#include "server/control/discretization.h"
+#include "control/discretization.h"
 
 #include <cmath>
 #include <limits>
@@ -10,7 +10,7 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/ship_model.h"
+#include "control/ship_model.h"
 
 namespace shipctl::control {
 namespace {

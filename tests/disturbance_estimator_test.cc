@@ -1,6 +1,6 @@
 // The uncertainty estimator of eq. 15 on a simulated plant with exact
 // velocities and a known disturbance.
-#include "server/control/disturbance_estimator.h"
+#include "control/disturbance_estimator.h"
 
 #include <cmath>
 #include <functional>
@@ -8,9 +8,9 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/discretization.h"
-#include "server/control/ship_model.h"
-#include "server/control/state_codec.h"
+#include "control/discretization.h"
+#include "control/ship_model.h"
+#include "control/state_codec.h"
 
 namespace shipctl::control {
 namespace {

@@ -1,6 +1,6 @@
 // The extended Kalman filter on an RK4 simulation of the ship with seeded
 // pose noise, a constant input-channel disturbance and an ocean current.
-#include "server/control/ekf_observer.h"
+#include "control/ekf_observer.h"
 
 #include <cmath>
 #include <cstddef>
@@ -12,10 +12,10 @@
 #include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/discretization.h"
-#include "server/control/ship_model.h"
-#include "server/control/state_codec.h"
+#include "control/angles.h"
+#include "control/discretization.h"
+#include "control/ship_model.h"
+#include "control/state_codec.h"
 #include "tests/allocation_counter.h"
 
 namespace shipctl::control {

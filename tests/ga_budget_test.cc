@@ -11,10 +11,10 @@
 #include "gtest/gtest.h"
 #include <Eigen/Dense>
 
-#include "server/control/ga_solver.h"
-#include "server/control/qp.h"
-#include "server/control/step_budget.h"
-#include "server/session/session.h"
+#include "control/ga_solver.h"
+#include "control/qp.h"
+#include "control/step_budget.h"
+#include "session/session.h"
 
 namespace shipctl {
 namespace {

@@ -1,6 +1,6 @@
 // Tests of the genetic-algorithm QP solver (issue 3 item 5): determinism, constraints honoured,
 // cost close to (and never below) the exact optimum, infeasibility and invalid input.
-#include "server/control/ga_solver.h"
+#include "control/ga_solver.h"
 
 #include <cmath>
 #include <limits>
@@ -9,8 +9,8 @@
 #include "gtest/gtest.h"
 #include <Eigen/Dense>
 
-#include "server/control/qp.h"
-#include "server/control/qp_solver.h"
+#include "control/qp.h"
+#include "control/qp_solver.h"
 
 namespace shipctl::control {
 namespace {

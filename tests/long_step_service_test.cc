@@ -202,8 +202,13 @@ TEST_F(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
   for (uint64_t seq = 0; seq < 5 && !cut; ++seq) {
     v1::StepReply reply;
     const grpc::Status late = Step(StepAt(slow, seq), &reply, absl::Milliseconds(20));
-    EXPECT_EQ(late.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED)
-        << "iterations " << reply.solver_iterations() << ", " << reply.compute_time_us() << " us";
+    // The server's budget ends at the client's deadline, so its (cut) reply
+    // may still arrive in time; then it must be the GA's best so far.
+    if (late.ok()) {
+      EXPECT_LT(reply.solver_iterations(), 65u) << reply.compute_time_us() << " us";
+    } else {
+      EXPECT_EQ(late.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED) << late.error_message();
+    }
     // The retry of the same seq returns what the server did with it.
     const grpc::Status retry = Step(StepAt(slow, seq), &reply);
     ASSERT_TRUE(retry.ok()) << retry.error_message();

@@ -1,5 +1,5 @@
 // The LOS + PID baseline in closed loop with an RK4 simulation of the ship.
-#include "server/control/los_pid_controller.h"
+#include "control/los_pid_controller.h"
 
 #include <cmath>
 #include <memory>
@@ -9,12 +9,12 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/direct_observer.h"
-#include "server/control/discretization.h"
-#include "server/control/ekf_observer.h"
-#include "server/control/ship_model.h"
-#include "server/control/state_codec.h"
+#include "control/angles.h"
+#include "control/direct_observer.h"
+#include "control/discretization.h"
+#include "control/ekf_observer.h"
+#include "control/ship_model.h"
+#include "control/state_codec.h"
 
 namespace shipctl::control {
 namespace {

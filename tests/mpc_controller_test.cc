@@ -3,7 +3,7 @@
 // inputs that change nothing, solver fallback, tuning validation, the
 // prediction output, the GA solver, and no heap allocation after the first
 // step.
-#include "server/control/mpc_controller.h"
+#include "control/mpc_controller.h"
 
 #include <cmath>
 #include <cstddef>
@@ -14,12 +14,12 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/delay_compensated_estimator.h"
-#include "server/control/direct_observer.h"
-#include "server/control/discretization.h"
-#include "server/control/disturbance_estimator.h"
-#include "server/control/path.h"
+#include "control/angles.h"
+#include "control/delay_compensated_estimator.h"
+#include "control/direct_observer.h"
+#include "control/discretization.h"
+#include "control/disturbance_estimator.h"
+#include "control/path.h"
 #include "tests/allocation_counter.h"
 
 namespace shipctl::control {

@@ -9,8 +9,8 @@
 
 #include "gtest/gtest.h"
 
-#include "server/control/path.h"
-#include "server/session/config_convert.h"
+#include "control/path.h"
+#include "config/config_convert.h"
 
 namespace shipctl::control {
 namespace {

@@ -1,5 +1,5 @@
 // Reference paths: the paper's line-circle-line, general segments, waypoints.
-#include "server/control/path.h"
+#include "control/path.h"
 
 #include <cmath>
 #include <numbers>
@@ -7,7 +7,7 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
+#include "control/angles.h"
 
 namespace shipctl::control {
 namespace {

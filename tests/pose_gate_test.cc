@@ -1,7 +1,7 @@
 // The pose gate in front of an observer: range, innovation gate and its
 // growth, the settle samples after a restart, the persistent-shift and
 // envelope re-initialisations, snapshots and validation.
-#include "server/control/pose_gate.h"
+#include "control/pose_gate.h"
 
 #include <cmath>
 #include <limits>
@@ -10,9 +10,9 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/direct_observer.h"
-#include "server/control/ekf_observer.h"
-#include "server/control/ship_model.h"
+#include "control/direct_observer.h"
+#include "control/ekf_observer.h"
+#include "control/ship_model.h"
 
 namespace shipctl::control {
 namespace {

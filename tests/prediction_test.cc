@@ -2,7 +2,7 @@
 // frozen model (eq. 7) against a direct simulation and against the paper's
 // own augmented increment form (eq. 8, 16-17, explicit powers of A_bar); the
 // LTV linearisation against RK4 rollouts; control horizon and sizes.
-#include "server/control/prediction.h"
+#include "control/prediction.h"
 
 #include <cmath>
 #include <random>
@@ -11,8 +11,8 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
-#include "server/control/discretization.h"
-#include "server/control/ship_model.h"
+#include "control/discretization.h"
+#include "control/ship_model.h"
 
 namespace shipctl::control {
 namespace {

@@ -1,7 +1,7 @@
 // Tests of the exact dense QP solver (issue 3 item 4): KKT conditions on seeded random problems
 // (2..160 variables, some badly scaled), infeasibility, agreement with exhaustive active-set
 // enumeration, hot starts, the iteration cap, invalid input and allocation-free re-solves.
-#include "server/control/qp_solver.h"
+#include "control/qp_solver.h"
 
 #include <algorithm>
 #include <cmath>
@@ -13,7 +13,7 @@
 #include "gtest/gtest.h"
 #include <Eigen/Dense>
 
-#include "server/control/qp.h"
+#include "control/qp.h"
 #include "tests/allocation_counter.h"
 
 namespace shipctl::control {

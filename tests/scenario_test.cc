@@ -1,4 +1,4 @@
-// Scenario files (shipctl.v1.Scenario as protobuf text): loading, a text
+// Scenario files (shipctl.sim.v1.Scenario as protobuf text): loading, a text
 // round trip, the simulator's defaults, and clear errors.
 #include "sim/scenario.h"
 
@@ -46,7 +46,7 @@ TEST(ScenarioTest, PaperScenarioLoads) {
   EXPECT_NEAR(s.path().segments(1).arc().speed_mps(), 2 * std::numbers::pi * 200 / 325, 1e-12);
   ASSERT_EQ(s.disturbances_size(), 1);
   EXPECT_TRUE(s.disturbances(0).has_paper());
-  EXPECT_EQ(s.controller().mpc().linearization(), v1::LINEARIZATION_MODE_LTV);
+  EXPECT_EQ(s.controller().mpc().linearization(), shipctl::v1::LINEARIZATION_MODE_LTV);
 
   absl::StatusOr<v1::Scenario> e = EffectiveScenario(s);
   ASSERT_TRUE(e.ok()) << e.status();

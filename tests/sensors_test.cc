@@ -7,7 +7,7 @@
 
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
+#include "control/angles.h"
 
 namespace shipctl::sim {
 namespace {

@@ -13,7 +13,7 @@
 
 #include "gtest/gtest.h"
 
-#include "server/control/step_budget.h"
+#include "control/step_budget.h"
 #include "server/service/session_manager.h"
 
 namespace shipctl {

@@ -146,7 +146,7 @@ class SessionMemoryTest : public ::testing::Test {
 };
 
 // A session keeps its request without the path's elements by copying the
-// other fields one by one (server/session/session.cc): a new field of these
+// other fields one by one (session/session.cc): a new field of these
 // messages must be added there too.
 TEST(SessionRequestCopyTest, KnowsEveryFieldOfTheRequestAndThePath) {
   EXPECT_EQ(v1::CreateSessionRequest::descriptor()->field_count(), 5);

@@ -1,7 +1,7 @@
 // A controller session at the protobuf level: sequence numbers and retries,
 // time checks, rejected requests that change nothing (compared with an
 // untouched twin session), validated updates, and preview-only sessions.
-#include "server/session/session.h"
+#include "session/session.h"
 
 #include <cmath>
 #include <limits>
@@ -11,9 +11,9 @@
 #include "google/protobuf/util/message_differencer.h"
 #include <gtest/gtest.h>
 
-#include "server/control/angles.h"
-#include "server/control/discretization.h"
-#include "server/session/config_convert.h"
+#include "control/angles.h"
+#include "control/discretization.h"
+#include "config/config_convert.h"
 
 namespace shipctl {
 namespace {

@@ -1,7 +1,7 @@
 // The 3-DOF ship model of eq. 1-6: analytic Jacobians against finite
 // differences, the bilinear factorisation of eq. 4-6 against the dynamics,
 // where the current and the disturbance enter, and the rotation J(psi).
-#include "server/control/ship_model.h"
+#include "control/ship_model.h"
 
 #include <cmath>
 #include <limits>

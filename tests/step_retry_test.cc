@@ -11,7 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "server/service/session_manager.h"
-#include "server/session/session.h"
+#include "session/session.h"
 
 namespace shipctl {
 namespace {

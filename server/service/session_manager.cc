@@ -15,9 +15,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 
-#include "server/control/step_budget.h"
+#include "control/step_budget.h"
 #include "server/service/quota.h"
-#include "server/session/config_convert.h"
+#include "config/config_convert.h"
 #include "server/service/state_store.h"
 
 namespace shipctl {

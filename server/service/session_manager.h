@@ -23,7 +23,7 @@
 #include "absl/time/time.h"
 
 #include "server/service/session_limits.h"
-#include "server/session/session.h"
+#include "session/session.h"
 #include "shipctl/v1/control_service.pb.h"
 
 namespace shipctl {

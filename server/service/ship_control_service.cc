@@ -11,7 +11,7 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 
-#include "server/control/step_budget.h"
+#include "control/step_budget.h"
 #include "server/service/status_mapping.h"
 
 #include "server/service/tsan.h"

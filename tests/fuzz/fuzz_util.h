@@ -9,7 +9,7 @@
 #include <cstdlib>
 #include <string>
 
-#include "server/session/session.h"
+#include "session/session.h"
 #include "shipctl/v1/controller.pb.h"
 
 namespace shipctl::fuzz {

@@ -18,8 +18,8 @@
 #include "absl/strings/str_cat.h"
 #include "google/protobuf/stubs/logging.h"
 
-#include "server/control/types.h"
-#include "shipctl/v1/scenario.pb.h"
+#include "control/types.h"
+#include "shipctl/sim/v1/scenario.pb.h"
 #include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"

@@ -24,7 +24,7 @@
 #include "google/protobuf/util/message_differencer.h"
 #include "step_fuzz_input.pb.h"
 
-#include "server/session/session.h"
+#include "session/session.h"
 #include "shipctl/v1/control_service.pb.h"
 #include "shipctl/v1/snapshot.pb.h"
 #include "tests/fuzz/fuzz_util.h"

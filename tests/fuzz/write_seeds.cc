@@ -19,8 +19,8 @@
 #include "google/protobuf/descriptor.h"
 #include "step_fuzz_input.pb.h"
 
-#include "server/session/config_convert.h"
-#include "server/session/session.h"
+#include "config/config_convert.h"
+#include "session/session.h"
 #include "sim/scenario.h"
 
 namespace shipctl {
@@ -39,7 +39,7 @@ struct Variant {
 // Steps a client would send: the reference's pose plus the initial offset.
 class Steps {
  public:
-  Steps(const v1::CreateSessionRequest& create, const v1::Scenario& scenario, bool preview)
+  Steps(const v1::CreateSessionRequest& create, const sim::v1::Scenario& scenario, bool preview)
       : create_(create), preview_(preview) {
     absl::StatusOr<v1::ControllerConfig> c = EffectiveControllerConfig(create.config());
     ta_ = c.ok() ? c->sample_time_s() : 0.5;
@@ -78,7 +78,7 @@ class Steps {
 
 void AddStep(StepFuzzInput& in, const v1::StepRequest& r) { *in.add_actions()->mutable_step() = r; }
 
-StepFuzzInput Script(const v1::CreateSessionRequest& create, const v1::Scenario& scenario,
+StepFuzzInput Script(const v1::CreateSessionRequest& create, const sim::v1::Scenario& scenario,
                      bool preview) {
   const Steps steps(create, scenario, preview);
   StepFuzzInput in;
@@ -124,7 +124,7 @@ StepFuzzInput Script(const v1::CreateSessionRequest& create, const v1::Scenario&
 }
 
 // A session stepped in this process, exported, and imported by the input.
-StepFuzzInput ImportScript(const v1::CreateSessionRequest& create, const v1::Scenario& scenario) {
+StepFuzzInput ImportScript(const v1::CreateSessionRequest& create, const sim::v1::Scenario& scenario) {
   const Steps steps(create, scenario, false);
   std::unique_ptr<Session> s = *Session::Create(create);
   for (int k = 0; k <= 5; ++k) (void)s->Step(steps.At(k));
@@ -140,7 +140,7 @@ StepFuzzInput ImportScript(const v1::CreateSessionRequest& create, const v1::Sce
 // Outlier shapes: an established session hit by GNSS glitches 1 ms, 20 ms
 // and 0.5 s after a sample (5 m, 1 km, 1e155 m, DBL_MAX), a burst, and a
 // persistent 1 km shift long enough to re-initialise the estimates.
-StepFuzzInput OutlierScript(const v1::CreateSessionRequest& create, const v1::Scenario& scenario) {
+StepFuzzInput OutlierScript(const v1::CreateSessionRequest& create, const sim::v1::Scenario& scenario) {
   const Steps steps(create, scenario, false);
   StepFuzzInput in;
   *in.mutable_create() = create;
@@ -187,10 +187,10 @@ void CollectNames(const google::protobuf::Descriptor* d, std::set<std::string>& 
 bool WriteDictionary(const std::string& path) {
   std::set<std::string> names;
   std::set<const google::protobuf::Descriptor*> seen;
-  CollectNames(v1::Scenario::descriptor(), names, seen);
+  CollectNames(sim::v1::Scenario::descriptor(), names, seen);
   std::ofstream out(path);
   out << "# libFuzzer dictionary for scenario_fuzzer, written by fuzz_write_seeds: the field\n"
-         "# and enum names of shipctl.v1.Scenario, text-format punctuation, special numbers.\n";
+         "# and enum names of shipctl.sim.v1.Scenario, text-format punctuation, special numbers.\n";
   for (const std::string& n : names) out << '"' << n << "\"\n";
   for (const char* tok : {"{", "}", ":", "#", "nan", "inf", "-inf", "1e308", "-1e308", "1e-300",
                           "4.9e-324", "18446744073709551615", "true", "false", "\\x0a"}) {
@@ -253,7 +253,7 @@ int Main(int argc, char** argv) {
     ++written;
   };
   for (const fs::path& f : files) {
-    absl::StatusOr<v1::Scenario> scenario = sim::LoadScenarioFile(f.string());
+    absl::StatusOr<sim::v1::Scenario> scenario = sim::LoadScenarioFile(f.string());
     if (!scenario.ok()) {
       std::fprintf(stderr, "%s\n", scenario.status().ToString().c_str());
       return 1;

@@ -1,0 +1,9 @@
+# shipctl_config: the configuration layer. Defaults, limits and validation of
+# the shipctl.v1 configuration messages and their conversion into control
+# library types; used by the session (server and in-process simulator) and by
+# the simulator for its plant. Protobuf messages, no gRPC, no I/O.
+file(GLOB config_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
+add_library(shipctl_config STATIC ${config_srcs})
+target_include_directories(shipctl_config PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(shipctl_config PUBLIC shipctl_control shipctl_proto
+  absl::status absl::statusor absl::strings absl::str_format)

@@ -1,0 +1,591 @@
+#include "config/config_convert.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+
+#include "absl/strings/str_cat.h"
+
+#include "control/direct_observer.h"
+#include "control/discretization.h"
+#include "control/disturbance_estimator.h"
+#include "control/ekf_observer.h"
+#include "control/los_pid_controller.h"
+#include "control/path.h"
+#include "control/qp_solver.h"
+
+namespace shipctl {
+namespace {
+
+using control::Vector2d;
+using control::Vector3d;
+
+#define SHIPCTL_RETURN_IF_ERROR(expr)         \
+  do {                                        \
+    if (absl::Status _s = (expr); !_s.ok()) { \
+      return _s;                              \
+    }                                         \
+  } while (0)
+
+// `value` if non-zero, else `def`; InvalidArgument for NaN/Inf or negatives.
+absl::StatusOr<double> OrDefault(double value, double def, const char* name) {
+  if (!std::isfinite(value))
+    return absl::InvalidArgumentError(absl::StrCat(name, " is not finite"));
+  if (value < 0)
+    return absl::InvalidArgumentError(absl::StrCat(name, " must be >= 0, got ", value));
+  return value == 0 ? def : value;
+}
+
+// Fills a double field of a proto message in place: field = OrDefault(field).
+#define SHIPCTL_DEFAULT(msg, field, def, name)                       \
+  do {                                                               \
+    absl::StatusOr<double> _v = OrDefault((msg).field(), def, name); \
+    if (!_v.ok()) return _v.status();                                \
+    (msg).set_##field(*_v);                                          \
+  } while (0)
+
+// An optional field: when present it must be finite and >= 0 (0 is kept);
+// when absent it takes `def`.
+#define SHIPCTL_OPTIONAL_DEFAULT(msg, field, def, name)                         \
+  do {                                                                          \
+    if (!(msg).has_##field()) {                                                 \
+      (msg).set_##field(def);                                                   \
+    } else if (!std::isfinite((msg).field()) || (msg).field() < 0) {            \
+      return absl::InvalidArgumentError(                                        \
+          absl::StrCat(name, " must be finite and >= 0, got ", (msg).field())); \
+    }                                                                           \
+  } while (0)
+
+absl::Status CheckFinite(double v, const char* name) {
+  return std::isfinite(v) ? absl::OkStatus()
+                          : absl::InvalidArgumentError(absl::StrCat(name, " is not finite"));
+}
+
+bool IsZero(const v1::Input& in) { return in.surge_n() == 0 && in.yaw_nm() == 0; }
+
+// The ranges of config_convert.h that keep the model's integrations finite
+// (a session that passes them can step; outside them it refuses every step
+// after its first). The messages name the field and the range.
+absl::Status CheckSteppableShip(const control::ShipParams& p) {
+  const auto range = [](double v, double lo, double hi, absl::string_view what) {
+    if (v >= lo && v <= hi) return absl::OkStatus();
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, " must be in [", lo, ", ", hi, "], got ", v));
+  };
+  SHIPCTL_RETURN_IF_ERROR(range(p.m11, kMinMassKg, kMaxMassKg, "ship.m11_kg"));
+  SHIPCTL_RETURN_IF_ERROR(range(p.m22, kMinMassKg, kMaxMassKg, "ship.m22_kg"));
+  SHIPCTL_RETURN_IF_ERROR(
+      range(p.m22 / p.m11, 1 / kMaxMassRatio, kMaxMassRatio, "ship.m22_kg / ship.m11_kg"));
+  SHIPCTL_RETURN_IF_ERROR(range(p.m33 / p.m11, kMinGyrationSquaredM2, kMaxGyrationSquaredM2,
+                                "ship.m33_kgm2 / ship.m11_kg (radius of gyration squared, m^2)"));
+  const struct {
+    double m, d;
+    const char* name;
+  } axes[] = {{p.m11, p.d11, "ship.m11_kg / ship.d11_kgps"},
+              {p.m22, p.d22, "ship.m22_kg / ship.d22_kgps"},
+              {p.m33, p.d33, "ship.m33_kgm2 / ship.d33_kgm2ps"}};
+  for (const auto& a : axes) {
+    if (!(a.m / a.d >= kMinDampingTimeConstantS)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(a.name, " (damping time constant) must be >= ", kMinDampingTimeConstantS,
+                       " s, got ", a.m / a.d, " s"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CheckSteppableBounds(const control::InputBounds& b, const control::ShipParams& p) {
+  const double surge = std::max(std::abs(b.min[0]), std::abs(b.max[0])) / p.m11;
+  const double yaw = std::max(std::abs(b.min[1]), std::abs(b.max[1])) / p.m33;
+  if (!(surge <= kMaxSurgeAccelerationMps2)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "bounds: the surge bound over ship.m11_kg must be <= ", kMaxSurgeAccelerationMps2,
+        " m/s^2, got ", surge));
+  }
+  if (!(yaw <= kMaxYawAccelerationRadps2)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "bounds: the yaw bound over ship.m33_kgm2 must be <= ", kMaxYawAccelerationRadps2,
+        " rad/s^2, got ", yaw));
+  }
+  return absl::OkStatus();
+}
+
+// An EKF sigma within kMaxEkfSigmaFactor of its default: its square, and the
+// covariance products of the filter, stay far from overflow and underflow.
+absl::Status CheckEkfSigma(double v, double def, const char* name) {
+  if (v >= def / kMaxEkfSigmaFactor && v <= def * kMaxEkfSigmaFactor) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(name, " must be in [", def / kMaxEkfSigmaFactor,
+                                                 ", ", def * kMaxEkfSigmaFactor, "], got ", v));
+}
+
+}  // namespace
+
+control::Vector3d ToVector(const v1::Pose& p) { return {p.x_m(), p.y_m(), p.psi_rad()}; }
+v1::Pose ToPose(const control::Vector3d& v) {
+  v1::Pose p;
+  p.set_x_m(v[0]);
+  p.set_y_m(v[1]);
+  p.set_psi_rad(v[2]);
+  return p;
+}
+v1::Input ToInput(const control::Vector2d& v) {
+  v1::Input in;
+  in.set_surge_n(v[0]);
+  in.set_yaw_nm(v[1]);
+  return in;
+}
+control::Vector2d ToVector(const v1::Input& in) { return {in.surge_n(), in.yaw_nm()}; }
+
+absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& in) {
+  v1::ShipParameters p = in;
+  const control::ShipParams d;
+  SHIPCTL_DEFAULT(p, m11_kg, d.m11, "ship.m11_kg");
+  SHIPCTL_DEFAULT(p, m22_kg, d.m22, "ship.m22_kg");
+  SHIPCTL_DEFAULT(p, m33_kgm2, d.m33, "ship.m33_kgm2");
+  SHIPCTL_DEFAULT(p, d11_kgps, d.d11, "ship.d11_kgps");
+  SHIPCTL_DEFAULT(p, d22_kgps, d.d22, "ship.d22_kgps");
+  SHIPCTL_DEFAULT(p, d33_kgm2ps, d.d33, "ship.d33_kgm2ps");
+  control::ShipParams out{p.m11_kg(),   p.m22_kg(),   p.m33_kgm2(),
+                          p.d11_kgps(), p.d22_kgps(), p.d33_kgm2ps()};
+  SHIPCTL_RETURN_IF_ERROR(out.Validate());
+  return out;
+}
+
+v1::ShipParameters FromShipParams(const control::ShipParams& p) {
+  v1::ShipParameters out;
+  out.set_m11_kg(p.m11);
+  out.set_m22_kg(p.m22);
+  out.set_m33_kgm2(p.m33);
+  out.set_d11_kgps(p.d11);
+  out.set_d22_kgps(p.d22);
+  out.set_d33_kgm2ps(p.d33);
+  return out;
+}
+
+absl::StatusOr<control::InputBounds> ToInputBounds(const v1::InputBounds& b) {
+  control::InputBounds out;
+  if (IsZero(b.min()) && IsZero(b.max())) return out;
+  out.min = ToVector(b.min());
+  out.max = ToVector(b.max());
+  if (absl::Status s = out.Validate(); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("bounds: ", s.message()));
+  }
+  return out;
+}
+
+absl::StatusOr<std::shared_ptr<const control::Reference>> ToReference(const v1::PathSpec& path) {
+  if (path.segments_size() > 0 && path.waypoints_size() > 0) {
+    return absl::InvalidArgumentError("path: give segments or waypoints, not both");
+  }
+  if (path.segments_size() > 0) {
+    std::vector<control::PathSegmentSpec> segs;
+    for (const v1::PathSegment& s : path.segments()) {
+      switch (s.kind_case()) {
+        case v1::PathSegment::kLine:
+          segs.push_back(control::LineSegmentSpec{s.line().length_m(), s.line().speed_mps()});
+          break;
+        case v1::PathSegment::kArc:
+          segs.push_back(control::ArcSegmentSpec{s.arc().radius_m(), s.arc().turn_angle_rad(),
+                                                 s.arc().speed_mps()});
+          break;
+        default:
+          return absl::InvalidArgumentError("path: a segment is neither a line nor an arc");
+      }
+    }
+    auto p =
+        control::SegmentPath::Create(ToVector(path.start()), path.start_time_s(), std::move(segs));
+    if (!p.ok()) return absl::InvalidArgumentError(absl::StrCat("path: ", p.status().message()));
+    return std::shared_ptr<const control::Reference>(std::move(*p));
+  }
+  if (path.waypoints_size() > 0) {
+    std::vector<control::WaypointSpec> wps;
+    for (const v1::Waypoint& w : path.waypoints()) wps.push_back({w.t_s(), w.x_m(), w.y_m()});
+    auto p = control::WaypointPath::Create(std::move(wps));
+    if (!p.ok()) return absl::InvalidArgumentError(absl::StrCat("path: ", p.status().message()));
+    return std::shared_ptr<const control::Reference>(std::move(*p));
+  }
+  return std::shared_ptr<const control::Reference>();
+}
+
+void FillPathElements(const control::Reference* reference, v1::PathSpec* path) {
+  path->clear_segments();
+  path->clear_waypoints();
+  if (const auto* wp = dynamic_cast<const control::WaypointPath*>(reference)) {
+    path->mutable_waypoints()->Reserve(wp->size());
+    for (int i = 0; i < wp->size(); ++i) {
+      const control::WaypointSpec w = wp->waypoint(i);
+      v1::Waypoint* out = path->add_waypoints();
+      out->set_t_s(w.t_s);
+      out->set_x_m(w.x_m);
+      out->set_y_m(w.y_m);
+    }
+  } else if (const auto* sp = dynamic_cast<const control::SegmentPath*>(reference)) {
+    path->mutable_segments()->Reserve(static_cast<int>(sp->segments().size()));
+    for (const control::PathSegmentSpec& spec : sp->segments()) {
+      v1::PathSegment* out = path->add_segments();
+      if (const auto* line = std::get_if<control::LineSegmentSpec>(&spec)) {
+        out->mutable_line()->set_length_m(line->length_m);
+        out->mutable_line()->set_speed_mps(line->speed_mps);
+      } else {
+        const auto& arc = std::get<control::ArcSegmentSpec>(spec);
+        out->mutable_arc()->set_radius_m(arc.radius_m);
+        out->mutable_arc()->set_turn_angle_rad(arc.turn_angle_rad);
+        out->mutable_arc()->set_speed_mps(arc.speed_mps);
+      }
+    }
+  }
+}
+
+absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::ControllerConfig& config) {
+  v1::ControllerConfig c = config;
+
+  if (!v1::ControllerKind_IsValid(c.kind())) {
+    return absl::InvalidArgumentError(absl::StrCat("unknown controller kind ", c.kind()));
+  }
+  if (c.kind() == v1::CONTROLLER_KIND_UNSPECIFIED) c.set_kind(v1::CONTROLLER_KIND_MPC);
+
+  absl::StatusOr<control::ShipParams> ship = ToShipParams(c.ship());
+  if (!ship.ok()) return ship.status();
+  *c.mutable_ship() = FromShipParams(*ship);
+  SHIPCTL_RETURN_IF_ERROR(CheckSteppableShip(*ship));
+
+  SHIPCTL_DEFAULT(c, sample_time_s, 0.5, "sample_time_s");
+  if (c.sample_time_s() < kMinSampleTimeS || c.sample_time_s() > 60) {
+    return absl::InvalidArgumentError(absl::StrCat("sample_time_s must be in [", kMinSampleTimeS,
+                                                   ", 60] s, got ", c.sample_time_s()));
+  }
+  // The library integrates at most kMaxIntegrationSpanS in one step.
+  SHIPCTL_DEFAULT(c, max_step_gap_s, std::max(60.0, 4.0 * c.sample_time_s()), "max_step_gap_s");
+  if (c.max_step_gap_s() < c.sample_time_s() ||
+      c.max_step_gap_s() > control::kMaxIntegrationSpanS) {
+    return absl::InvalidArgumentError(absl::StrCat("max_step_gap_s must be in [sample_time_s, ",
+                                                   control::kMaxIntegrationSpanS, "] s, got ",
+                                                   c.max_step_gap_s()));
+  }
+
+  absl::StatusOr<control::InputBounds> bounds = ToInputBounds(c.bounds());
+  if (!bounds.ok()) return bounds.status();
+  *c.mutable_bounds()->mutable_min() = ToInput(bounds->min);
+  *c.mutable_bounds()->mutable_max() = ToInput(bounds->max);
+  SHIPCTL_RETURN_IF_ERROR(CheckSteppableBounds(*bounds, *ship));
+
+  // MPC.
+  v1::MpcConfig& m = *c.mutable_mpc();
+  if (m.horizon() == 0) m.set_horizon(20);
+  if (m.horizon() > static_cast<uint32_t>(kMaxHorizon)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("horizon N must be in 1..", kMaxHorizon, ", got ", m.horizon()));
+  }
+  if (m.control_horizon() == 0) m.set_control_horizon(m.horizon());
+  if (m.control_horizon() > m.horizon()) {
+    return absl::InvalidArgumentError(absl::StrCat("control horizon Nc (", m.control_horizon(),
+                                                   ") must not exceed N (", m.horizon(), ")"));
+  }
+  const control::MpcTuning td;
+  if (!m.has_q()) {
+    m.mutable_q()->set_x(td.q[0]);
+    m.mutable_q()->set_y(td.q[1]);
+    m.mutable_q()->set_psi(td.q[2]);
+  }
+  if (!m.has_r()) {
+    m.mutable_r()->set_surge(td.r[0]);
+    m.mutable_r()->set_yaw(td.r[1]);
+  }
+  SHIPCTL_DEFAULT(m, terminal_weight, td.terminal_weight, "mpc.terminal_weight");
+  SHIPCTL_DEFAULT(m, reference_gain, 0.0, "mpc.reference_gain");
+  SHIPCTL_RETURN_IF_ERROR(CheckFinite(m.rate_max().surge_n(), "mpc.rate_max.surge_n"));
+  SHIPCTL_RETURN_IF_ERROR(CheckFinite(m.rate_max().yaw_nm(), "mpc.rate_max.yaw_nm"));
+  if (!v1::LinearizationMode_IsValid(m.linearization())) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("unknown linearization mode ", m.linearization()));
+  }
+  if (m.linearization() == v1::LINEARIZATION_MODE_UNSPECIFIED) {
+    m.set_linearization(v1::LINEARIZATION_MODE_LTV);
+  }
+  if (!v1::SolverKind_IsValid(m.solver())) {
+    return absl::InvalidArgumentError(absl::StrCat("unknown solver ", m.solver()));
+  }
+  if (m.solver() == v1::SOLVER_KIND_UNSPECIFIED) m.set_solver(v1::SOLVER_KIND_QP);
+  // The solver's automatic cap for the largest problem of this size: 2 Nc
+  // inputs, and 2 Nc rate rows (rate bounds may be switched on by an update).
+  if (m.qp().max_iterations() == 0) {
+    const int nv = 2 * static_cast<int>(m.control_horizon());
+    m.mutable_qp()->set_max_iterations(control::QpIterationCap(nv, nv));
+  }
+  if (m.qp().max_iterations() > 100000) {
+    return absl::InvalidArgumentError("mpc.qp.max_iterations must be <= 100000");
+  }
+  const control::GaSolverSettings gd;
+  if (m.ga().population() == 0) m.mutable_ga()->set_population(gd.population);
+  if (m.ga().generations() == 0) m.mutable_ga()->set_generations(gd.generations);
+  if (m.ga().seed() == 0) m.mutable_ga()->set_seed(gd.seed);
+  if (m.ga().population() < 4 || m.ga().population() > 10000 || m.ga().generations() > 100000) {
+    return absl::InvalidArgumentError(
+        "mpc.ga: population must be in 4..10000, generations <= 100000");
+  }
+  // Each evaluation is a prediction over the horizon: bound the work per step.
+  if (uint64_t{m.ga().population()} * m.ga().generations() > kMaxGaEvaluations) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("mpc.ga: population x generations must be <= ", kMaxGaEvaluations, ", got ",
+                     m.ga().population(), " x ", m.ga().generations()));
+  }
+
+  // Observers and estimator.
+  if (!v1::ObserverKind_IsValid(c.observer())) {
+    return absl::InvalidArgumentError(absl::StrCat("unknown observer ", c.observer()));
+  }
+  if (c.observer() == v1::OBSERVER_KIND_UNSPECIFIED) c.set_observer(v1::OBSERVER_KIND_DIRECT);
+  // T = 0 (a plain backward difference) by default: the filter's lag is what
+  // the LTV estimator must undo, and noisy poses call for the EKF anyway.
+  SHIPCTL_DEFAULT(*c.mutable_direct_observer(), filter_time_constant_s, 0.0,
+                  "direct_observer.filter_time_constant_s");
+  const control::EkfObserverConfig ed;
+  v1::EkfConfig& e = *c.mutable_ekf();
+  SHIPCTL_DEFAULT(e, position_sigma_m, ed.position_sigma_m, "ekf.position_sigma_m");
+  SHIPCTL_DEFAULT(e, heading_sigma_deg, ed.heading_sigma_deg, "ekf.heading_sigma_deg");
+  SHIPCTL_DEFAULT(e, velocity_process_sigma, ed.velocity_process_sigma,
+                  "ekf.velocity_process_sigma");
+  SHIPCTL_DEFAULT(e, yaw_rate_process_sigma, ed.yaw_rate_process_sigma,
+                  "ekf.yaw_rate_process_sigma");
+  SHIPCTL_DEFAULT(e, disturbance_process_sigma, ed.disturbance_process_sigma,
+                  "ekf.disturbance_process_sigma");
+  SHIPCTL_DEFAULT(e, current_process_sigma, ed.current_process_sigma, "ekf.current_process_sigma");
+  if (!e.has_estimate_current()) e.set_estimate_current(ed.estimate_current);
+  SHIPCTL_DEFAULT(e, surge_disturbance_process_sigma, ed.surge_disturbance_process_sigma,
+                  "ekf.surge_disturbance_process_sigma");
+  SHIPCTL_DEFAULT(e, initial_velocity_sigma_mps, ed.initial_velocity_sigma,
+                  "ekf.initial_velocity_sigma_mps");
+  SHIPCTL_DEFAULT(e, initial_yaw_rate_sigma_radps, ed.initial_yaw_rate_sigma,
+                  "ekf.initial_yaw_rate_sigma_radps");
+  SHIPCTL_DEFAULT(e, initial_disturbance_sigma, ed.initial_disturbance_sigma,
+                  "ekf.initial_disturbance_sigma");
+  SHIPCTL_OPTIONAL_DEFAULT(e, initial_current_sigma_mps, ed.initial_current_sigma,
+                           "ekf.initial_current_sigma_mps");
+  if (c.observer() == v1::OBSERVER_KIND_EKF) {
+    const struct {
+      double value, def;
+      const char* name;
+    } sigmas[] = {
+        {e.position_sigma_m(), ed.position_sigma_m, "ekf.position_sigma_m"},
+        {e.heading_sigma_deg(), ed.heading_sigma_deg, "ekf.heading_sigma_deg"},
+        {e.velocity_process_sigma(), ed.velocity_process_sigma, "ekf.velocity_process_sigma"},
+        {e.yaw_rate_process_sigma(), ed.yaw_rate_process_sigma, "ekf.yaw_rate_process_sigma"},
+        {e.disturbance_process_sigma(), ed.disturbance_process_sigma,
+         "ekf.disturbance_process_sigma"},
+        {e.current_process_sigma(), ed.current_process_sigma, "ekf.current_process_sigma"},
+        {e.surge_disturbance_process_sigma(), ed.surge_disturbance_process_sigma,
+         "ekf.surge_disturbance_process_sigma"},
+        {e.initial_velocity_sigma_mps(), ed.initial_velocity_sigma,
+         "ekf.initial_velocity_sigma_mps"},
+        {e.initial_yaw_rate_sigma_radps(), ed.initial_yaw_rate_sigma,
+         "ekf.initial_yaw_rate_sigma_radps"},
+        {e.initial_disturbance_sigma(), ed.initial_disturbance_sigma,
+         "ekf.initial_disturbance_sigma"},
+    };
+    for (const auto& sg : sigmas) SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(sg.value, sg.def, sg.name));
+    // 0 is allowed here (a known current); only the upper end matters.
+    if (e.initial_current_sigma_mps() > ed.initial_current_sigma * kMaxEkfSigmaFactor) {
+      SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(e.initial_current_sigma_mps(), ed.initial_current_sigma,
+                                            "ekf.initial_current_sigma_mps"));
+    }
+  }
+  v1::EstimatorConfig& est = *c.mutable_estimator();
+  SHIPCTL_DEFAULT(est, lowpass_time_constant_s, 0.0, "estimator.lowpass_time_constant_s");
+  if (!est.has_compensate()) est.set_compensate(true);
+  if (!est.has_delay_compensated()) {
+    est.set_delay_compensated(m.linearization() == v1::LINEARIZATION_MODE_LTV);
+  }
+
+  // LOS + PID.
+  const control::LosPidConfig ld;
+  v1::LosPidConfig& l = *c.mutable_los_pid();
+  SHIPCTL_DEFAULT(l, lookahead_m, ld.lookahead_m, "los_pid.lookahead_m");
+  SHIPCTL_DEFAULT(l, heading_kp, ld.heading_kp, "los_pid.heading_kp");
+  SHIPCTL_DEFAULT(l, heading_ki, ld.heading_ki, "los_pid.heading_ki");
+  SHIPCTL_DEFAULT(l, heading_kd, ld.heading_kd, "los_pid.heading_kd");
+  SHIPCTL_DEFAULT(l, surge_kp, ld.surge_kp, "los_pid.surge_kp");
+  SHIPCTL_DEFAULT(l, surge_ki, ld.surge_ki, "los_pid.surge_ki");
+  SHIPCTL_DEFAULT(l, along_track_gain, ld.along_track_gain, "los_pid.along_track_gain");
+  SHIPCTL_OPTIONAL_DEFAULT(l, max_speed_correction_mps, ld.max_speed_correction,
+                           "los_pid.max_speed_correction_mps");
+  SHIPCTL_OPTIONAL_DEFAULT(l, feedforward_lead_s, ld.feedforward_lead_s,
+                           "los_pid.feedforward_lead_s");
+  SHIPCTL_DEFAULT(l, cross_track_integral_gain, ld.cross_track_integral_gain,
+                  "los_pid.cross_track_integral_gain");
+  if (!l.has_compensate_current()) l.set_compensate_current(ld.compensate_current);
+
+  // Pose gate; the envelope's defaults scale with the vessel.
+  {
+    const control::PoseGateConfig gd;
+    v1::PoseGateConfig& g = *c.mutable_pose_gate();
+    constexpr double kRadToDeg = 57.29577951308232;
+    const double max_surge = std::max(std::abs(bounds->min[0]), std::abs(bounds->max[0]));
+    const double max_yaw = std::max(std::abs(bounds->min[1]), std::abs(bounds->max[1]));
+    // With the EKF the fixes' noise is known: at least 4 sigma.
+    const bool ekf = c.observer() == v1::OBSERVER_KIND_EKF;
+    SHIPCTL_DEFAULT(
+        g, position_gate_m,
+        ekf ? std::max(gd.position_gate_m, 4.0 * e.position_sigma_m()) : gd.position_gate_m,
+        "pose_gate.position_gate_m");
+    SHIPCTL_DEFAULT(g, position_gate_growth_mps, gd.position_gate_growth_mps,
+                    "pose_gate.position_gate_growth_mps");
+    SHIPCTL_DEFAULT(g, heading_gate_deg,
+                    ekf ? std::min(180.0, std::max(gd.heading_gate_rad * kRadToDeg,
+                                                   4.0 * e.heading_sigma_deg()))
+                        : gd.heading_gate_rad * kRadToDeg,
+                    "pose_gate.heading_gate_deg");
+    SHIPCTL_DEFAULT(g, heading_gate_growth_degps, gd.heading_gate_growth_radps * kRadToDeg,
+                    "pose_gate.heading_gate_growth_degps");
+    SHIPCTL_DEFAULT(g, reinitialize_after_s, gd.reinitialize_after_s,
+                    "pose_gate.reinitialize_after_s");
+    SHIPCTL_DEFAULT(g, max_speed_mps, 2.0 * max_surge / ship->d11 + 5.0, "pose_gate.max_speed_mps");
+    SHIPCTL_DEFAULT(g, max_yaw_rate_radps, 2.0 * max_yaw / ship->d33 + 0.5,
+                    "pose_gate.max_yaw_rate_radps");
+    if (absl::Status s = ToPoseGateConfig(c).Validate(); !s.ok()) return s;
+  }
+
+  // Whatever the control library checks on top (weights, ranges).
+  if (absl::Status s = ToMpcTuning(c).Validate(); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("mpc: ", s.message()));
+  }
+  return c;
+}
+
+control::MpcTuning ToMpcTuning(const v1::ControllerConfig& c) {
+  control::MpcTuning t;
+  const v1::MpcConfig& m = c.mpc();
+  t.q = Vector3d(m.q().x(), m.q().y(), m.q().psi());
+  t.r = Vector2d(m.r().surge(), m.r().yaw());
+  t.terminal_weight = m.terminal_weight();
+  t.reference_gain = m.reference_gain();
+  t.rate_max = Vector2d(m.rate_max().surge_n(), m.rate_max().yaw_nm());
+  t.bounds.min = ToVector(c.bounds().min());
+  t.bounds.max = ToVector(c.bounds().max());
+  return t;
+}
+
+control::PoseGateConfig ToPoseGateConfig(const v1::ControllerConfig& c) {
+  constexpr double kDegToRad = 0.017453292519943295;
+  const v1::PoseGateConfig& g = c.pose_gate();
+  control::PoseGateConfig out;
+  out.predict_from_estimate = c.observer() == v1::OBSERVER_KIND_EKF;
+  out.position_gate_m = g.position_gate_m();
+  out.position_gate_growth_mps = g.position_gate_growth_mps();
+  out.heading_gate_rad = g.heading_gate_deg() * kDegToRad;
+  out.heading_gate_growth_radps = g.heading_gate_growth_degps() * kDegToRad;
+  out.reinitialize_after_s = g.reinitialize_after_s();
+  out.max_speed_mps = g.max_speed_mps();
+  out.max_yaw_rate_radps = g.max_yaw_rate_radps();
+  return out;
+}
+
+namespace {
+
+absl::StatusOr<std::unique_ptr<control::StateObserver>> BuildObserver(
+    const v1::ControllerConfig& c, const control::ShipParams& ship) {
+  if (c.observer() == v1::OBSERVER_KIND_EKF) {
+    control::EkfObserverConfig e;
+    e.ship = ship;
+    e.position_sigma_m = c.ekf().position_sigma_m();
+    e.heading_sigma_deg = c.ekf().heading_sigma_deg();
+    e.velocity_process_sigma = c.ekf().velocity_process_sigma();
+    e.yaw_rate_process_sigma = c.ekf().yaw_rate_process_sigma();
+    e.disturbance_process_sigma = c.ekf().disturbance_process_sigma();
+    e.current_process_sigma = c.ekf().current_process_sigma();
+    e.estimate_current = c.ekf().estimate_current();
+    e.surge_disturbance_process_sigma = c.ekf().surge_disturbance_process_sigma();
+    e.initial_velocity_sigma = c.ekf().initial_velocity_sigma_mps();
+    e.initial_yaw_rate_sigma = c.ekf().initial_yaw_rate_sigma_radps();
+    e.initial_disturbance_sigma = c.ekf().initial_disturbance_sigma();
+    e.initial_current_sigma = c.ekf().initial_current_sigma_mps();
+    auto o = control::EkfObserver::Create(e);
+    if (!o.ok()) return o.status();
+    return std::unique_ptr<control::StateObserver>(std::move(*o));
+  }
+  control::DirectObserverConfig d;
+  d.filter_time_constant_s = c.direct_observer().filter_time_constant_s();
+  d.sample_time_s = c.sample_time_s();
+  auto o = control::DirectObserver::Create(d);
+  if (!o.ok()) return o.status();
+  return std::unique_ptr<control::StateObserver>(std::move(*o));
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
+    const v1::ControllerConfig& c, std::shared_ptr<const control::Reference> reference) {
+  absl::StatusOr<control::ShipParams> ship = ToShipParams(c.ship());
+  if (!ship.ok()) return ship.status();
+  auto observer = BuildObserver(c, *ship);
+  if (!observer.ok()) return observer.status();
+
+  if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) {
+    if (reference == nullptr) {
+      return absl::InvalidArgumentError("the LOS+PID controller needs a path");
+    }
+    control::LosPidConfig l;
+    l.ship = *ship;
+    l.bounds = ToMpcTuning(c).bounds;
+    l.sample_time_s = c.sample_time_s();
+    l.lookahead_m = c.los_pid().lookahead_m();
+    l.heading_kp = c.los_pid().heading_kp();
+    l.heading_ki = c.los_pid().heading_ki();
+    l.heading_kd = c.los_pid().heading_kd();
+    l.surge_kp = c.los_pid().surge_kp();
+    l.surge_ki = c.los_pid().surge_ki();
+    l.along_track_gain = c.los_pid().along_track_gain();
+    l.max_speed_correction = c.los_pid().max_speed_correction_mps();
+    l.feedforward_lead_s = c.los_pid().feedforward_lead_s();
+    l.cross_track_integral_gain = c.los_pid().cross_track_integral_gain();
+    l.compensate_current = c.los_pid().compensate_current();
+    l.gate = ToPoseGateConfig(c);
+    auto ctl = control::LosPidController::Create(l, std::move(*observer), std::move(reference));
+    if (!ctl.ok()) return ctl.status();
+    return std::unique_ptr<control::Controller>(std::move(*ctl));
+  }
+
+  control::MpcConfig m;
+  m.prediction.ship = *ship;
+  m.prediction.sample_time_s = c.sample_time_s();
+  m.prediction.horizon = static_cast<int>(c.mpc().horizon());
+  m.prediction.control_horizon = static_cast<int>(c.mpc().control_horizon());
+  m.prediction.mode = c.mpc().linearization() == v1::LINEARIZATION_MODE_PAPER
+                          ? control::LinearizationMode::kPaper
+                          : control::LinearizationMode::kLtv;
+  m.tuning = ToMpcTuning(c);
+  m.solver =
+      c.mpc().solver() == v1::SOLVER_KIND_GA ? control::SolverKind::kGa : control::SolverKind::kQp;
+  m.qp.max_iterations = static_cast<int>(c.mpc().qp().max_iterations());
+  m.ga.population = static_cast<int>(c.mpc().ga().population());
+  m.ga.generations = static_cast<int>(c.mpc().ga().generations());
+  m.ga.seed = c.mpc().ga().seed();
+  m.compensate = c.estimator().compensate();
+  m.gate = ToPoseGateConfig(c);
+
+  std::unique_ptr<control::DisturbanceEstimator> estimator;
+  std::unique_ptr<control::DelayCompensatedEstimator> delayed;
+  if (c.observer() != v1::OBSERVER_KIND_EKF && c.estimator().delay_compensated()) {
+    control::DelayCompensatedEstimatorConfig dc;
+    dc.ship = *ship;
+    dc.observer_time_constant_s = c.direct_observer().filter_time_constant_s();
+    dc.lowpass_time_constant_s = c.estimator().lowpass_time_constant_s();
+    if (absl::Status s = dc.Validate(); !s.ok()) return s;
+    delayed = std::make_unique<control::DelayCompensatedEstimator>(dc);
+  } else if (c.observer() != v1::OBSERVER_KIND_EKF) {
+    control::DisturbanceEstimatorConfig dc;
+    dc.ship = *ship;
+    dc.lowpass_time_constant_s = c.estimator().lowpass_time_constant_s();
+    // The paper's estimator is Euler-discretised (eq. 13); LTV mode uses the exact one.
+    dc.discretization = m.prediction.mode == control::LinearizationMode::kPaper
+                            ? control::DisturbanceEstimatorConfig::Discretization::kEuler
+                            : control::DisturbanceEstimatorConfig::Discretization::kExact;
+    if (absl::Status s = dc.Validate(); !s.ok()) return s;
+    estimator = std::make_unique<control::DisturbanceEstimator>(dc);
+  }
+  auto ctl = control::MpcController::Create(m, std::move(*observer), std::move(estimator),
+                                            std::move(reference), std::move(delayed));
+  if (!ctl.ok()) return ctl.status();
+  return std::unique_ptr<control::Controller>(std::move(*ctl));
+}
+
+}  // namespace shipctl

@@ -1,0 +1,179 @@
+// Extended Kalman filter on the ship model (notes section 4), fed measured
+// pose only, with the disturbances as extra random-walk states:
+//
+//   z = [x, y, psi, u, v, r, d_u, d_r, Vc_n, Vc_e]
+//
+// d = [d_u, d_r] is the input-channel disturbance of eq. 11 (body-fixed, acts
+// on the kinetics); Vc is an earth-fixed ocean current (acts on the
+// kinematics: eta_dot = J(psi) nu + [Vc; 0]), so nu is relative to the water.
+// Observability: a beam current shows as a sideways drift that no input can
+// cause (there is no sway input), and d_r as an unexplained yaw
+// acceleration. But on a straight course, shifting u by c, d_u by d11 c and
+// the along-track current by -c leaves the ground track unchanged: that
+// direction is seen only when the heading changes. Between turns the filter
+// splits it according to its priors and process noises (with the defaults,
+// mostly into u and d_u).
+//
+// Prediction over dt: the mean with RK4 of ShipDynamics (sub-steps <= 0.25 s)
+// and the transition matrix Phi from the variational equation Phi' = A(z(t))
+// Phi integrated with the same RK4 stages (A = the analytic augmented
+// Jacobian along the sub-step trajectory: more accurate than I + dt A +
+// dt^2 A^2 / 2 at the start point). Process noise: continuous white noise of
+// spectral density Qc = diag(sigma^2) on u, v, r, d, Vc (the sigmas are "per
+// sqrt(s)"), discretised with the trapezoidal rule Q_d = (Phi Qc Phi^T + Qc)
+// dt / 2, which also lets the disturbance noise reach the velocities within
+// one step. Update: pose measurement, heading innovation wrapped with
+// WrapToPi (heading state unwrapped), Joseph form, then symmetrised. A
+// missing sample predicts only. Internally d is kept in kInputScale units so
+// that the covariance is well scaled. No heap allocation in Update.
+//
+// Defaults, tuned in the MPC closed loop on the paper scenario with GNSS 1 m
+// and compass 0.5 deg (sim/scenarios/paper_noisy.textproto, t >= 100 s,
+// seeds 1-3): filtered position error 0.32-0.35 m RMS with samples at 4 Hz
+// (0.43-0.46 m at 2 Hz), heading 0.19-0.20 deg (0.25-0.27), u 0.08 m/s,
+// v 0.0033 m/s, r 0.0015 rad/s. The along-track part (0.30 m at 4 Hz, 0.39 m
+// at 2 Hz) is set by the surge disturbance: neither this random walk nor an
+// integrated one (offline study) estimates the paper's d_u better than ~80 %
+// of its RMS from 1 m fixes. The disturbance channels get separate noises:
+// d_u 1.5e3 N/sqrt(s) (more makes u noisy, less lags the surge signal), d_r
+// 2e3 N m/sqrt(s). Constant or slow disturbances are estimated (zig-zag
+// test, constant d: d_r to 10 %, d_u to 60 %); the paper's fast sinusoids
+// are not, with this compass: d_r error 3.4e4 N m RMS against a 3.2e4 N m
+// signal (0.2-0.3 rad/s at 4e4 N m moves the heading by ~0.4 deg; a larger
+// d_r noise only adds noise). The current's noise, 0.003 m/s per sqrt(s), is
+// a compromise: a current random walk lets the filter explain position noise
+// as drift (cross-track estimate without a current 0.14-0.18 m at 4 Hz
+// against 0.08-0.11 m with estimate_current = false), and the simulator's slowly varying
+// 0.5 m/s current (Gauss-Markov, 300 s, 0.05 m/s, i.e. ~0.004 m/s per
+// sqrt(s) short-term) is followed as well as with 0.005 (closed-loop
+// position 0.46-0.52 m at 4 Hz, sim/scenarios/current_mismatch.textproto).
+//
+// Innovation gating: a valid sample whose squared Mahalanobis distance
+// nu' S^-1 nu (nu the innovation, S = P_pose + R) exceeds innovation_gate is
+// treated as missing (prediction only) and counted (gated_samples()). The
+// default, 50, is the chi-square (3 dof) quantile of 1 - 8e-11: a consistent
+// filter gates no real fix in centuries of 4 Hz samples, while an absurd
+// pose (a corrupt 1.7e308 m fix, a GNSS jump of tens of sigmas) cannot
+// drag the state away. There is no lockout: while samples are gated the
+// covariance grows, so a real jump (a re-surveyed origin) is taken once S
+// has grown enough to put it inside the gate.
+//
+// estimate_current = false keeps the 10 states, with zero process noise and
+// zero initial covariance on the current: it stays exactly zero.
+#ifndef SHIPCTL_CONTROL_EKF_OBSERVER_H_
+#define SHIPCTL_CONTROL_EKF_OBSERVER_H_
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include <Eigen/Core>
+
+#include "control/observer.h"
+#include "control/types.h"
+
+namespace shipctl::control {
+
+struct EkfObserverConfig {
+  ShipParams ship;
+  // Measurement noise (standard deviations).
+  double position_sigma_m = 1.0;
+  double heading_sigma_deg = 0.5;
+  // Process noise, as standard deviations of continuous white noise per
+  // sqrt(s) (square roots of spectral densities); > 0 except the current's
+  // (>= 0). Velocity noise covers model mismatch in the kinetics; the
+  // disturbance and current noises set how fast their estimates follow.
+  double velocity_process_sigma = 0.01;            // m/s per sqrt(s), on u and v
+  double yaw_rate_process_sigma = 0.001;           // rad/s per sqrt(s)
+  double disturbance_process_sigma = 0.02e5;       // N m per sqrt(s), yaw-moment channel d_r
+  double surge_disturbance_process_sigma = 1.5e3;  // N per sqrt(s), surge-force channel d_u
+  double current_process_sigma = 0.003;            // m/s per sqrt(s), each component
+  bool estimate_current = true;
+  // Initial uncertainty after Reset (the pose's are the measurement sigmas).
+  // The speed one is wide so that a filter reset on a moving ship converges;
+  // the current one is narrower than a typical current, which makes the
+  // filter explain an unobservable along-track ground-speed offset (see
+  // above) by u and d_u rather than by the current until the ship turns.
+  double initial_velocity_sigma = 2.0;       // m/s, u and v
+  double initial_yaw_rate_sigma = 0.02;      // rad/s
+  double initial_disturbance_sigma = 0.3e5;  // N, N m
+  double initial_current_sigma = 0.2;        // m/s, each component
+  // Gate on the squared Mahalanobis distance of the innovation (chi-square,
+  // 3 dof), > 0; +infinity disables gating.
+  double innovation_gate = 50.0;
+
+  // OK when every figure is finite and positive (the current's may be 0;
+  // the gate may be +infinity) and the ship parameters are valid.
+  absl::Status Validate() const;
+};
+
+class EkfObserver : public StateObserver {
+ public:
+  static constexpr int kStates = 10;
+  using StateVector = Eigen::Matrix<double, kStates, 1>;
+  using Covariance = Eigen::Matrix<double, kStates, kStates>;
+  // Indices of the augmented states (the first six are StateIndex).
+  enum AugmentedIndex : int { kDu = 6, kDr = 7, kVcN = 8, kVcE = 9 };
+
+  // `config` must be valid (see Create for a checked construction). Until
+  // Reset is called, the first valid measurement resets the filter there.
+  explicit EkfObserver(const EkfObserverConfig& config = {});
+
+  static absl::StatusOr<std::unique_ptr<EkfObserver>> Create(const EkfObserverConfig& config);
+
+  // At rest at `pose`, d = 0, Vc = 0, initial covariance from the config.
+  void Reset(double t0, const Vector3d& pose) override;
+
+  // InvalidArgument (nothing changes) when z.t is not finite, not greater
+  // than the previous update's time or more than kMaxIntegrationSpanS after
+  // it (discretization.h: the prediction's RK4 work is bounded), or a valid
+  // pose, the input or the updated estimate is not finite.
+  // FailedPrecondition when never initialised and z is missing. A gated
+  // sample (see above) is OK.
+  absl::Status Update(const PoseMeasurement& z, const Vector2d& applied_input) override;
+
+  const ObserverEstimate& estimate() const override { return estimate_; }
+  std::optional<double> time() const override {
+    return initialized_ ? std::optional<double>(t_) : std::nullopt;
+  }
+
+  // The internal state and covariance (d in kInputScale units).
+  const StateVector& state() const { return z_; }
+  const Covariance& covariance() const { return p_; }
+  // The last innovation [x, y, psi] (heading wrapped); zero after a missing
+  // or gated sample.
+  const Vector3d& innovation() const { return innovation_; }
+  // Valid samples rejected by the innovation gate since construction (a
+  // diagnostic: not reset by Reset, not part of a snapshot).
+  int64_t gated_samples() const { return gated_samples_; }
+  const EkfObserverConfig& config() const { return config_; }
+
+  // Snapshot support (observer.h). RestoreState rejects non-finite values and
+  // a covariance that is not symmetric with a non-negative diagonal.
+  void SaveState(StateWriter& w) const override;
+  absl::Status RestoreState(StateReader& r) override;
+
+ private:
+  // `substeps` from SubstepCount (bounded).
+  void Predict(double dt, int substeps, const Vector2d& tau);
+  // False (and nothing changes) when the innovation is outside the gate.
+  bool Correct(const Vector3d& pose);
+  void Publish();
+
+  EkfObserverConfig config_;
+  bool initialized_ = false;
+  double t_ = 0.0;
+  StateVector z_ = StateVector::Zero();
+  Covariance p_ = Covariance::Zero();
+  StateVector qc_ = StateVector::Zero();  // diagonal of the spectral density
+  Vector3d r_diag_ = Vector3d::Zero();    // measurement variances
+  Vector3d innovation_ = Vector3d::Zero();
+  ObserverEstimate estimate_;
+  int64_t gated_samples_ = 0;
+};
+
+}  // namespace shipctl::control
+
+#endif  // SHIPCTL_CONTROL_EKF_OBSERVER_H_

@@ -1,0 +1,97 @@
+#include "control/prediction.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+
+#include "control/discretization.h"
+#include "control/ship_model.h"
+
+namespace shipctl::control {
+
+absl::Status PredictionConfig::Validate() const {
+  if (absl::Status s = ship.Validate(); !s.ok()) return s;
+  if (!std::isfinite(sample_time_s) || sample_time_s <= 0 || sample_time_s > 60) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("sample time must be in (0, 60] s, got ", sample_time_s));
+  }
+  if (horizon < 1 || horizon > 200) {
+    return absl::InvalidArgumentError(absl::StrCat("horizon N must be in 1..200, got ", horizon));
+  }
+  if (control_horizon < 1 || control_horizon > horizon) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("control horizon Nc must be in 1..N (", horizon, "), got ", control_horizon));
+  }
+  if (rk4_substeps < 1 || rk4_substeps > 100) {
+    return absl::InvalidArgumentError("rk4 substeps must be in 1..100");
+  }
+  return absl::OkStatus();
+}
+
+AugmentedModel PaperAugmentedModel(const ShipParams& p, const Vector6d& x, double ta) {
+  AugmentedModel m;
+  m.A_bar.setZero();
+  m.A_bar.topLeftCorner<6, 6>() = Matrix6d::Identity() + ta * BilinearA(p, x);  // eq. 7
+  m.A_bar.topRightCorner<6, 2>() = ta * InputMatrixB(p);
+  m.A_bar.bottomRightCorner<2, 2>().setIdentity();
+  m.B_bar.topRows<6>() = ta * InputMatrixB(p);
+  m.B_bar.bottomRows<2>().setIdentity();
+  m.C_bar.setZero();
+  m.C_bar.leftCols<3>().setIdentity();
+  return m;
+}
+
+Predictor::Predictor(const PredictionConfig& config) : config_(config) {
+  const int n = config_.horizon, nc = config_.control_horizon;
+  h_.setZero(3 * n, 2 * nc);
+  b_.setZero(3 * n);
+  s_.setZero(6, 2 * nc);
+  tmp_.setZero(6, 2 * nc);
+  x_nom_.assign(n + 1, Vector6d::Zero());
+}
+
+void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal,
+                      const Vector2d& d_model, const Vector2d& current) {
+  const int n = config_.horizon, nc = config_.control_horizon;
+  const double ta = config_.sample_time_s;
+  s_.setZero();
+  Vector6d s_aff = x0;  // affine part: x_i = S_i v + s_aff_i
+
+  Matrix6d a_paper;
+  Matrix62d b_paper;
+  if (config_.mode == LinearizationMode::kPaper) {
+    a_paper = Matrix6d::Identity() + ta * BilinearA(config_.ship, x0);  // eq. 7, frozen at x_k
+    b_paper = ta * InputMatrixB(config_.ship);
+  }
+  x_nom_[0] = x0;
+  DiscreteStep step;
+  for (int i = 0; i < n; ++i) {
+    const int j = std::min(i, nc - 1);         // block of v that drives u_{k+i}
+    const int live = 2 * std::min(i + 1, nc);  // columns of S that can be non-zero
+    const Matrix6d* a;
+    const Matrix62d* b;
+    Vector6d c;  // affine term of x_{i+1} = A x_i + B u_i + c
+    if (config_.mode == LinearizationMode::kPaper) {
+      a = &a_paper;
+      b = &b_paper;
+      c.setZero();
+    } else {
+      const Vector2d& ubar = u_nominal[i];
+      Rk4StepWithJacobians(config_.ship, x_nom_[i], ubar, d_model, current, ta,
+                           config_.rk4_substeps, &step);
+      x_nom_[i + 1] = step.x_next;
+      a = &step.A;
+      b = &step.B;
+      c = step.x_next - step.A * x_nom_[i] - step.B * ubar;
+    }
+    tmp_.leftCols(live).noalias() = (*a) * s_.leftCols(live);
+    s_.leftCols(live) = tmp_.leftCols(live);
+    s_.block<6, 2>(0, 2 * j) += *b;
+    s_aff = (*a) * s_aff + c;
+    h_.block(3 * i, 0, 3, 2 * nc) = s_.topRows<3>();
+    b_.segment<3>(3 * i) = s_aff.head<3>();
+  }
+}
+
+}  // namespace shipctl::control

@@ -1,0 +1,85 @@
+// Condensed output prediction over the horizon, eq. 16-17:
+//
+//   Y = [y_{k+1}; ...; y_{k+N}] = H v + b,     y = C x = [x, y, psi]
+//
+// as an affine function of the free inputs v = [u_k; ...; u_{k+Nc-1}]
+// (absolute inputs, SI units; u_{k+i} = u_{k+Nc-1} for i >= Nc). The paper
+// writes the same prediction with increments p = [du_k; ...] via the
+// augmented model of eq. 8; the two are related by the invertible map
+// v = u_{k-1} + L p (L block lower-triangular ones), see PaperAugmentedModel.
+// Absolute inputs turn the actuator bounds into simple bounds.
+//
+// Two linearisations behind one class:
+//  - kPaper: eq. 7 frozen at x_k, x_{i+1} = (I + Ta A(x_k)) x_i + Ta B u_i;
+//  - kLtv: successive linearisation of the full f along a nominal trajectory
+//    (RK4 rollout of nominal inputs from x_k), with the exact Jacobians of the
+//    RK4 map and the affine terms kept; includes d(J(psi) nu)/d psi.
+// H is built by one forward recursion of the state sensitivity S_i =
+// dx_i/dv (no matrix powers are recomputed per block).
+#ifndef SHIPCTL_CONTROL_PREDICTION_H_
+#define SHIPCTL_CONTROL_PREDICTION_H_
+
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include <Eigen/Core>
+
+#include "control/types.h"
+
+namespace shipctl::control {
+
+enum class LinearizationMode { kLtv, kPaper };
+
+struct PredictionConfig {
+  ShipParams ship;
+  double sample_time_s = 0.5;  // Ta
+  int horizon = 20;            // N
+  int control_horizon = 20;    // Nc, 1..N
+  LinearizationMode mode = LinearizationMode::kLtv;
+  int rk4_substeps = 1;  // per sample, kLtv only
+
+  absl::Status Validate() const;
+};
+
+// The paper's augmented model, eq. 8, for z = [x; u_{k-1}] and increments:
+// z_{k+1} = A_bar z_k + B_bar du_k, y_k = C_bar z_k.
+struct AugmentedModel {
+  Eigen::Matrix<double, 8, 8> A_bar;
+  Eigen::Matrix<double, 8, 2> B_bar;
+  Eigen::Matrix<double, 3, 8> C_bar;
+};
+AugmentedModel PaperAugmentedModel(const ShipParams& p, const Vector6d& x, double ta);
+
+class Predictor {
+ public:
+  // Preallocates every buffer; Build() does not allocate.
+  explicit Predictor(const PredictionConfig& config);
+
+  // Builds H (3N x 2Nc) and b (3N).
+  //  x0:       current state estimate x_k (unwrapped heading)
+  //  u_nominal: N nominal inputs for kLtv (e.g. the previous solution shifted);
+  //             ignored for kPaper
+  //  d_model:  input-channel disturbance the plant is expected to see on top
+  //             of u (0 when d_hat is compensated); kLtv only
+  //  current:  earth-fixed current (north, east) in the kinematics; kLtv only
+  void Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal, const Vector2d& d_model,
+             const Vector2d& current);
+
+  const Eigen::MatrixXd& H() const { return h_; }
+  const Eigen::VectorXd& b() const { return b_; }
+  // Nominal states x_0..x_N of the last kLtv build (x_0 = x0).
+  const std::vector<Vector6d>& nominal_states() const { return x_nom_; }
+  const PredictionConfig& config() const { return config_; }
+
+ private:
+  PredictionConfig config_;
+  Eigen::MatrixXd h_;
+  Eigen::VectorXd b_;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> s_;  // S_i = d x_i / d v
+  Eigen::Matrix<double, 6, Eigen::Dynamic> tmp_;
+  std::vector<Vector6d> x_nom_;
+};
+
+}  // namespace shipctl::control
+
+#endif  // SHIPCTL_CONTROL_PREDICTION_H_
