@@ -18,6 +18,9 @@ RUN scripts/install-deps.sh --build && rm -rf /var/lib/apt/lists/*
 # Only the sources (no build/ or out/ directories of a developer's tree).
 COPY CMakeLists.txt ./
 COPY proto proto
+COPY control control
+COPY config config
+COPY session session
 COPY server server
 COPY client client
 COPY sim sim
