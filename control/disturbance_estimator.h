@@ -1,4 +1,4 @@
-// The uncertainty estimator of eq. 11-15 (notes section 5). Per sample, the
+// The uncertainty estimator of eq. 11-15 (docs/design.md, "Uncertainty estimator"). Per sample, the
 // velocity part of the model predicts nu_m_k from nu_{k-1} and the input
 // tau_{k-1} that was really applied over the interval; the residual is
 // explained by an input-channel disturbance d held over the interval:

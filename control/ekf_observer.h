@@ -1,4 +1,4 @@
-// Extended Kalman filter on the ship model (notes section 4), fed measured
+// Extended Kalman filter on the ship model (docs/design.md, "Observers"), fed measured
 // pose only, with the disturbances as extra random-walk states:
 //
 //   z = [x, y, psi, u, v, r, d_u, d_r, Vc_n, Vc_e]

@@ -1,4 +1,4 @@
-// Reference paths (notes section 2, proto/shipctl/v1/path.proto): a
+// Reference paths (docs/design.md, "Scenario", proto/shipctl/v1/path.proto): a
 // sequence of lines and arcs flown at given speeds, or time-stamped waypoints
 // interpolated with a C1 cubic Hermite (Catmull-Rom) spline in time.
 //

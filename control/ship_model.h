@@ -1,4 +1,4 @@
-// The 3-DOF underactuated ship model of paper eq. 1-6 (notes section 1).
+// The 3-DOF underactuated ship model of paper eq. 1-6 (docs/design.md, "Model").
 //
 //   eta_dot = J(psi) nu + [V_c; 0]
 //   M nu_dot + C(nu) nu + D nu = F (tau + d),     F = [[1,0],[0,0],[0,1]]

@@ -1,7 +1,7 @@
 // Core value types of the shipctl control library.
 //
 // Units are SI throughout (m, rad, s, N, N m). State vector x = [x, y, psi,
-// u, v, r] (notes section 1): earth-fixed NED position and heading, then the
+// u, v, r] (docs/design.md, "Model"): earth-fixed NED position and heading, then the
 // body-fixed velocity relative to the water. Input tau = [tau_u, tau_r].
 // Nothing in control/ does I/O or knows about protobuf or gRPC.
 #ifndef SHIPCTL_CONTROL_TYPES_H_
@@ -23,7 +23,7 @@ using Matrix62d = Eigen::Matrix<double, 6, 2>;
 enum StateIndex : int { kX = 0, kY = 1, kPsi = 2, kU = 3, kV = 4, kR = 5 };
 
 // The scale of the inputs (1e5 N and 1e5 N m): the paper's GA bounds and
-// disturbance signals are in these units (notes section 1). Solvers work in
+// disturbance signals are in these units (docs/design.md, "Model"). Solvers work in
 // scaled inputs internally so that forces and moments are O(1).
 inline constexpr double kInputScale = 1e5;
 

@@ -1,5 +1,5 @@
-// The simulated environment's disturbances (issue 4 item 2): the paper's
-// d1, d2 (notes section 1), an ocean current, a wave-drift bias and constant
+// The simulated environment's disturbances: the paper's
+// d1, d2 (docs/design.md, "Model"), an ocean current, a wave-drift bias and constant
 // forces, composable and seeded.
 //
 // A source gives the input-channel disturbance d(t) (N, N m; it enters as
@@ -83,7 +83,7 @@ class ZeroDisturbance : public DisturbanceSource {
   void AdvanceTo(double) override {}
 };
 
-// The paper's section 4 signals, in units of 1e5 (notes section 1):
+// The paper's section 4 signals, in units of 1e5 (docs/design.md, "Model"):
 // d1 = scale (0.05 sin(0.1 t) - 0.01) 1e5 N, d2 = scale (0.2 sin(0.2 t) + 0.4 cos(0.3 t)) 1e5 N m.
 class PaperDisturbance : public DisturbanceSource {
  public:

@@ -42,7 +42,7 @@ class LatencySamples {
   std::vector<double> v_;
 };
 
-// The metrics of one window of a run (issue 4 item 7).
+// The metrics of one window of a run.
 struct TrackingMetrics {
   RmsMax position_error_m;
   RmsMax heading_error_deg;

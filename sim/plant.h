@@ -1,5 +1,5 @@
-// The "true" ship of the simulator (issue 4 item 1): the 3-DOF model of
-// notes section 1 (shipctl::control::ShipDynamics) with its own parameters,
+// The "true" ship of the simulator: the 3-DOF model of
+// docs/design.md, "Model" (shipctl::control::ShipDynamics) with its own parameters,
 // which may differ from the controller's nominal ones (model mismatch), and
 // its own actuator saturation. It is the world, not the controller's model.
 #ifndef SHIPCTL_SIM_PLANT_H_

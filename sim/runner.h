@@ -39,7 +39,7 @@ struct RunResult {
 absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLink& link,
                                         const RunOptions& options);
 
-// The report of issue 4 item 7 as JSON (keys documented in docs/simulator.md).
+// The run report as JSON (keys documented in docs/simulator.md).
 std::string ReportJson(const RunResult& result);
 // A human-readable metrics table.
 std::string MetricsTable(const RunResult& result);

@@ -1,4 +1,4 @@
-// Tests of the genetic-algorithm QP solver (issue 3 item 5): determinism, constraints honoured,
+// Tests of the genetic-algorithm QP solver: determinism, constraints honoured,
 // cost close to (and never below) the exact optimum, infeasibility and invalid input.
 #include "control/ga_solver.h"
 

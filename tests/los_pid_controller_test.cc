@@ -41,7 +41,7 @@ class LinePath : public Reference {
   Vector2d origin_;
 };
 
-// The paper's path (notes section 2): 1200 m north at 4 m/s, a full
+// The paper's path (docs/design.md, "Scenario"): 1200 m north at 4 m/s, a full
 // starboard circle of radius 200 m in 325 s, then north again.
 class PaperPath : public Reference {
  public:

@@ -13,7 +13,7 @@ namespace shipctl::control {
 namespace {
 
 constexpr double kPi = std::numbers::pi;
-const double kArcSpeed = 2 * kPi * 200 / 325;  // notes section 2
+const double kArcSpeed = 2 * kPi * 200 / 325;  // docs/design.md, "Scenario"
 
 std::unique_ptr<SegmentPath> PaperPath() {
   auto path = SegmentPath::Create(

@@ -64,7 +64,7 @@ TEST(PlantTest, InputDisturbanceAddsToThrustAndCurrentToGroundVelocity) {
   EXPECT_EQ(plant.state()[kV], 0);
 }
 
-// Steady state of the model under constant tau (notes section 1):
+// Steady state of the model under constant tau (docs/design.md, "Model"):
 //   0 = m22 v r - d11 u + tau_u,  0 = -m11 u r - d22 v,  0 = (m11 - m22) u v - d33 r + tau_r.
 // The second gives v = -m11 u r / d22; then u(r) = tau_u / (d11 + m11 m22 r^2 / d22) and
 // r solves r (d33 + (m11 - m22) m11 u(r)^2 / d22) = tau_r (bisection).
@@ -101,7 +101,7 @@ double Circumradius(const Vector2d& a, const Vector2d& b, const Vector2d& c) {
 
 TEST(PlantTest, SteadyTurningRadiusMatchesClosedForm) {
   const ShipParams p;
-  const Vector2d tau(83.2e3, 143e3);  // about the paper's circle (notes section 1)
+  const Vector2d tau(83.2e3, 143e3);  // about the paper's circle (docs/design.md, "Model")
   const SteadyTurn expected = SolveSteadyTurn(p, tau[0], tau[1]);
   EXPECT_NEAR(expected.radius, 200, 10);  // sanity: the paper's circle
   EXPECT_LT(expected.v, 0);

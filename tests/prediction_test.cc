@@ -267,7 +267,7 @@ TEST(PredictionTest, LtvModeFollowsTheHeadingIntoThePosition) {
   // Unlike eq. 7 frozen at x_k, the LTV sensitivity of the lateral position
   // to the yaw moment includes d(J(psi) nu)/d psi: at 4 m/s a yaw moment
   // moves the ship sideways within the horizon, several times more than the
-  // paper's model predicts through the r -> v coupling (notes section 3).
+  // paper's model predicts through the r -> v coupling (docs/design.md, "Prediction").
   const int n = 20, nc = 20;
   Vector6d x0 = Vector6d::Zero();
   x0[kU] = 4.0;

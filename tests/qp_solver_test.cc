@@ -1,4 +1,4 @@
-// Tests of the exact dense QP solver (issue 3 item 4): KKT conditions on seeded random problems
+// Tests of the exact dense QP solver: KKT conditions on seeded random problems
 // (2..160 variables, some badly scaled), infeasibility, agreement with exhaustive active-set
 // enumeration, hot starts, the iteration cap, invalid input and allocation-free re-solves.
 #include "control/qp_solver.h"

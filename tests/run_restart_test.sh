@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # A ship_server restart in the middle of the paper scenario driven by
-# `ship_sim --server --realtime_factor=100` (issue 7, items 3 and 6):
+# `ship_sim --server --realtime_factor=100`:
 #   graceful  SIGTERM at t ~ 400 s, then a new ship_server on the same port and
 #             --state_dir: the report must equal an uninterrupted run's to 1e-9
 #             (every metric; timing keys excluded), i.e. the restart is bumpless.

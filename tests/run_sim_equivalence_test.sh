@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # ship_sim --in_process and ship_sim --server (through a real ship_server on
 # a free loopback port) must give identical metrics on a scenario: the gRPC
-# path must not change a number (issue 4). Timing fields are excluded.
+# path must not change a number. Timing fields are excluded.
 #   run_sim_equivalence_test.sh SHIP_SERVER SHIP_SIM SCENARIO
 set -euo pipefail
 server_bin=$1 sim_bin=$2 scenario=$3

@@ -1,5 +1,5 @@
 // The closed-loop runner, in-process, on a shortened paper scenario: the
-// report of issue 4 item 7, determinism, step counts, the CSV.
+// JSON report, determinism, step counts, the CSV.
 #include "sim/runner.h"
 
 #include <algorithm>

@@ -42,7 +42,7 @@ TEST(ScenarioTest, PaperScenarioLoads) {
   EXPECT_EQ(s.path().segments(0).line().length_m(), 1200.0);
   EXPECT_EQ(s.path().segments(1).arc().radius_m(), 200.0);
   EXPECT_NEAR(s.path().segments(1).arc().turn_angle_rad(), 2 * std::numbers::pi, 1e-15);
-  // A full circle of radius 200 m in 325 s (notes section 2).
+  // A full circle of radius 200 m in 325 s (docs/design.md, "Scenario").
   EXPECT_NEAR(s.path().segments(1).arc().speed_mps(), 2 * std::numbers::pi * 200 / 325, 1e-12);
   ASSERT_EQ(s.disturbances_size(), 1);
   EXPECT_TRUE(s.disturbances(0).has_paper());

@@ -1,4 +1,4 @@
-# Smoke runs of the benchmark binaries (issue 6), so that they keep working:
+# Smoke runs of the benchmark binaries, so that they keep working:
 # ship_bench on a few cheap benchmarks with a tiny minimum time (fails on any
 # benchmark error), and ship_load for 2 s against a ship_server it starts on
 # 127.0.0.1:0 (fails on any RPC error or when no step completes).

@@ -1,4 +1,4 @@
-# Security (issue 7): security_service_test also runs the ship_server binary
+# Security: security_service_test also runs the ship_server binary
 # (bad tokens file, TLS flag checks); secure_clients_service runs every client
 # against a ship_server with TLS, mTLS and bearer tokens
 # (tests/run_secure_clients_test.sh). Both generate certificates with

@@ -1,4 +1,4 @@
-# ship_sim in-process vs through ship_server: identical metrics (issue 4).
+# ship_sim in-process vs through ship_server: identical metrics.
 if(TARGET ship_server AND TARGET ship_sim)
   add_test(NAME sim_remote_equals_in_process
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_sim_equivalence_test.sh

@@ -57,7 +57,7 @@ std::string StateBytes(const Session& s) {
 }
 
 // Whether a restored session and its original agree: numbers to 1e-9 (the
-// bumpless-restart tolerance of issue 7), the rest exactly. The wall-clock
+// bumpless-restart tolerance of docs/reliability.md), the rest exactly. The wall-clock
 // compute time and the QP's iteration count may differ (the QP's working set
 // is deliberately not part of a snapshot; mpc_controller.cc RestoreState).
 bool Agree(const google::protobuf::Message& a, const google::protobuf::Message& b,
