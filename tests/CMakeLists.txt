@@ -1,14 +1,48 @@
-# Every tests/*_test.cc is a GoogleTest binary linked against all of the
-# project's libraries that exist. Tests that need more (binaries, servers,
-# Python) register themselves in tests/cmake/*.cmake.
+# Every tests/*_test.cc is a GoogleTest binary that links only the layers it
+# includes (see shipctl_test_layers below), so a control/ test that reached for
+# the service would not link: the build enforces the layering the way
+# tests/check_layers.sh checks it in the sources. Tests that need more
+# (binaries, servers, Python) register themselves in tests/cmake/*.cmake.
 include(GoogleTest)
 
-set(SHIPCTL_TEST_LIBS GTest::gtest GTest::gmock GTest::gtest_main Threads::Threads)
-foreach(lib shipctl_control shipctl_config shipctl_session shipctl_sim_proto shipctl_sim shipctl_service shipctl_client)
-  if(TARGET ${lib})
-    list(APPEND SHIPCTL_TEST_LIBS ${lib})
-  endif()
-endforeach()
+set(SHIPCTL_TEST_BASE_LIBS GTest::gtest GTest::gmock GTest::gtest_main Threads::Threads)
+
+# shipctl_test_layers(<source> <out-var>): the libraries of the layers whose
+# headers <source> includes ("control/...", "shipctl/v1/...", "server/..."), or
+# that a tests/testing/ fixture it includes needs.
+function(shipctl_test_layers src out)
+  file(STRINGS ${src} incs REGEX "^#include \"(control|config|session|sim|client|server|shipctl|grpc/health|tests/testing)/")
+  set(libs)
+  foreach(inc ${incs})
+    if(inc MATCHES "\"control/")
+      list(APPEND libs shipctl_control)
+    elseif(inc MATCHES "\"config/")
+      list(APPEND libs shipctl_config)
+    elseif(inc MATCHES "\"session/")
+      list(APPEND libs shipctl_session)
+    elseif(inc MATCHES "\"sim/")
+      list(APPEND libs shipctl_sim)
+    elseif(inc MATCHES "\"client/")
+      list(APPEND libs shipctl_client)
+    elseif(inc MATCHES "\"server/")
+      list(APPEND libs shipctl_service)
+    elseif(inc MATCHES "\"shipctl/sim/")
+      list(APPEND libs shipctl_sim_proto)
+    elseif(inc MATCHES "\"shipctl/")
+      list(APPEND libs shipctl_proto)
+    elseif(inc MATCHES "\"grpc/health/")
+      list(APPEND libs shipctl_health_proto)
+    elseif(inc MATCHES "\"tests/testing/")
+      list(APPEND libs shipctl_testing)
+    endif()
+  endforeach()
+  list(REMOVE_DUPLICATES libs)
+  set(${out} ${libs} PARENT_SCOPE)
+endfunction()
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/testing/CMakeLists.txt)
+  add_subdirectory(testing)
+endif()
 
 # Tests of the gRPC service and of concurrency: also run under TSan (.ci/run).
 set(SHIPCTL_SERVICE_TEST_PATTERN "service|server|concurrency|client|session_manager")
@@ -16,7 +50,7 @@ set(SHIPCTL_SERVICE_TEST_PATTERN "service|server|concurrency|client|session_mana
 # Heap-allocation counting. It replaces malloc for the whole process, so it is
 # linked only into the tests that count (an archive alone would not keep it
 # out of the others: any earlier object that calls malloc pulls it in).
-add_library(shipctl_allocation_counter STATIC allocation_counter.cc)
+add_library(shipctl_allocation_counter STATIC testing/allocation_counter.cc)
 target_include_directories(shipctl_allocation_counter PUBLIC ${PROJECT_SOURCE_DIR})
 set(SHIPCTL_ALLOCATION_COUNTING_TESTS qp_solver_test ekf_observer_test mpc_controller_test)
 
@@ -24,7 +58,8 @@ file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 foreach(src ${test_srcs})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE ${SHIPCTL_TEST_LIBS})
+  shipctl_test_layers(${src} layer_libs)
+  target_link_libraries(${name} PRIVATE ${SHIPCTL_TEST_BASE_LIBS} ${layer_libs})
   if(name IN_LIST SHIPCTL_ALLOCATION_COUNTING_TESTS)
     target_link_libraries(${name} PRIVATE shipctl_allocation_counter)
   endif()

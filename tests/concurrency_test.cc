@@ -15,6 +15,7 @@
 
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -23,27 +24,12 @@ constexpr int kSessions = 64;
 constexpr int kThreads = 8;  // each drives kSessions / kThreads sessions
 constexpr int kSteps = 12;   // per session
 
-v1::CreateSessionRequest ValidCreate(const std::string& label) {
-  v1::CreateSessionRequest req;
-  req.mutable_config();
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  req.set_label(label);
-  return req;
-}
+using test_support::StraightLineCreate;
 
 // Each session gets its own cross-track offset, so replies differ between
 // sessions and a mix-up shows.
 v1::StepRequest StepAt(const std::string& id, uint64_t k, double offset) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  req.mutable_pose()->set_y_m(offset);
-  return req;
+  return test_support::StepOnLine(id, k, {.y_m = offset});
 }
 
 std::unique_ptr<grpc::ClientContext> Ctx() {
@@ -90,7 +76,7 @@ TEST_F(ConcurrencyTest, ParallelSessionsOverStreamsAndUnaryWithCreatesAndCloses)
         auto stub = NewStub();
         for (int i = t; i < kSessions; i += kThreads) {
           v1::CreateSessionResponse resp;
-          grpc::Status s = stub->CreateSession(Ctx().get(), ValidCreate(std::to_string(i)), &resp);
+          grpc::Status s = stub->CreateSession(Ctx().get(), StraightLineCreate(std::to_string(i)), &resp);
           ASSERT_TRUE(s.ok()) << s.error_message();
           ids[i] = resp.session_id();
         }
@@ -169,7 +155,7 @@ TEST_F(ConcurrencyTest, ParallelSessionsOverStreamsAndUnaryWithCreatesAndCloses)
       auto stub = NewStub();
       for (int n = 0; n < 16; ++n) {
         v1::CreateSessionResponse created;
-        if (!stub->CreateSession(Ctx().get(), ValidCreate("churn"), &created).ok()) {
+        if (!stub->CreateSession(Ctx().get(), StraightLineCreate("churn"), &created).ok()) {
           failures.fetch_add(1);
           continue;
         }
@@ -233,7 +219,7 @@ TEST_F(ConcurrencyTest, SameInputsGiveSameRepliesRegardlessOfInterleaving) {
   std::string ids[2];
   for (std::string& id : ids) {
     v1::CreateSessionResponse resp;
-    ASSERT_TRUE(stub->CreateSession(Ctx().get(), ValidCreate("twin"), &resp).ok());
+    ASSERT_TRUE(stub->CreateSession(Ctx().get(), StraightLineCreate("twin"), &resp).ok());
     id = resp.session_id();
   }
   std::vector<v1::StepReply> out[2];

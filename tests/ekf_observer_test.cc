@@ -16,7 +16,7 @@
 #include "control/discretization.h"
 #include "control/ship_model.h"
 #include "control/state_codec.h"
-#include "tests/allocation_counter.h"
+#include "tests/testing/allocation_counter.h"
 
 namespace shipctl::control {
 namespace {

@@ -38,6 +38,7 @@
 
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -46,28 +47,18 @@ constexpr double kTa = 0.5;
 using Stream = grpc::ClientReaderWriter<v1::StepRequest, v1::StepReply>;
 
 v1::CreateSessionRequest ValidCreate(int horizon = 0) {
-  v1::CreateSessionRequest req;
+  v1::CreateSessionRequest req = test_support::StraightLineCreate("", 100000);
   if (horizon > 0) {
     // A long prediction (big replies) from a cheap QP (Nc = 1).
     req.mutable_config()->mutable_mpc()->set_horizon(horizon);
     req.mutable_config()->mutable_mpc()->set_control_horizon(1);
   }
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(100000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
   return req;
 }
 
 v1::StepRequest StepAt(const std::string& id, uint64_t k, bool prediction = false) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(kTa * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(4.0 * kTa * static_cast<double>(k) - 0.5);
-  req.mutable_pose()->set_y_m(0.3);
-  req.set_want_prediction(prediction);
-  return req;
+  return test_support::StepOnLine(
+      id, k, {.sample_time_s = kTa, .x_offset_m = -0.5, .y_m = 0.3, .want_prediction = prediction});
 }
 
 std::unique_ptr<grpc::ClientContext> Ctx(int seconds = 20) {

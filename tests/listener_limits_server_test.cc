@@ -37,6 +37,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 #ifndef SHIPCTL_SHIP_SERVER_BIN
 #error "SHIPCTL_SHIP_SERVER_BIN must be defined (tests/cmake/server_binary.cmake)"
@@ -155,15 +156,7 @@ class ServerProcess {
   int status_ = -1;
 };
 
-v1::CreateSessionRequest ValidCreate() {
-  v1::CreateSessionRequest req;
-  req.mutable_config();
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  return req;
-}
+using test_support::StraightLineCreate;
 
 std::unique_ptr<grpc::ClientContext> Ctx(milliseconds timeout) {
   auto ctx = std::make_unique<grpc::ClientContext>();
@@ -179,7 +172,7 @@ bool ServeOneClient(const std::string& address, milliseconds timeout) {
   auto stub = v1::ShipControl::NewStub(
       grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args));
   v1::CreateSessionResponse created;
-  if (!stub->CreateSession(Ctx(timeout).get(), ValidCreate(), &created).ok()) return false;
+  if (!stub->CreateSession(Ctx(timeout).get(), StraightLineCreate(), &created).ok()) return false;
   v1::StepRequest step;
   step.set_session_id(created.session_id());
   step.set_seq(1);
@@ -395,7 +388,7 @@ TEST(ListenerLimitsTest, SigtermWithOnlyIdleClientsExitsWithoutWaitingForTheDead
   auto used = grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
   auto stub = v1::ShipControl::NewStub(used);
   v1::CreateSessionResponse created;
-  ASSERT_TRUE(stub->CreateSession(Ctx(seconds(10)).get(), ValidCreate(), &created).ok());
+  ASSERT_TRUE(stub->CreateSession(Ctx(seconds(10)).get(), StraightLineCreate(), &created).ok());
   grpc::ChannelArguments args;
   args.SetInt("grpc.use_local_subchannel_pool", 1);
   auto connected = grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
@@ -424,7 +417,7 @@ TEST(ListenerLimitsTest, SigtermWaitsForACallInFlight) {
   auto stub =
       v1::ShipControl::NewStub(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()));
   v1::CreateSessionResponse created;
-  ASSERT_TRUE(stub->CreateSession(Ctx(seconds(10)).get(), ValidCreate(), &created).ok());
+  ASSERT_TRUE(stub->CreateSession(Ctx(seconds(10)).get(), StraightLineCreate(), &created).ok());
   auto ctx = Ctx(seconds(60));
   auto stream = stub->Control(ctx.get());
   v1::StepRequest step;

@@ -23,7 +23,8 @@
 
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
-#include "tests/temp_dir.h"
+#include "tests/testing/temp_dir.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -59,13 +60,7 @@ v1::CreateSessionRequest SmallSession() {
 }
 
 v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(2.0 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(8.0 * static_cast<double>(k));
-  req.mutable_pose()->set_y_m(0.3);
-  return req;
+  return test_support::StepOnLine(id, k, {.sample_time_s = 2, .y_m = 0.3});
 }
 
 class LongStepTest : public ::testing::Test {

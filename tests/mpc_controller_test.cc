@@ -20,7 +20,7 @@
 #include "control/discretization.h"
 #include "control/disturbance_estimator.h"
 #include "control/path.h"
-#include "tests/allocation_counter.h"
+#include "tests/testing/allocation_counter.h"
 
 namespace shipctl::control {
 namespace {

@@ -20,6 +20,7 @@
 #include "server/service/auth.h"
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -31,14 +32,7 @@ std::string ReadAll(const std::string& path) {
   return out.str();
 }
 
-v1::CreateSessionRequest ValidCreate() {
-  v1::CreateSessionRequest req;
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  return req;
-}
+using test_support::StraightLineCreate;
 
 class MtlsIdentityTest : public ::testing::Test {
  protected:
@@ -113,7 +107,7 @@ class MtlsIdentityTest : public ::testing::Test {
     grpc::ClientContext ctx;
     ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
     v1::CreateSessionResponse created;
-    grpc::Status s = stub->CreateSession(&ctx, ValidCreate(), &created);
+    grpc::Status s = stub->CreateSession(&ctx, StraightLineCreate(), &created);
     owner->clear();
     if (!s.ok()) return s;
     absl::StatusOr<v1::SessionInfo> info = server_->sessions().Get(created.session_id());
@@ -156,7 +150,7 @@ TEST_F(MtlsIdentityTest, ACertificateWithoutAnyIdentityIsRefused) {
   EXPECT_EQ(server_->sessions().size(), 0u);
   // Nor may it see what the anonymous principal owns (e.g. sessions restored
   // from an unauthenticated server's state files).
-  ASSERT_TRUE(server_->sessions().Create(ValidCreate(), /*owner=*/"").ok());
+  ASSERT_TRUE(server_->sessions().Create(StraightLineCreate(), /*owner=*/"").ok());
   auto stub = Stub("none");
   grpc::ClientContext ctx;
   v1::ListSessionsResponse list;

@@ -27,7 +27,7 @@
 #include "server/service/session_manager.h"
 #include "server/service/ship_server.h"
 #include "server/service/state_store.h"
-#include "tests/temp_dir.h"
+#include "tests/testing/temp_dir.h"
 
 namespace shipctl {
 namespace {

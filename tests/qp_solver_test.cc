@@ -14,7 +14,7 @@
 #include <Eigen/Dense>
 
 #include "control/qp.h"
-#include "tests/allocation_counter.h"
+#include "tests/testing/allocation_counter.h"
 
 namespace shipctl::control {
 namespace {

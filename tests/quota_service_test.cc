@@ -35,6 +35,7 @@
 #include "server/service/quota.h"
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -43,23 +44,10 @@ constexpr char kAliceToken[] = "alice-token-0123456789";
 constexpr char kBobToken[] = "bob-token-0123456789ab";
 constexpr char kOpsToken[] = "ops-token-0123456789abc";
 
-v1::CreateSessionRequest ValidCreate() {
-  v1::CreateSessionRequest req;
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  return req;
-}
+using test_support::StraightLineCreate;
 
 v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  req.mutable_pose()->set_y_m(0.3);
-  return req;
+  return test_support::StepOnLine(id, k, {.y_m = 0.3});
 }
 
 // ------------------------------------------------------------ tokens file
@@ -160,7 +148,7 @@ class QuotaServiceTest : public ::testing::Test {
   }
   grpc::Status Create(const std::string& token, std::string* id = nullptr) {
     v1::CreateSessionResponse resp;
-    grpc::Status s = stub_->CreateSession(Ctx(token).get(), ValidCreate(), &resp);
+    grpc::Status s = stub_->CreateSession(Ctx(token).get(), StraightLineCreate(), &resp);
     if (id != nullptr) *id = resp.session_id();
     return s;
   }
@@ -320,7 +308,7 @@ TEST(QuotaClientTest, ControlStreamAndUnaryStepRideOutTheStepRate) {
   absl::StatusOr<std::unique_ptr<ShipControlClient>> client =
       ShipControlClient::Connect(ClientFor((*server)->address(), kAliceToken));
   ASSERT_TRUE(client.ok()) << client.status();
-  absl::StatusOr<v1::CreateSessionResponse> created = (*client)->CreateSession(ValidCreate());
+  absl::StatusOr<v1::CreateSessionResponse> created = (*client)->CreateSession(StraightLineCreate());
   ASSERT_TRUE(created.ok()) << created.status();
   const std::string id = created->session_id();
 
@@ -354,8 +342,8 @@ TEST(QuotaClientTest, ControlStreamRetriesAStreamShedAtMaxStreams) {
   absl::StatusOr<std::unique_ptr<ShipControlClient>> client =
       ShipControlClient::Connect(ClientFor((*server)->address(), ""));
   ASSERT_TRUE(client.ok()) << client.status();
-  absl::StatusOr<v1::CreateSessionResponse> a = (*client)->CreateSession(ValidCreate());
-  absl::StatusOr<v1::CreateSessionResponse> b = (*client)->CreateSession(ValidCreate());
+  absl::StatusOr<v1::CreateSessionResponse> a = (*client)->CreateSession(StraightLineCreate());
+  absl::StatusOr<v1::CreateSessionResponse> b = (*client)->CreateSession(StraightLineCreate());
   ASSERT_TRUE(a.ok() && b.ok());
 
   // The only stream slot is taken...
@@ -440,8 +428,8 @@ TEST(QuotaBinaryTest, TheFlagsSetTheDefaultQuotaAndNeedPrincipals) {
     ClientOptions o = ClientFor(address, token);
     absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(o);
     ASSERT_TRUE(client.ok());
-    EXPECT_TRUE((*client)->CreateSession(ValidCreate()).ok()) << token;
-    EXPECT_EQ((*client)->CreateSession(ValidCreate()).status().code(),
+    EXPECT_TRUE((*client)->CreateSession(StraightLineCreate()).ok()) << token;
+    EXPECT_EQ((*client)->CreateSession(StraightLineCreate()).status().code(),
               absl::StatusCode::kResourceExhausted)
         << token;
   }

@@ -31,6 +31,7 @@
 #include "server/service/auth.h"
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -55,24 +56,10 @@ std::string ReadAll(const std::string& path) {
   return out.str();
 }
 
-v1::CreateSessionRequest ValidCreate() {
-  v1::CreateSessionRequest req;
-  req.mutable_config();
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  return req;
-}
+using test_support::StraightLineCreate;
 
 v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  req.mutable_pose()->set_y_m(0.3);
-  return req;
+  return test_support::StepOnLine(id, k, {.y_m = 0.3});
 }
 
 v1::UpdateSessionRequest ValidUpdate(const std::string& id) {
@@ -114,7 +101,7 @@ class RawClient {
 
   grpc::Status Create(std::string* id = nullptr) {
     v1::CreateSessionResponse resp;
-    grpc::Status s = stub_->CreateSession(Ctx().get(), ValidCreate(), &resp);
+    grpc::Status s = stub_->CreateSession(Ctx().get(), StraightLineCreate(), &resp);
     if (id != nullptr) *id = resp.session_id();
     return s;
   }
@@ -441,7 +428,7 @@ TEST_F(SecurityServiceTest, TlsWithTokensWorksThroughTheClientLibrary) {
     o.max_retries = 0;
     absl::StatusOr<std::unique_ptr<ShipControlClient>> client = ShipControlClient::Connect(o);
     ASSERT_TRUE(client.ok()) << client.status();
-    absl::StatusOr<v1::CreateSessionResponse> created = (*client)->CreateSession(ValidCreate());
+    absl::StatusOr<v1::CreateSessionResponse> created = (*client)->CreateSession(StraightLineCreate());
     ASSERT_TRUE(created.ok()) << created.status();
     const std::string id = created->session_id();
     absl::StatusOr<v1::StepReply> reply = (*client)->Step(StepAt(id, 1));
@@ -659,7 +646,7 @@ TEST(SessionHeaderServiceTest, ClientSendsTheSessionIdOnEveryPerSessionCall) {
       ShipControlClient::Connect(Target(absl::StrCat("127.0.0.1:", port)));
   ASSERT_TRUE(client.ok()) << client.status();
   ShipControlClient& c = **client;
-  ASSERT_TRUE(c.CreateSession(ValidCreate()).ok());
+  ASSERT_TRUE(c.CreateSession(StraightLineCreate()).ok());
   ASSERT_TRUE(c.ListSessions().ok());
   ASSERT_TRUE(c.Step(StepAt("s-1", 1)).ok());
   ASSERT_TRUE(c.GetSession("s-2").ok());

@@ -25,6 +25,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 #ifndef SHIPCTL_SHIP_SERVER_BIN
 #error "SHIPCTL_SHIP_SERVER_BIN must be defined (tests/cmake/server_binary.cmake)"
@@ -93,24 +94,9 @@ int RunToExit(const std::vector<std::string>& argv, const std::string& log) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-v1::CreateSessionRequest ValidCreate() {
-  v1::CreateSessionRequest req;
-  req.mutable_config();
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  return req;
-}
+using test_support::StraightLineCreate;
 
-v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  return req;
-}
+v1::StepRequest StepAt(const std::string& id, uint64_t k) { return test_support::StepOnLine(id, k); }
 
 std::unique_ptr<grpc::ClientContext> Ctx(int seconds = 20) {
   auto ctx = std::make_unique<grpc::ClientContext>();
@@ -194,7 +180,7 @@ TEST(ServerBinaryTest, SigtermMidStreamDrainsAndExitsZero) {
   auto channel = grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
   auto stub = v1::ShipControl::NewStub(channel);
   v1::CreateSessionResponse created;
-  grpc::Status s = stub->CreateSession(Ctx().get(), ValidCreate(), &created);
+  grpc::Status s = stub->CreateSession(Ctx().get(), StraightLineCreate(), &created);
   ASSERT_TRUE(s.ok()) << s.error_message();
 
   auto ctx = Ctx(60);
@@ -251,7 +237,7 @@ TEST(ServerBinaryTest, IdleStreamDoesNotHoldShutdownPastTheDeadline) {
   auto stub =
       v1::ShipControl::NewStub(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()));
   v1::CreateSessionResponse created;
-  ASSERT_TRUE(stub->CreateSession(Ctx().get(), ValidCreate(), &created).ok());
+  ASSERT_TRUE(stub->CreateSession(Ctx().get(), StraightLineCreate(), &created).ok());
   auto ctx = Ctx(60);
   auto stream = stub->Control(ctx.get());
   v1::StepReply reply;

@@ -36,6 +36,7 @@
 #include "server/service/ship_server.h"
 #include "server/service/status_mapping.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -46,28 +47,15 @@ constexpr double kTa = 0.5;
 
 // Default controller (all zero -> defaults), one 1000 m line at 4 m/s.
 v1::CreateSessionRequest ValidCreate(const std::string& label = "") {
-  v1::CreateSessionRequest req;
-  req.mutable_config();
-  v1::PathSpec* path = req.mutable_path();
-  path->mutable_start();
-  v1::LineSegment* line = path->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  req.set_label(label);
+  v1::CreateSessionRequest req = test_support::StraightLineCreate(label);
+  req.mutable_path()->mutable_start();  // an explicit start at the origin
   return req;
 }
 
 // Step k of a ship roughly on the path (x = 4 t, a small cross-track offset).
 v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(kTa * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(4.0 * kTa * static_cast<double>(k) - 0.5);
-  req.mutable_pose()->set_y_m(0.3);
-  req.mutable_pose()->set_psi_rad(0.01);
-  return req;
+  return test_support::StepOnLine(
+      id, k, {.sample_time_s = kTa, .x_offset_m = -0.5, .y_m = 0.3, .psi_rad = 0.01});
 }
 
 // Fields that legitimately differ between two equivalent sessions.

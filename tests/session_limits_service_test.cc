@@ -18,6 +18,7 @@
 #include "server/service/session_manager.h"
 #include "server/service/ship_server.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -46,13 +47,7 @@ v1::CreateSessionRequest WaypointRequest(int n) {
 }
 
 v1::StepRequest StepAt(const std::string& id, uint64_t k, bool predict = false) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  req.set_want_prediction(predict);
-  return req;
+  return test_support::StepOnLine(id, k, {.want_prediction = predict});
 }
 
 SessionManagerOptions ManagerOptions() {

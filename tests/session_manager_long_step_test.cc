@@ -15,6 +15,7 @@
 
 #include "control/step_budget.h"
 #include "server/service/session_manager.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
@@ -38,14 +39,7 @@ v1::CreateSessionRequest GaSession() {
   return req;
 }
 
-v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  return req;
-}
+v1::StepRequest StepAt(const std::string& id, uint64_t k) { return test_support::StepOnLine(id, k); }
 
 // A gate the step's budget hook blocks on.
 class Gate {

@@ -13,29 +13,14 @@
 
 #include "absl/time/time.h"
 #include "gtest/gtest.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl {
 namespace {
 
-v1::CreateSessionRequest ValidCreate(const std::string& label = "") {
-  v1::CreateSessionRequest req;
-  req.mutable_config();
-  v1::LineSegment* line = req.mutable_path()->add_segments()->mutable_line();
-  line->set_length_m(1000);
-  line->set_speed_mps(4);
-  req.mutable_initial_pose();
-  req.set_label(label);
-  return req;
-}
+using test_support::StraightLineCreate;
 
-v1::StepRequest StepAt(const std::string& id, uint64_t k) {
-  v1::StepRequest req;
-  req.set_session_id(id);
-  req.set_seq(k);
-  req.set_t_s(0.5 * static_cast<double>(k));
-  req.mutable_pose()->set_x_m(2.0 * static_cast<double>(k));
-  return req;
-}
+v1::StepRequest StepAt(const std::string& id, uint64_t k) { return test_support::StepOnLine(id, k); }
 
 // A clock the test moves by hand.
 class FakeClock {
@@ -71,9 +56,9 @@ TEST(SessionIdTest, UniqueHexOf128Bits) {
 
 TEST(SessionManagerTest, CreateGetListClose) {
   SessionManager manager;
-  absl::StatusOr<v1::CreateSessionResponse> a = manager.Create(ValidCreate("a"));
+  absl::StatusOr<v1::CreateSessionResponse> a = manager.Create(StraightLineCreate("a"));
   ASSERT_TRUE(a.ok()) << a.status();
-  absl::StatusOr<v1::CreateSessionResponse> b = manager.Create(ValidCreate("b"));
+  absl::StatusOr<v1::CreateSessionResponse> b = manager.Create(StraightLineCreate("b"));
   ASSERT_TRUE(b.ok()) << b.status();
   EXPECT_NE(a->session_id(), b->session_id());
   EXPECT_EQ(manager.size(), 2u);
@@ -115,25 +100,25 @@ TEST(SessionManagerTest, LimitIsResourceExhaustedAndInvalidCreatesTakeNoSlot) {
   options.on_active_sessions = [&counts](size_t n) { counts.push_back(n); };
   SessionManager manager(options);
 
-  v1::CreateSessionRequest bad = ValidCreate();
+  v1::CreateSessionRequest bad = StraightLineCreate();
   bad.mutable_config()->mutable_mpc()->set_horizon(1000);
   EXPECT_EQ(manager.Create(bad).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(manager.size(), 0u);
 
-  absl::StatusOr<v1::CreateSessionResponse> first = manager.Create(ValidCreate());
+  absl::StatusOr<v1::CreateSessionResponse> first = manager.Create(StraightLineCreate());
   ASSERT_TRUE(first.ok()) << first.status();
-  ASSERT_TRUE(manager.Create(ValidCreate()).ok());
-  EXPECT_EQ(manager.Create(ValidCreate()).status().code(), absl::StatusCode::kResourceExhausted);
+  ASSERT_TRUE(manager.Create(StraightLineCreate()).ok());
+  EXPECT_EQ(manager.Create(StraightLineCreate()).status().code(), absl::StatusCode::kResourceExhausted);
   // At the limit the answer is RESOURCE_EXHAUSTED whatever the config.
   EXPECT_EQ(manager.Create(bad).status().code(), absl::StatusCode::kResourceExhausted);
   ASSERT_TRUE(manager.Close(first->session_id()).ok());
-  EXPECT_TRUE(manager.Create(ValidCreate()).ok());
+  EXPECT_TRUE(manager.Create(StraightLineCreate()).ok());
   EXPECT_EQ(counts, (std::vector<size_t>{1, 2, 1, 2}));
 }
 
 TEST(SessionManagerTest, StepSetsSessionIdAndReportsReplays) {
   SessionManager manager;
-  absl::StatusOr<v1::CreateSessionResponse> created = manager.Create(ValidCreate());
+  absl::StatusOr<v1::CreateSessionResponse> created = manager.Create(StraightLineCreate());
   ASSERT_TRUE(created.ok()) << created.status();
   const std::string& id = created->session_id();
   bool replayed = true;
@@ -162,9 +147,9 @@ TEST(SessionManagerTest, ReaperClosesOnlyIdleSessions) {
   SessionManager manager(options);
 
   const absl::Time t0 = clock.Now();
-  const std::string busy = manager.Create(ValidCreate())->session_id();
-  const std::string idle = manager.Create(ValidCreate())->session_id();
-  const std::string updated = manager.Create(ValidCreate())->session_id();
+  const std::string busy = manager.Create(StraightLineCreate())->session_id();
+  const std::string idle = manager.Create(StraightLineCreate())->session_id();
+  const std::string updated = manager.Create(StraightLineCreate())->session_id();
   EXPECT_EQ(manager.Get(busy)->created_unix_s(), absl::ToUnixSeconds(t0));
 
   clock.Advance(absl::Seconds(6));
@@ -197,7 +182,7 @@ TEST(SessionManagerTest, ReaperDisabledWithInfiniteTimeout) {
   options.idle_timeout = absl::InfiniteDuration();
   options.clock = [&clock] { return clock.Now(); };
   SessionManager manager(options);
-  ASSERT_TRUE(manager.Create(ValidCreate()).ok());
+  ASSERT_TRUE(manager.Create(StraightLineCreate()).ok());
   clock.Advance(absl::Hours(1e6));
   EXPECT_EQ(manager.ReapIdle(), 0);
   EXPECT_EQ(manager.size(), 1u);
@@ -210,8 +195,8 @@ TEST(SessionManagerTest, ReaperThreadRemovesIdleSessionsAndStops) {
   std::atomic<int> reaped{0};
   options.on_session_reaped = [&reaped] { reaped.fetch_add(1); };
   SessionManager manager(options);
-  ASSERT_TRUE(manager.Create(ValidCreate()).ok());
-  ASSERT_TRUE(manager.Create(ValidCreate()).ok());
+  ASSERT_TRUE(manager.Create(StraightLineCreate()).ok());
+  ASSERT_TRUE(manager.Create(StraightLineCreate()).ok());
   // Poll (bounded) rather than assume how fast the reaper runs.
   for (int i = 0; i < 1000 && manager.size() > 0; ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -221,7 +206,7 @@ TEST(SessionManagerTest, ReaperThreadRemovesIdleSessionsAndStops) {
   manager.StopReaper();
   manager.StopReaper();  // idempotent
   // Stopped: a new session is no longer reaped.
-  ASSERT_TRUE(manager.Create(ValidCreate()).ok());
+  ASSERT_TRUE(manager.Create(StraightLineCreate()).ok());
   std::this_thread::sleep_for(std::chrono::milliseconds(60));
   EXPECT_EQ(manager.size(), 1u);
 }
@@ -231,7 +216,7 @@ TEST(SessionManagerTest, StepsOnOneSessionAreSerialised) {
   // either applied, a retry of the last one, or rejected as older, but the
   // session's step count must equal the number of distinct applied seqs.
   SessionManager manager;
-  const std::string id = manager.Create(ValidCreate())->session_id();
+  const std::string id = manager.Create(StraightLineCreate())->session_id();
   std::atomic<int> applied{0};
   std::vector<std::thread> threads;
   for (int t = 0; t < 4; ++t) {

@@ -23,7 +23,7 @@
 #include <google/protobuf/util/message_differencer.h>
 
 #include "server/service/session_manager.h"
-#include "tests/temp_dir.h"
+#include "tests/testing/temp_dir.h"
 
 namespace shipctl {
 namespace {

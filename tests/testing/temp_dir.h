@@ -1,7 +1,7 @@
 // Test support: a fresh temporary directory, removed with its contents at
 // scope exit, and a file-existence check.
-#ifndef SHIPCTL_TESTS_TEMP_DIR_H_
-#define SHIPCTL_TESTS_TEMP_DIR_H_
+#ifndef SHIPCTL_TESTS_TESTING_TEMP_DIR_H_
+#define SHIPCTL_TESTS_TESTING_TEMP_DIR_H_
 
 #include <sys/stat.h>
 
@@ -36,4 +36,4 @@ inline bool Exists(const std::string& path) {
 
 }  // namespace shipctl::test_support
 
-#endif  // SHIPCTL_TESTS_TEMP_DIR_H_
+#endif  // SHIPCTL_TESTS_TESTING_TEMP_DIR_H_

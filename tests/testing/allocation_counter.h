@@ -6,8 +6,8 @@
 // forwarding to glibc's; operator new goes through malloc and is counted too.
 // Available with glibc and without a sanitizer (sanitizers interpose malloc
 // themselves); elsewhere nothing is counted and tests should skip.
-#ifndef SHIPCTL_TESTS_ALLOCATION_COUNTER_H_
-#define SHIPCTL_TESTS_ALLOCATION_COUNTER_H_
+#ifndef SHIPCTL_TESTS_TESTING_ALLOCATION_COUNTER_H_
+#define SHIPCTL_TESTS_TESTING_ALLOCATION_COUNTER_H_
 
 namespace shipctl::test_support {
 
@@ -29,4 +29,4 @@ class AllocationCounter {
 
 }  // namespace shipctl::test_support
 
-#endif  // SHIPCTL_TESTS_ALLOCATION_COUNTER_H_
+#endif  // SHIPCTL_TESTS_TESTING_ALLOCATION_COUNTER_H_
