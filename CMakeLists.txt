@@ -38,6 +38,7 @@ find_package(Threads REQUIRED)
 
 enable_testing()
 
+add_subdirectory(common)
 add_subdirectory(proto)
 add_subdirectory(control)
 add_subdirectory(config)

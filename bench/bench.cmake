@@ -11,7 +11,7 @@ target_link_libraries(shipctl_bench_common PUBLIC shipctl_sim shipctl_session sh
 target_compile_definitions(shipctl_bench_common PRIVATE SHIPCTL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 add_executable(ship_bench ${CMAKE_CURRENT_SOURCE_DIR}/ship_bench.cc)
-target_link_libraries(ship_bench PRIVATE shipctl_bench_common benchmark::benchmark)
+target_link_libraries(ship_bench PRIVATE shipctl_bench_common shipctl_common benchmark::benchmark)
 
 if(TARGET shipctl_client)
   add_executable(ship_load

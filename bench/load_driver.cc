@@ -11,9 +11,10 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "common/status_mapping.h"
+#include "config/config_convert.h"
 #include <grpcpp/grpcpp.h>
 
-#include "config/config_convert.h"
 #include "sim/scenario.h"
 
 namespace shipctl::bench {
@@ -21,11 +22,8 @@ namespace shipctl::bench {
 using Clock = std::chrono::steady_clock;
 
 std::string StatusCodeName(int code) {
-  // gRPC's codes are absl's, number for number (0..16); absl names them.
-  if (code >= 0 && code <= static_cast<int>(absl::StatusCode::kUnauthenticated)) {
-    return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));
-  }
-  return absl::StrCat("CODE_", code);
+  const absl::string_view name = CanonicalCodeName(code);
+  return name.empty() ? absl::StrCat("CODE_", code) : std::string(name);
 }
 
 namespace {

@@ -41,6 +41,8 @@
 #include <benchmark/benchmark.h>
 
 #include "bench/closed_loop.h"
+#include "common/command_line.h"
+#include "common/version.h"
 #include "control/direct_observer.h"
 #include "control/ekf_observer.h"
 #include "control/ga_solver.h"
@@ -784,16 +786,27 @@ int main(int argc, char** argv) {
     if (a == "--benchmark_color=false" || a == "--benchmark_color=no") color = false;
     if (a == "--benchmark_color=true" || a == "--benchmark_color=yes") color = true;
   }
+  // Google Benchmark owns the other flags (--help lists them); --version is
+  // the one every shipctl binary has.
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--version" || a == "-version") {
+      std::printf("%s\n", shipctl::VersionLine("ship_bench").c_str());
+      return shipctl::kExitOk;
+    }
+  }
   shipctl::bench::RegisterAll();
   benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  // Exit codes: 0 ok, 1 a benchmark failed its check or none matched, 2 bad
+  // usage.
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return shipctl::kExitUsage;
   CheckingReporter reporter(color ? benchmark::ConsoleReporter::OO_ColorTabular
                                   : benchmark::ConsoleReporter::OO_Tabular);
   const size_t ran = benchmark::RunSpecifiedBenchmarks(&reporter);
   benchmark::Shutdown();
   if (ran == 0) {
     std::fprintf(stderr, "ship_bench: no benchmark matched the filter\n");
-    return 1;
+    return shipctl::kExitFailure;
   }
-  return reporter.failed() ? 1 : 0;
+  return reporter.failed() ? shipctl::kExitFailure : shipctl::kExitOk;
 }

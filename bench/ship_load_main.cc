@@ -17,8 +17,8 @@
 // never steps them: run.rss_per_session_kib is then the RSS growth per session.
 //
 // Only loopback targets are accepted, and every phase is bounded in time.
-// Exit status: 0 clean run, 1 set-up failure, 2 bad flags, 3 the run counted
-// errors (or completed no step).
+// Exit status: 0 clean run, 1 set-up failure or the run counted errors (or
+// completed no step), 2 bad flags.
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -36,11 +36,10 @@
 #include <vector>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "common/command_line.h"
 
 #include "bench/closed_loop.h"
 #include "bench/load_driver.h"
@@ -73,7 +72,7 @@ using shipctl::bench::LoadOptions;
 using shipctl::bench::ProcSample;
 using shipctl::bench::ProcSampler;
 
-int Fail(const std::string& message, int code = 2) {
+int Fail(const std::string& message, int code = shipctl::kExitUsage) {
   std::fprintf(stderr, "ship_load: %s\n", message.c_str());
   return code;
 }
@@ -174,11 +173,16 @@ std::string Num(double v) { return absl::StrFormat("%.6g", v); }
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
+  const shipctl::ParsedCommandLine cl = shipctl::ParseCommandLineOrExit(
+      "ship_load",
       "Load generator for ship_server.\n"
       "  ship_load --server=127.0.0.1:PORT --sessions=S --rate_hz=R --duration_s=T "
-      "--mode=stream|unary [--server_pid=PID] [--report_json=FILE]");
-  absl::ParseCommandLine(argc, argv);
+      "--mode=stream|unary [--server_pid=PID] [--report_json=FILE]\n"
+      "exit 1 also when the run counted errors or completed no step",
+      argc, argv);
+  if (!cl.positional.empty()) {
+    return Fail(absl::StrCat("unexpected argument '", cl.positional[0], "' (see --help)"));
+  }
 
   LoadOptions o;
   o.sessions = absl::GetFlag(FLAGS_sessions);
@@ -221,7 +225,7 @@ int main(int argc, char** argv) {
   o.target = absl::GetFlag(FLAGS_server);
   if (const std::string bin = absl::GetFlag(FLAGS_spawn_server); !bin.empty()) {
     if (absl::Status s = Spawn(bin, absl::GetFlag(FLAGS_spawn_server_args), &spawned); !s.ok()) {
-      return Fail(std::string(s.message()), 1);
+      return Fail(std::string(s.message()), shipctl::kExitFailure);
     }
     o.target = spawned.address;
     server_pid = spawned.pid;
@@ -233,11 +237,12 @@ int main(int argc, char** argv) {
   auto driver_ptr = std::make_unique<LoadDriver>(o);
   LoadDriver& driver = *driver_ptr;
   if (absl::Status s = driver.Connect(); !s.ok()) {
-    return Fail(absl::StrCat("connect ", o.target, ": ", s.message()), 1);
+    return Fail(absl::StrCat("connect ", o.target, ": ", s.message()), shipctl::kExitFailure);
   }
   const ProcSample before_create = sampler.Now();
   const auto create_start = std::chrono::steady_clock::now();
-  if (absl::Status s = driver.CreateSessions(); !s.ok()) return Fail(std::string(s.message()), 1);
+  if (absl::Status s = driver.CreateSessions(); !s.ok())
+    return Fail(std::string(s.message()), shipctl::kExitFailure);
   const double create_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - create_start).count();
   // Let the allocator settle before the baseline of the stepping phase.
@@ -377,11 +382,11 @@ int main(int argc, char** argv) {
   if (const std::string path = absl::GetFlag(FLAGS_report_json); !path.empty()) {
     std::ofstream out(path);
     out << json;
-    if (!out) return Fail("cannot write " + path, 1);
+    if (!out) return Fail("cannot write " + path, shipctl::kExitFailure);
   }
   driver_ptr.reset();  // close the channels before the server drains
   spawned.Stop();
   // Non-zero when the run was not clean, for scripts and the CTest smoke run.
-  if (error_total > 0 || (!o.idle && r.steps_total == 0)) return 3;
-  return 0;
+  if (error_total > 0 || (!o.idle && r.steps_total == 0)) return shipctl::kExitFailure;
+  return shipctl::kExitOk;
 }

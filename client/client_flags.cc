@@ -19,6 +19,13 @@ void ApplyClientSecurityFlags(ClientOptions* options) {
   options->tls_server_name = absl::GetFlag(FLAGS_tls_server_name);
 }
 
+TlsClientFiles TlsFilesFromFlags() {
+  return {.ca_file = absl::GetFlag(FLAGS_tls_ca),
+          .cert_file = absl::GetFlag(FLAGS_tls_cert),
+          .key_file = absl::GetFlag(FLAGS_tls_key),
+          .server_name = absl::GetFlag(FLAGS_tls_server_name)};
+}
+
 const std::vector<std::string>& ClientSecurityFlagNames() {
   static const auto* names =
       new std::vector<std::string>{"token", "tls_ca", "tls_cert", "tls_key", "tls_server_name"};

@@ -1,6 +1,6 @@
 // The command-line flags shared by the shipctl binaries that talk to
 // ship_server through ShipControlClient (ship_client, ship_sim --server,
-// ship_load): how to authenticate and whether to speak TLS.
+// ship_load, ship_health_probe): how to authenticate and whether to speak TLS.
 //
 //   --token=T            bearer token, sent as 'authorization: Bearer T'
 //   --tls_ca=PEM         root certificates: TLS instead of plaintext
@@ -17,12 +17,18 @@
 #include <string>
 #include <vector>
 
+#include "common/channel_credentials.h"
+
 #include "client/ship_control_client.h"
 
 namespace shipctl {
 
 // Copies the flags above into options (token, tls_*); other fields unchanged.
 void ApplyClientSecurityFlags(ClientOptions* options);
+
+// The --tls_* flags, for a binary that builds its own channel
+// (ship_health_probe).
+TlsClientFiles TlsFilesFromFlags();
 
 // The flags' names, for binaries that check their command line against a list.
 const std::vector<std::string>& ClientSecurityFlagNames();

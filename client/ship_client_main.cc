@@ -22,19 +22,17 @@
 //   import --in=FILE               installs a snapshot (binary or text format) under its
 //                                  id; prints the SessionInfo
 //
-// Exit codes: 0 success, 1 RPC error ("ERROR <CODE>: message" on stderr),
-// 2 bad command line or unreadable input file (one line on stderr).
-#include <algorithm>
-#include <cstdio>
+// Exit codes: 0 success, 1 RPC error ("ERROR <CODE>: message" on stderr) or
+// health not SERVING, 2 bad command line (unknown flag or command, missing
+// required flag, bad value) or unreadable input file (one line on stderr).
+// --version prints the version, --help the usage.
 #include <fstream>
 #include <iostream>
 #include <set>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/reflection.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/match.h"
@@ -42,9 +40,10 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
-#include "google/protobuf/io/tokenizer.h"
+#include "common/command_line.h"
+#include "common/file.h"
+#include "common/text_proto.h"
 #include "google/protobuf/message.h"
-#include "google/protobuf/text_format.h"
 
 #include "client/client_flags.h"
 #include "client/ship_control_client.h"
@@ -71,8 +70,8 @@ ABSL_FLAG(std::string, in, "", "import: SessionSnapshot file (binary or text for
 
 namespace {
 
-constexpr int kExitRpcError = 1;
-constexpr int kExitUsage = 2;
+constexpr int kExitRpcError = shipctl::kExitFailure;
+constexpr int kExitUsage = shipctl::kExitUsage;
 
 constexpr char kUsage[] =
     "usage: ship_client [--server=HOST:PORT] [--token=T] [--tls_ca=PEM] [--timeout_s=S] "
@@ -88,121 +87,21 @@ constexpr char kUsage[] =
     "  close --session=ID\n"
     "  export --session=ID --out=FILE [--close_after_export]\n"
     "  import --in=FILE\n"
-    "exit codes: 0 ok, 1 RPC error, 2 bad usage or input file\n";
+    "exit codes: 0 ok, 1 RPC error (or health not SERVING), 2 bad usage or unreadable input "
+    "file";
 
-const std::vector<std::string>& FlagNames() {
-  static const auto* names = [] {
-    auto* v = new std::vector<std::string>{"server"};
-    const std::vector<std::string>& security = shipctl::ClientSecurityFlagNames();
-    v->insert(v->end(), security.begin(), security.end());
-    for (const char* name :
-         {"timeout_s", "service", "scenario", "label", "start_time_s", "session", "seq", "t", "x",
-          "y", "psi", "missing", "prediction", "update", "out", "close_after_export", "in"}) {
-      v->push_back(name);
-    }
-    return v;
-  }();
-  return *names;
-}
-
-struct CommandLine {
-  std::vector<std::string> positional;
-  std::set<std::string> present;  // flags given explicitly
-  bool help = false;
-};
-
-// Parses --name=value, --name value, --bool and --nobool for our flags only.
-// absl::ParseCommandLine would exit(1) on a bad flag; we want exit code 2 and
-// one line.
-absl::StatusOr<CommandLine> Parse(int argc, char** argv) {
-  CommandLine cl;
-  const std::vector<std::string>& names = FlagNames();
-  auto known = [&](const std::string& n) {
-    return std::find(names.begin(), names.end(), n) != names.end();
-  };
-  for (int i = 1; i < argc; ++i) {
-    absl::string_view arg = argv[i];
-    if (!absl::StartsWith(arg, "-") || arg == "-") {
-      cl.positional.emplace_back(arg);
-      continue;
-    }
-    arg.remove_prefix(absl::StartsWith(arg, "--") ? 2 : 1);
-    if (arg == "help" || arg == "h") {
-      cl.help = true;
-      continue;
-    }
-    std::string name(arg.substr(0, arg.find('=')));
-    const bool has_value = arg.find('=') != absl::string_view::npos;
-    std::string value(has_value ? arg.substr(arg.find('=') + 1) : "");
-    absl::CommandLineFlag* flag = known(name) ? absl::FindCommandLineFlag(name) : nullptr;
-    if (flag == nullptr && absl::StartsWith(name, "no") && known(name.substr(2)) && !has_value) {
-      flag = absl::FindCommandLineFlag(name.substr(2));
-      if (flag != nullptr && flag->IsOfType<bool>()) {
-        name = name.substr(2);
-        value = "false";
-      } else {
-        flag = nullptr;
-      }
-    } else if (flag != nullptr && !has_value) {
-      if (flag->IsOfType<bool>()) {
-        value = "true";
-      } else if (i + 1 < argc) {
-        value = argv[++i];
-      } else {
-        return absl::InvalidArgumentError(absl::StrCat("flag --", name, " needs a value"));
-      }
-    }
-    if (flag == nullptr) {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", name));
-    }
-    std::string error;
-    if (!flag->ParseFrom(value, &error)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("bad value '", value, "' for --", name, ": ", error));
-    }
-    cl.present.insert(name);
-  }
-  return cl;
-}
-
-absl::Status Require(const CommandLine& cl, const std::string& command,
+absl::Status Require(const shipctl::ParsedCommandLine& cl, const std::string& command,
                      const std::vector<std::string>& flags) {
   std::vector<std::string> missing;
   for (const std::string& f : flags) {
-    if (!cl.present.count(f)) missing.push_back("--" + f);
+    if (!cl.given.count(f)) missing.push_back("--" + f);
   }
   if (missing.empty()) return absl::OkStatus();
   return absl::InvalidArgumentError(absl::StrCat(command, " needs ", absl::StrJoin(missing, ", ")));
 }
 
-// Reads a text-format proto; the error names the file and the parse error.
-absl::Status ReadTextProto(const std::string& path, google::protobuf::Message* message) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read '", path, "'"));
-  std::ostringstream text;
-  text << in.rdbuf();
-
-  // Collects the parser's errors into one line.
-  class Collector : public google::protobuf::io::ErrorCollector {
-   public:
-    void AddError(int line, int column, const std::string& message) override {
-      if (first.empty()) first = absl::StrCat(line + 1, ":", column + 1, ": ", message);
-    }
-    std::string first;
-  } collector;
-  google::protobuf::TextFormat::Parser parser;
-  parser.RecordErrorsTo(&collector);
-  if (!parser.ParseFromString(text.str(), message)) {
-    return absl::InvalidArgumentError(absl::StrCat("'", path, "' is not a ", message->GetTypeName(),
-                                                   " textproto: ", collector.first));
-  }
-  return absl::OkStatus();
-}
-
 void PrintMessage(const google::protobuf::Message& message) {
-  std::string text;
-  google::protobuf::TextFormat::PrintToString(message, &text);
-  std::cout << text << std::flush;
+  std::cout << shipctl::ToTextProto(message) << std::flush;
 }
 
 int RpcError(const absl::Status& status) {
@@ -211,24 +110,11 @@ int RpcError(const absl::Status& status) {
   return kExitRpcError;
 }
 
-int UsageError(absl::string_view message) {
-  std::cerr << "ship_client: " << message << " (see --help)\n";
-  return kExitUsage;
-}
+int UsageError(absl::string_view message) { return shipctl::UsageError("ship_client", message); }
 
 int Run(int argc, char** argv) {
-  absl::StatusOr<CommandLine> parsed = Parse(argc, argv);
-  if (!parsed.ok()) return UsageError(parsed.status().message());
-  const CommandLine& cl = *parsed;
-  if (cl.help) {
-    std::cout << kUsage << "flags:\n";
-    for (const std::string& name : FlagNames()) {
-      const absl::CommandLineFlag* flag = absl::FindCommandLineFlag(name);
-      std::cout << "  --" << name << " (default '" << flag->DefaultValue() << "'): " << flag->Help()
-                << "\n";
-    }
-    return 0;
-  }
+  const shipctl::ParsedCommandLine cl =
+      shipctl::ParseCommandLineOrExit("ship_client", kUsage, argc, argv);
   if (cl.positional.size() != 1) {
     return UsageError(cl.positional.empty() ? "no command given"
                                             : absl::StrCat("expected one command, got ",
@@ -258,25 +144,23 @@ int Run(int argc, char** argv) {
 
   shipctl::sim::v1::Scenario scenario;
   if (command == "create") {
-    absl::Status read = ReadTextProto(absl::GetFlag(FLAGS_scenario), &scenario);
+    absl::Status read = shipctl::ReadTextProtoFile(absl::GetFlag(FLAGS_scenario), &scenario);
     if (!read.ok()) return UsageError(read.message());
   }
   shipctl::v1::UpdateSessionRequest update;
   if (command == "update") {
-    absl::Status read = ReadTextProto(absl::GetFlag(FLAGS_update), &update);
+    absl::Status read = shipctl::ReadTextProtoFile(absl::GetFlag(FLAGS_update), &update);
     if (!read.ok()) return UsageError(read.message());
     update.set_session_id(absl::GetFlag(FLAGS_session));
   }
   shipctl::v1::SessionSnapshot snapshot;
   if (command == "import") {
     const std::string in = absl::GetFlag(FLAGS_in);
-    std::ifstream file(in, std::ios::binary);
-    if (!file) return UsageError(absl::StrCat("cannot read '", in, "'"));
-    std::ostringstream bytes;
-    bytes << file.rdbuf();
+    absl::StatusOr<std::string> bytes = shipctl::ReadFile(in);
+    if (!bytes.ok()) return UsageError(bytes.status().message());
     // Binary as written by export or a --state_dir; text for a hand edit.
-    if (!snapshot.ParseFromString(bytes.str())) {
-      absl::Status read = ReadTextProto(in, &snapshot);
+    if (!snapshot.ParseFromString(*bytes)) {
+      absl::Status read = shipctl::ReadTextProtoFile(in, &snapshot);
       if (!read.ok()) return UsageError(read.message());
     }
   }
@@ -302,7 +186,7 @@ int Run(int argc, char** argv) {
     *request.mutable_path() = scenario.path();
     *request.mutable_initial_pose() = scenario.initial_pose();
     request.set_start_time_s(absl::GetFlag(FLAGS_start_time_s));
-    request.set_label(cl.present.count("label") ? absl::GetFlag(FLAGS_label) : scenario.name());
+    request.set_label(cl.given.count("label") ? absl::GetFlag(FLAGS_label) : scenario.name());
     absl::StatusOr<shipctl::v1::CreateSessionResponse> response = c.CreateSession(request);
     if (!response.ok()) return RpcError(response.status());
     PrintMessage(*response);

@@ -2,79 +2,27 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <fstream>
 #include <optional>
-#include <sstream>
 #include <utility>
 
 #include "absl/random/random.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
-#include "google/protobuf/io/coded_stream.h"
-#include "google/protobuf/wire_format_lite.h"
+#include "common/channel_credentials.h"
+#include "common/health_check.h"
+#include "common/status_mapping.h"
 #include "grpcpp/create_channel.h"
-#include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
 #include "grpcpp/security/credentials.h"
-#include "grpcpp/support/byte_buffer.h"
 #include "grpcpp/support/channel_arguments.h"
 
 namespace shipctl {
 namespace {
 
-constexpr char kHealthCheckMethod[] = "/grpc.health.v1.Health/Check";
-
 std::chrono::system_clock::time_point ToChrono(absl::Time t) { return absl::ToChronoTime(t); }
 
 int ToMillis(absl::Duration d) {
   return static_cast<int>(std::clamp<int64_t>(absl::ToInt64Milliseconds(d), 1, INT32_MAX));
-}
-
-// grpc.health.v1.HealthCheckRequest {string service = 1;}, encoded by hand so
-// that this library does not register health.proto in the descriptor pool
-// (the server side may link its own copy).
-std::string EncodeHealthCheckRequest(const std::string& service) {
-  std::string out;
-  if (service.empty()) return out;
-  google::protobuf::io::StringOutputStream raw(&out);
-  google::protobuf::io::CodedOutputStream coded(&raw);
-  google::protobuf::internal::WireFormatLite::WriteString(1, service, &coded);
-  coded.Trim();
-  return out;
-}
-
-// grpc.health.v1.HealthCheckResponse {ServingStatus status = 1;}.
-absl::StatusOr<std::string> DecodeHealthCheckResponse(const std::string& bytes) {
-  using google::protobuf::internal::WireFormatLite;
-  google::protobuf::io::CodedInputStream in(reinterpret_cast<const uint8_t*>(bytes.data()),
-                                            static_cast<int>(bytes.size()));
-  uint32_t status = 0;  // UNKNOWN
-  while (const uint32_t tag = in.ReadTag()) {
-    if (WireFormatLite::GetTagFieldNumber(tag) == 1 &&
-        WireFormatLite::GetTagWireType(tag) == WireFormatLite::WIRETYPE_VARINT) {
-      if (!in.ReadVarint32(&status)) break;
-    } else if (!WireFormatLite::SkipField(&in, tag)) {
-      return absl::InternalError("malformed grpc.health.v1.HealthCheckResponse");
-    }
-  }
-  switch (status) {
-    case 1:
-      return std::string("SERVING");
-    case 2:
-      return std::string("NOT_SERVING");
-    case 3:
-      return std::string("SERVICE_UNKNOWN");
-    default:
-      return std::string("UNKNOWN");
-  }
-}
-
-absl::StatusOr<std::string> ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read '", path, "'"));
-  std::ostringstream contents;
-  contents << in.rdbuf();
-  return contents.str();
 }
 
 // Whether a failed call may be sent again (idempotent calls only): the server
@@ -109,18 +57,7 @@ absl::Status Annotate(const absl::Status& status, absl::string_view note) {
 
 }  // namespace
 
-// absl::StatusCode and grpc::StatusCode are both the canonical gRPC codes, 0..16.
-static_assert(static_cast<int>(absl::StatusCode::kUnauthenticated) ==
-              static_cast<int>(grpc::StatusCode::UNAUTHENTICATED));
-
-absl::Status GrpcToAbslStatus(const grpc::Status& status) {
-  if (status.ok()) return absl::OkStatus();
-  const int code = static_cast<int>(status.error_code());
-  if (code < 0 || code > static_cast<int>(grpc::StatusCode::UNAUTHENTICATED)) {
-    return absl::UnknownError(absl::StrCat("gRPC status ", code, ": ", status.error_message()));
-  }
-  return absl::Status(static_cast<absl::StatusCode>(code), status.error_message());
-}
+absl::Status GrpcToAbslStatus(const grpc::Status& status) { return FromGrpcStatus(status); }
 
 // ---------------------------------------------------------------------------
 // ShipControlClient
@@ -153,37 +90,14 @@ absl::StatusOr<std::unique_ptr<ShipControlClient>> ShipControlClient::Connect(
     }
   }
 
-  if (options.tls_cert_file.empty() != options.tls_key_file.empty()) {
-    return absl::InvalidArgumentError("tls_cert_file and tls_key_file go together");
-  }
-  if (options.tls_ca_file.empty() &&
-      (!options.tls_cert_file.empty() || !options.tls_server_name.empty())) {
-    return absl::InvalidArgumentError(
-        "a client certificate or tls_server_name needs tls_ca_file (TLS)");
-  }
-
   grpc::ChannelArguments args;
-  std::shared_ptr<grpc::ChannelCredentials> credentials;
-  if (options.tls_ca_file.empty()) {
-    credentials = grpc::InsecureChannelCredentials();
-  } else {
-    absl::StatusOr<std::string> pem = ReadFile(options.tls_ca_file);
-    if (!pem.ok()) return pem.status();
-    grpc::SslCredentialsOptions ssl;
-    ssl.pem_root_certs = *std::move(pem);
-    if (!options.tls_cert_file.empty()) {
-      absl::StatusOr<std::string> cert = ReadFile(options.tls_cert_file);
-      if (!cert.ok()) return cert.status();
-      absl::StatusOr<std::string> key = ReadFile(options.tls_key_file);
-      if (!key.ok()) return key.status();
-      ssl.pem_cert_chain = *std::move(cert);
-      ssl.pem_private_key = *std::move(key);
-    }
-    credentials = grpc::SslCredentials(ssl);
-    if (!options.tls_server_name.empty()) {
-      args.SetSslTargetNameOverride(options.tls_server_name);
-    }
-  }
+  absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> credentials =
+      MakeChannelCredentials({.ca_file = options.tls_ca_file,
+                              .cert_file = options.tls_cert_file,
+                              .key_file = options.tls_key_file,
+                              .server_name = options.tls_server_name},
+                             &args);
+  if (!credentials.ok()) return credentials.status();
 
   // Retries are ours (only for idempotent calls, with our back-off).
   args.SetInt(GRPC_ARG_ENABLE_RETRIES, 0);
@@ -203,7 +117,7 @@ absl::StatusOr<std::unique_ptr<ShipControlClient>> ShipControlClient::Connect(
   args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
 
   std::shared_ptr<grpc::Channel> channel =
-      grpc::CreateCustomChannel(options.target, credentials, args);
+      grpc::CreateCustomChannel(options.target, *credentials, args);
   if (channel == nullptr) {
     return absl::InvalidArgumentError(
         absl::StrCat("cannot create a channel to '", options.target, "'"));
@@ -361,37 +275,15 @@ absl::StatusOr<v1::SessionInfo> ShipControlClient::ImportSession(
 }
 
 absl::StatusOr<std::string> ShipControlClient::HealthCheck(const std::string& service) {
-  const std::string request_bytes = EncodeHealthCheckRequest(service);
-  std::string response_bytes;
-  grpc::GenericStub generic(channel_);
+  std::string serving;
   absl::Status status = Invoke(/*idempotent=*/true, "", [&](grpc::ClientContext* context) {
-    grpc::Slice slice(request_bytes);
-    grpc::ByteBuffer request(&slice, 1);
-    grpc::ByteBuffer response;
-    grpc::Status rpc_status;
-    grpc::CompletionQueue cq;
-    std::unique_ptr<grpc::GenericClientAsyncResponseReader> call =
-        generic.PrepareUnaryCall(context, kHealthCheckMethod, request, &cq);
-    call->StartCall();
-    call->Finish(&response, &rpc_status, /*tag=*/&cq);
-    void* tag = nullptr;
-    bool ok = false;
-    // The call's deadline bounds this wait.
-    cq.Next(&tag, &ok);
-    cq.Shutdown();
-    while (cq.Next(&tag, &ok)) {
-    }
-    if (rpc_status.ok()) {
-      grpc::Slice out;
-      if (!response.DumpToSingleSlice(&out).ok()) {
-        return grpc::Status(grpc::StatusCode::INTERNAL, "cannot read the health response");
-      }
-      response_bytes.assign(reinterpret_cast<const char*>(out.begin()), out.size());
-    }
-    return rpc_status;
+    absl::StatusOr<std::string> checked = CheckHealth(channel_, service, context);
+    if (!checked.ok()) return ToGrpcStatus(checked.status());
+    serving = *std::move(checked);
+    return grpc::Status::OK;
   });
   if (!status.ok()) return status;
-  return DecodeHealthCheckResponse(response_bytes);
+  return serving;
 }
 
 std::unique_ptr<ControlStream> ShipControlClient::OpenStream() {

@@ -22,7 +22,7 @@ namespace shipctl {
 
 // Maps a gRPC status to the absl::Status with the same code (the two enums
 // share google.rpc.Code) and message.
-absl::Status GrpcToAbslStatus(const grpc::Status& status);
+absl::Status GrpcToAbslStatus(const grpc::Status& status);  // = FromGrpcStatus
 
 struct ClientOptions {
   // gRPC target, e.g. "127.0.0.1:50051" or "dns:///ship.example:443".

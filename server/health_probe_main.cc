@@ -2,109 +2,79 @@
 // only when it answers SERVING. For Docker HEALTHCHECK and Kubernetes exec
 // probes.
 //
-//   ship_health_probe --addr=127.0.0.1:50051 [--service=shipctl.v1.ShipControl]
-//   ship_health_probe --addr=ship:50051 --tls_ca=ca.pem [--tls_cert=c.pem --tls_key=c.key]
+//   ship_health_probe --server=127.0.0.1:50051 [--service=shipctl.v1.ShipControl]
+//   ship_health_probe --server=ship:50051 --tls_ca=ca.pem [--tls_cert=c.pem --tls_key=c.key]
 //
 // With --tls_ca the probe speaks TLS (and, with a client certificate, mTLS),
-// so a TLS-only server stays probe-able. Health needs no bearer token.
+// so a TLS-only server stays probe-able. Health needs no bearer token
+// (--token is accepted, like every client's, and sent).
+// --addr is the deprecated name of --server.
 //
 // Prints the status (SERVING, NOT_SERVING, ...) or the RPC error on stdout.
-// Exit: 0 SERVING, 1 any other status, 2 the call failed (unreachable,
-// deadline, unknown service), 64 bad usage.
+// Exit: 0 SERVING, 1 any other status or the call failed (unreachable,
+// deadline, unknown service), 2 bad usage.
 #include <cstdio>
-#include <fstream>
 #include <memory>
-#include <sstream>
 #include <string>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
-#include "grpc/health/v1/health.grpc.pb.h"
+#include "common/channel_credentials.h"
+#include "common/command_line.h"
+#include "common/health_check.h"
 #include <grpcpp/grpcpp.h>
 
-ABSL_FLAG(std::string, addr, "127.0.0.1:50051", "Server address HOST:PORT");
+#include "client/client_flags.h"
+
+ABSL_FLAG(std::string, server, "127.0.0.1:50051", "Server address HOST:PORT");
+ABSL_FLAG(std::string, addr, "", "Deprecated name of --server (overrides it when given)");
 ABSL_FLAG(std::string, service, "", "Service to ask about; empty: the server as a whole");
 ABSL_FLAG(double, timeout_s, 2, "Deadline for the check, seconds");
-ABSL_FLAG(std::string, tls_ca, "", "PEM root certificates: speak TLS (empty: plaintext)");
-ABSL_FLAG(std::string, tls_cert, "", "PEM client certificate for mTLS (needs --tls_ca)");
-ABSL_FLAG(std::string, tls_key, "", "PEM client private key for mTLS (with --tls_cert)");
-ABSL_FLAG(std::string, tls_server_name, "",
-          "Expected server certificate name, when it differs from --addr's host");
 
 namespace {
 
-// The whole file, or false when it cannot be read.
-bool ReadFile(const std::string& path, std::string* out) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return false;
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
-  *out = buffer.str();
-  return static_cast<bool>(in) || in.eof();
-}
+constexpr char kBinary[] = "ship_health_probe";
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
+  const shipctl::ParsedCommandLine cl = shipctl::ParseCommandLineOrExit(
+      kBinary,
       "Checks grpc.health.v1 on a server; exit 0 only when SERVING.\n"
-      "  ship_health_probe --addr=HOST:PORT [--service=NAME] [--timeout_s=2]\n"
-      "      [--tls_ca=PEM [--tls_cert=PEM --tls_key=PEM] [--tls_server_name=NAME]]");
-  absl::ParseCommandLine(argc, argv);
-  const std::string addr = absl::GetFlag(FLAGS_addr);
+      "  ship_health_probe --server=HOST:PORT [--service=NAME] [--timeout_s=2]\n"
+      "      [--tls_ca=PEM [--tls_cert=PEM --tls_key=PEM] [--tls_server_name=NAME]]\n"
+      "prints SERVING, NOT_SERVING, ... or ERROR <code> <message>;\n"
+      "exit 0 SERVING, 1 any other status or the call failed, 2 bad usage",
+      argc, argv);
+  if (!cl.positional.empty()) {
+    return shipctl::UsageError(kBinary,
+                               absl::StrCat("unexpected argument '", cl.positional[0], "'"));
+  }
+  const std::string server =
+      cl.given.count("addr") ? absl::GetFlag(FLAGS_addr) : absl::GetFlag(FLAGS_server);
   const double timeout_s = absl::GetFlag(FLAGS_timeout_s);
-  if (addr.empty() || !(timeout_s > 0)) {
-    std::fprintf(stderr, "ship_health_probe: need --addr and --timeout_s > 0\n");
-    return 64;
-  }
+  if (server.empty()) return shipctl::UsageError(kBinary, "--server is empty");
+  if (!(timeout_s > 0)) return shipctl::UsageError(kBinary, "--timeout_s must be > 0");
 
-  const std::string ca = absl::GetFlag(FLAGS_tls_ca), cert = absl::GetFlag(FLAGS_tls_cert),
-                    key = absl::GetFlag(FLAGS_tls_key),
-                    server_name = absl::GetFlag(FLAGS_tls_server_name);
-  if (ca.empty() && (!cert.empty() || !key.empty() || !server_name.empty())) {
-    std::fprintf(stderr,
-                 "ship_health_probe: --tls_cert/--tls_key/--tls_server_name need --tls_ca\n");
-    return 64;
-  }
-  if (cert.empty() != key.empty()) {
-    std::fprintf(stderr, "ship_health_probe: --tls_cert and --tls_key go together\n");
-    return 64;
-  }
-  std::shared_ptr<grpc::ChannelCredentials> credentials = grpc::InsecureChannelCredentials();
   grpc::ChannelArguments args;
-  if (!ca.empty()) {
-    grpc::SslCredentialsOptions ssl;
-    const std::pair<const std::string*, std::string*> files[] = {
-        {&ca, &ssl.pem_root_certs}, {&cert, &ssl.pem_cert_chain}, {&key, &ssl.pem_private_key}};
-    for (const auto& [path, contents] : files) {
-      if (!path->empty() && !ReadFile(*path, contents)) {
-        std::fprintf(stderr, "ship_health_probe: cannot read %s\n", path->c_str());
-        return 64;
-      }
-    }
-    credentials = grpc::SslCredentials(ssl);
-    if (!server_name.empty()) args.SetSslTargetNameOverride(server_name);
-  }
-  auto channel = grpc::CreateCustomChannel(addr, credentials, args);
-  auto stub = grpc::health::v1::Health::NewStub(channel);
+  absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> credentials =
+      shipctl::MakeChannelCredentials(shipctl::TlsFilesFromFlags(), &args);
+  if (!credentials.ok()) return shipctl::UsageError(kBinary, credentials.status().message());
+  auto channel = grpc::CreateCustomChannel(server, *credentials, args);
   grpc::ClientContext context;
   context.set_deadline(absl::ToChronoTime(absl::Now() + absl::Seconds(timeout_s)));
   // Wait for the connection within the deadline rather than failing at once
   // while a just-started server is still coming up.
   context.set_wait_for_ready(true);
-  grpc::health::v1::HealthCheckRequest request;
-  request.set_service(absl::GetFlag(FLAGS_service));
-  grpc::health::v1::HealthCheckResponse response;
-  const grpc::Status status = stub->Check(&context, request, &response);
-  if (!status.ok()) {
-    std::printf("ERROR %d %s\n", static_cast<int>(status.error_code()),
-                status.error_message().c_str());
-    return 2;
+  const absl::StatusOr<std::string> serving =
+      shipctl::CheckHealth(channel, absl::GetFlag(FLAGS_service), &context);
+  if (!serving.ok()) {
+    std::printf("ERROR %d %s\n", static_cast<int>(serving.status().code()),
+                std::string(serving.status().message()).c_str());
+    return shipctl::kExitFailure;
   }
-  std::printf("%s\n",
-              grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status()).c_str());
-  return response.status() == grpc::health::v1::HealthCheckResponse::SERVING ? 0 : 1;
+  std::printf("%s\n", serving->c_str());
+  return *serving == "SERVING" ? shipctl::kExitOk : shipctl::kExitFailure;
 }

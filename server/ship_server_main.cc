@@ -8,7 +8,7 @@
 // SIGTERM/SIGINT: health NOT_SERVING, open streams end with UNAVAILABLE,
 // in-flight calls drain for up to --drain_deadline_s (no longer than it takes
 // the last call to end), exit 0. A second signal during the drain exits at
-// once (status 1). If the listener ever fails, the same drain, then exit 3.
+// once (status 1). If the listener ever fails, the same drain, then exit 1.
 #include <pthread.h>
 #include <signal.h>
 #include <sys/stat.h>
@@ -25,12 +25,11 @@
 #include <vector>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/time/time.h"
+#include "common/command_line.h"
 
 #include "server/service/auth.h"
 #include "server/service/ship_server.h"
@@ -158,7 +157,8 @@ int WaitForSignal(const sigset_t& signals) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
+  const shipctl::ParsedCommandLine cl = shipctl::ParseCommandLineOrExit(
+      "ship_server",
       "Hosts shipctl controller sessions over gRPC.\n"
       "  ship_server --listen=127.0.0.1:50051 [--metrics_listen=127.0.0.1:9464]\n"
       "      [--state_dir=DIR [--snapshot_interval_s=1]]\n"
@@ -173,9 +173,13 @@ int main(int argc, char** argv) {
       "from its last snapshot (docs/reliability.md).\n"
       "Connections: at most --max_connections open (one more is reset), each must finish its\n"
       "handshake within --handshake_timeout_s; the open-file limit is raised to its hard limit.\n"
-      "Exit: 0 after a signal and the drain, 1 start-up error, 2 bad flags, 3 the listener\n"
-      "failed (health went NOT_SERVING first).");
-  absl::ParseCommandLine(argc, argv);
+      "Exit: 0 after a signal and the drain, 1 start-up error or the listener failed (health\n"
+      "went NOT_SERVING first), 2 bad flags.",
+      argc, argv);
+  if (!cl.positional.empty()) {
+    return shipctl::UsageError("ship_server",
+                               absl::StrCat("unexpected argument '", cl.positional[0], "'"));
+  }
 
   // Block the shutdown signals before gRPC starts any thread (threads inherit
   // the mask), then take them synchronously with sigwait on this thread: no
@@ -208,7 +212,7 @@ int main(int argc, char** argv) {
   const double handshake_timeout_s = absl::GetFlag(FLAGS_handshake_timeout_s);
   if (!(handshake_timeout_s > 0)) {
     std::fprintf(stderr, "ship_server: --handshake_timeout_s must be > 0\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
   options.handshake_timeout = Seconds(handshake_timeout_s);
   const double max_connection_idle_s = absl::GetFlag(FLAGS_max_connection_idle_s);
@@ -224,7 +228,7 @@ int main(int argc, char** argv) {
   const double snapshot_interval_s = absl::GetFlag(FLAGS_snapshot_interval_s);
   if (!(snapshot_interval_s > 0) || snapshot_interval_s > 86400) {
     std::fprintf(stderr, "ship_server: --snapshot_interval_s must be in (0, 86400]\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
   options.snapshot_interval = Seconds(snapshot_interval_s);
 
@@ -233,11 +237,11 @@ int main(int argc, char** argv) {
   const std::string tls_client_ca = absl::GetFlag(FLAGS_tls_client_ca);
   if (tls_cert.empty() != tls_key.empty()) {
     std::fprintf(stderr, "ship_server: --tls_cert and --tls_key go together\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
   if (!tls_client_ca.empty() && tls_cert.empty()) {
     std::fprintf(stderr, "ship_server: --tls_client_ca needs --tls_cert and --tls_key\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
   if (!tls_cert.empty()) {
     absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
@@ -245,7 +249,7 @@ int main(int argc, char** argv) {
     if (!credentials.ok()) {
       std::fprintf(stderr, "ship_server: %s\n",
                    std::string(credentials.status().message()).c_str());
-      return 1;
+      return shipctl::kExitFailure;
     }
     options.credentials = *std::move(credentials);
   }
@@ -254,12 +258,12 @@ int main(int argc, char** argv) {
     absl::StatusOr<shipctl::TokenTable> tokens = shipctl::TokenTable::Load(tokens_file);
     if (!tokens.ok()) {
       std::fprintf(stderr, "ship_server: %s\n", std::string(tokens.status().message()).c_str());
-      return 1;
+      return shipctl::kExitFailure;
     }
     std::string warning;
     if (absl::Status s = CheckTokensFileMode(tokens_file, &warning); !s.ok()) {
       std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
-      return 1;
+      return shipctl::kExitFailure;
     }
     if (!warning.empty()) std::fprintf(stderr, "ship_server: %s\n", warning.c_str());
     auth.tokens = std::make_shared<const shipctl::TokenTable>(*std::move(tokens));
@@ -272,14 +276,14 @@ int main(int argc, char** argv) {
     std::fprintf(stderr,
                  "ship_server: --principal_max_sessions must be >= 0 and "
                  "--principal_max_steps_per_s in [0, 1e9]\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
   if ((auth.default_quota.max_sessions > 0 || auth.default_quota.max_steps_per_s > 0) &&
       auth.tokens == nullptr && !auth.client_cert_principal) {
     std::fprintf(stderr,
                  "ship_server: per-principal quotas need principals (--tokens_file or "
                  "--tls_client_ca); without them use --max_sessions / --max_inflight_steps\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
   if (auth.tokens != nullptr || auth.client_cert_principal) {
     options.authenticator = std::make_shared<const shipctl::Authenticator>(std::move(auth));
@@ -288,7 +292,7 @@ int main(int argc, char** argv) {
   const double drain_s = absl::GetFlag(FLAGS_drain_deadline_s);
   if (!(drain_s >= 0)) {
     std::fprintf(stderr, "ship_server: --drain_deadline_s must be >= 0\n");
-    return 2;
+    return shipctl::kExitUsage;
   }
 
   // Every connection is a descriptor: take all the system allows, so that the
@@ -298,7 +302,7 @@ int main(int argc, char** argv) {
   absl::StatusOr<std::unique_ptr<shipctl::ShipServer>> server = shipctl::ShipServer::Start(options);
   if (!server.ok()) {
     std::fprintf(stderr, "ship_server: %s\n", std::string(server.status().message()).c_str());
-    return 1;
+    return shipctl::kExitFailure;
   }
   if ((*server)->plaintext_remote()) {
     std::fprintf(stderr, "ship_server: WARNING: serving plaintext (no TLS) on %s; %s\n",
@@ -311,7 +315,7 @@ int main(int argc, char** argv) {
   if (!port_file.empty()) {
     if (absl::Status s = WritePortFile(port_file, (*server)->address()); !s.ok()) {
       std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
-      return 1;
+      return shipctl::kExitFailure;
     }
   }
   if (!options.state_dir.empty()) {
@@ -361,8 +365,8 @@ int main(int argc, char** argv) {
   if (!port_file.empty()) std::remove(port_file.c_str());
   if (listener_failed.load()) {
     std::fprintf(stderr, "ship_server: stopped: the listener failed\n");
-    return 3;
+    return shipctl::kExitFailure;
   }
   std::fprintf(stderr, "ship_server: stopped\n");
-  return 0;
+  return shipctl::kExitOk;
 }

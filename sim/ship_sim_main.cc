@@ -4,18 +4,22 @@
 //
 //   ship_sim --scenario=sim/scenarios/paper.textproto --in_process
 //            --report_json=out/r.json --csv=out/r.csv --plot_dir=out/plots
+//
+// Exit: 0 ok, 1 the run, a report or the plot failed, 2 bad usage (flags,
+// an unreadable or invalid scenario).
 #include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <string>
+#include <system_error>
 
 #include "absl/flags/flag.h"
-#include "absl/flags/parse.h"
-#include "absl/flags/usage.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
+#include "common/command_line.h"
 
 #include "client/client_flags.h"
 #include "sim/control_link.h"
@@ -42,7 +46,8 @@ ABSL_FLAG(bool, quiet, false, "Do not print the metrics table.");
 
 namespace {
 
-int Fail(const std::string& message, int code = 2) {
+// Bad usage unless told otherwise.
+int Fail(const std::string& message, int code = shipctl::kExitUsage) {
   std::fprintf(stderr, "ship_sim: %s\n", message.c_str());
   return code;
 }
@@ -68,10 +73,15 @@ std::string ShellQuote(const std::string& s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  absl::SetProgramUsageMessage(
-      "ship_sim --scenario=FILE (--server=HOST:PORT | --in_process) [--report_json=F] [--csv=F] "
-      "[--plot_dir=D]");
-  absl::ParseCommandLine(argc, argv);
+  const shipctl::ParsedCommandLine cl = shipctl::ParseCommandLineOrExit(
+      "ship_sim",
+      "Runs a scenario in closed loop against a ship_server or in process.\n"
+      "  ship_sim --scenario=FILE (--server=HOST:PORT | --in_process) [--report_json=F] [--csv=F] "
+      "[--plot_dir=D]",
+      argc, argv);
+  if (!cl.positional.empty()) {
+    return Fail(absl::StrCat("unexpected argument '", cl.positional[0], "' (see --help)"));
+  }
   using shipctl::sim::v1::Scenario;
 
   const std::string file = absl::GetFlag(FLAGS_scenario);
@@ -144,9 +154,11 @@ int main(int argc, char** argv) {
   ro.csv_path = absl::GetFlag(FLAGS_csv);
   const std::string plot_dir = absl::GetFlag(FLAGS_plot_dir);
   if (!plot_dir.empty()) {
-    if (std::system(absl::StrCat("mkdir -p ", ShellQuote(plot_dir)).c_str()) != 0) {
-      return Fail(absl::StrCat("cannot create ", plot_dir));
-    }
+    std::error_code error;
+    std::filesystem::create_directories(plot_dir, error);
+    if (error)
+      return Fail(absl::StrCat("cannot create ", plot_dir, ": ", error.message()),
+                  shipctl::kExitFailure);
     if (ro.csv_path.empty()) ro.csv_path = plot_dir + "/run.csv";
   }
   ro.realtime_factor = absl::GetFlag(FLAGS_realtime_factor);
@@ -156,23 +168,24 @@ int main(int argc, char** argv) {
   if (!result.ok()) {
     return Fail(absl::StrCat(absl::StatusCodeToString(result.status().code()), ": ",
                              result.status().message()),
-                1);
+                shipctl::kExitFailure);
   }
   if (!absl::GetFlag(FLAGS_quiet)) std::printf("%s", shipctl::sim::MetricsTable(*result).c_str());
   const std::string report = absl::GetFlag(FLAGS_report_json);
   if (!report.empty()) {
     std::ofstream out(report);
     out << shipctl::sim::ReportJson(*result);
-    if (!out) return Fail(absl::StrCat("cannot write ", report), 1);
+    if (!out) return Fail(absl::StrCat("cannot write ", report), shipctl::kExitFailure);
   }
   if (!plot_dir.empty()) {
     std::string script = absl::GetFlag(FLAGS_plot_script);
     if (script.empty()) script = DefaultPlotScript();
-    if (script.empty()) return Fail("plot script not found (give --plot_script)", 1);
+    if (script.empty())
+      return Fail("plot script not found (give --plot_script)", shipctl::kExitFailure);
     const std::string cmd = absl::StrCat(
         "/usr/bin/python3 ", ShellQuote(script), " --csv ", ShellQuote(ro.csv_path), " --out_dir ",
         ShellQuote(plot_dir), " --title ", ShellQuote(effective->name()));
-    if (std::system(cmd.c_str()) != 0) return Fail("plotting failed", 1);
+    if (std::system(cmd.c_str()) != 0) return Fail("plotting failed", shipctl::kExitFailure);
   }
   return 0;
 }

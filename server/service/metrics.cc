@@ -8,12 +8,13 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_mapping.h"
 #include "prometheus/text_serializer.h"
 
 namespace shipctl {
 namespace {
 
-constexpr int kCanonicalCodes = 17;
+constexpr int kCanonicalCodes = kCanonicalCodeCount;
 
 int CodeIndex(grpc::StatusCode code) {
   const int c = static_cast<int>(code);
@@ -79,26 +80,7 @@ absl::string_view ShedReasonName(ShedReason reason) {
 }
 
 absl::string_view StatusCodeName(grpc::StatusCode code) {
-  static constexpr absl::string_view kNames[kCanonicalCodes] = {
-      "OK",
-      "CANCELLED",
-      "UNKNOWN",
-      "INVALID_ARGUMENT",
-      "DEADLINE_EXCEEDED",
-      "NOT_FOUND",
-      "ALREADY_EXISTS",
-      "PERMISSION_DENIED",
-      "RESOURCE_EXHAUSTED",
-      "FAILED_PRECONDITION",
-      "ABORTED",
-      "OUT_OF_RANGE",
-      "UNIMPLEMENTED",
-      "INTERNAL",
-      "UNAVAILABLE",
-      "DATA_LOSS",
-      "UNAUTHENTICATED",
-  };
-  return kNames[CodeIndex(code)];
+  return CanonicalCodeName(CodeIndex(code));
 }
 
 bool IsSolverFailure(const v1::StepReply& reply) {
@@ -274,10 +256,12 @@ std::vector<prometheus::MetricFamily> Metrics::Collect() const {
          static_cast<double>(solver_failures_.load(std::memory_order_relaxed)));
   scalar("shipctl_pose_rejections_total",
          "Steps whose measured pose the pose gate rejected as an outlier (dead-reckoned instead)",
-         MetricType::Counter, static_cast<double>(pose_rejections_.load(std::memory_order_relaxed)));
+         MetricType::Counter,
+         static_cast<double>(pose_rejections_.load(std::memory_order_relaxed)));
   scalar("shipctl_estimate_resets_total",
          "Steps at which a session re-initialised its state and disturbance estimates",
-         MetricType::Counter, static_cast<double>(estimate_resets_.load(std::memory_order_relaxed)));
+         MetricType::Counter,
+         static_cast<double>(estimate_resets_.load(std::memory_order_relaxed)));
   scalar("shipctl_active_sessions", "Live controller sessions", MetricType::Gauge,
          static_cast<double>(active_sessions_.load(std::memory_order_relaxed)));
   scalar("shipctl_open_streams", "Open Control streams", MetricType::Gauge,

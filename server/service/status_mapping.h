@@ -1,19 +1,9 @@
-// The one place where absl::Status becomes grpc::Status.
+// The one place where absl::Status becomes grpc::Status: ToGrpcStatus and
+// FromGrpcStatus, defined in common/status_mapping.h (shared with the client
+// library); this header keeps the service's include path.
 #ifndef SHIPCTL_SERVER_SERVICE_STATUS_MAPPING_H_
 #define SHIPCTL_SERVER_SERVICE_STATUS_MAPPING_H_
 
-#include "absl/status/status.h"
-#include <grpcpp/support/status.h>
-
-namespace shipctl {
-
-// Code for code (the two enums share their numbering) with the message kept
-// verbatim. An out-of-range absl code becomes UNKNOWN.
-grpc::Status ToGrpcStatus(const absl::Status& status);
-
-// The inverse, for clients and tests.
-absl::Status FromGrpcStatus(const grpc::Status& status);
-
-}  // namespace shipctl
+#include "common/status_mapping.h"
 
 #endif  // SHIPCTL_SERVER_SERVICE_STATUS_MAPPING_H_

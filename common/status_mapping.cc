@@ -1,17 +1,18 @@
-#include "server/service/status_mapping.h"
+#include "common/status_mapping.h"
 
+#include <array>
 #include <string>
 
 namespace shipctl {
 namespace {
 
-// absl::StatusCode and grpc::StatusCode are both the canonical gRPC codes.
 static_assert(static_cast<int>(absl::StatusCode::kInvalidArgument) ==
               static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
 static_assert(static_cast<int>(absl::StatusCode::kUnauthenticated) ==
               static_cast<int>(grpc::StatusCode::UNAUTHENTICATED));
+static_assert(static_cast<int>(grpc::StatusCode::UNAUTHENTICATED) + 1 == kCanonicalCodeCount);
 
-bool IsCanonical(int code) { return code >= 0 && code <= 16; }
+bool IsCanonical(int code) { return code >= 0 && code < kCanonicalCodeCount; }
 
 }  // namespace
 
@@ -29,6 +30,17 @@ absl::Status FromGrpcStatus(const grpc::Status& status) {
   return absl::Status(
       IsCanonical(code) ? static_cast<absl::StatusCode>(code) : absl::StatusCode::kUnknown,
       status.error_message());
+}
+
+absl::string_view CanonicalCodeName(int code) {
+  static const auto* names = [] {
+    auto* n = new std::array<std::string, kCanonicalCodeCount>;
+    for (int c = 0; c < kCanonicalCodeCount; ++c) {
+      (*n)[c] = absl::StatusCodeToString(static_cast<absl::StatusCode>(c));
+    }
+    return n;
+  }();
+  return IsCanonical(code) ? absl::string_view((*names)[code]) : absl::string_view();
 }
 
 }  // namespace shipctl
