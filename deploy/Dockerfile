@@ -19,6 +19,7 @@ RUN scripts/install-deps.sh --build && rm -rf /var/lib/apt/lists/*
 COPY CMakeLists.txt ./
 COPY proto proto
 COPY control control
+COPY common common
 COPY config config
 COPY session session
 COPY server server
@@ -57,7 +58,7 @@ WORKDIR /var/lib/shipctl
 EXPOSE 50051 9464
 STOPSIGNAL SIGTERM
 HEALTHCHECK --interval=10s --timeout=5s --start-period=5s --retries=3 \
-  CMD ["/usr/local/bin/ship_health_probe", "--addr=127.0.0.1:50051", "--timeout_s=2"]
+  CMD ["/usr/local/bin/ship_health_probe", "--server=127.0.0.1:50051", "--timeout_s=2"]
 # tini reaps zombies and forwards SIGTERM to ship_server, which then drains (NOT_SERVING, finishes
 # calls for --drain_deadline_s) and exits 0.
 ENTRYPOINT ["/usr/bin/tini", "--"]

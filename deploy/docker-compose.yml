@@ -27,7 +27,7 @@ services:
     read_only: true
     # The image's HEALTHCHECK (ship_health_probe) gates the simulator.
     healthcheck:
-      test: ["CMD", "/usr/local/bin/ship_health_probe", "--addr=127.0.0.1:50051", "--timeout_s=2"]
+      test: ["CMD", "/usr/local/bin/ship_health_probe", "--server=127.0.0.1:50051", "--timeout_s=2"]
       interval: 5s
       timeout: 5s
       start_period: 5s

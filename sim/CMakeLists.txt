@@ -4,7 +4,7 @@ file(GLOB sim_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(FILTER sim_srcs EXCLUDE REGEX "_main\\.cc$")
 if(sim_srcs)
   add_library(shipctl_sim STATIC ${sim_srcs})
-  target_link_libraries(shipctl_sim PUBLIC shipctl_control shipctl_config shipctl_session shipctl_sim_proto
+  target_link_libraries(shipctl_sim PUBLIC shipctl_common shipctl_control shipctl_config shipctl_session shipctl_sim_proto
     absl::status absl::statusor absl::strings absl::str_format)
   if(TARGET shipctl_client)
     target_link_libraries(shipctl_sim PUBLIC shipctl_client)

@@ -3,29 +3,17 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <fstream>
-#include <sstream>
 #include <string>
 
 #include "absl/strings/str_cat.h"
-#include "google/protobuf/io/tokenizer.h"
-#include "google/protobuf/text_format.h"
 
+#include "common/file.h"
+#include "common/text_proto.h"
 #include "config/config_convert.h"
 #include "session/session.h"
 
 namespace shipctl::sim {
 namespace {
-
-// Collects the text parser's first error as one line.
-class FirstError : public google::protobuf::io::ErrorCollector {
- public:
-  void AddError(int line, google::protobuf::io::ColumnNumber column,
-                const std::string& message) override {
-    if (error.empty()) error = absl::StrCat("line ", line + 1, ":", column + 1, ": ", message);
-  }
-  std::string error;
-};
 
 bool Finite(const shipctl::v1::Pose& p) {
   return std::isfinite(p.x_m()) && std::isfinite(p.y_m()) && std::isfinite(p.psi_rad());
@@ -69,21 +57,16 @@ bool IsUtf8(const std::string& s) {
 
 absl::StatusOr<v1::Scenario> ParseScenario(const std::string& text) {
   v1::Scenario s;
-  google::protobuf::TextFormat::Parser parser;
-  FirstError errors;
-  parser.RecordErrorsTo(&errors);
-  if (!parser.ParseFromString(text, &s)) {
-    return absl::InvalidArgumentError(absl::StrCat("scenario: ", errors.error));
+  if (absl::Status parsed = ParseTextProto(text, &s); !parsed.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("scenario: line ", parsed.message()));
   }
   return s;
 }
 
 absl::StatusOr<v1::Scenario> LoadScenarioFile(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read scenario file ", path));
-  std::stringstream buf;
-  buf << in.rdbuf();
-  absl::StatusOr<v1::Scenario> s = ParseScenario(buf.str());
+  absl::StatusOr<std::string> text = ReadFile(path);
+  if (!text.ok()) return absl::NotFoundError(absl::StrCat("cannot read scenario file ", path));
+  absl::StatusOr<v1::Scenario> s = ParseScenario(*text);
   if (!s.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", s.status().message()));
   return s;
 }

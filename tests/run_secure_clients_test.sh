@@ -51,8 +51,8 @@ client() { "$client_bin" --server="$addr" --timeout_s=10 "$@"; }
 # Health needs no token (probes).
 [[ $(client "${tls[@]}" health) == SERVING ]] || fail "health over mTLS"
 # The health probe (Docker HEALTHCHECK, exec probes) over mTLS; plaintext to the TLS port fails.
-[[ $("$probe_bin" --addr="$addr" "${tls[@]}") == SERVING ]] || fail "ship_health_probe over mTLS"
-if "$probe_bin" --addr="$addr" --timeout_s=1 >/dev/null; then fail "plaintext probe succeeded"; fi
+[[ $("$probe_bin" --server="$addr" "${tls[@]}") == SERVING ]] || fail "ship_health_probe over mTLS"
+if "$probe_bin" --server="$addr" --timeout_s=1 >/dev/null; then fail "plaintext probe succeeded"; fi
 echo "ship_health_probe: ok"
 
 # No token / plaintext / no client certificate.

@@ -182,10 +182,10 @@ TEST(ServerBinaryTest, SigtermMidStreamDrainsAndExitsZero) {
       << server.Log();
 
   const std::string probe_log = TempPath("probe.log");
-  EXPECT_EQ(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--addr=" + address}, probe_log), 0)
+  EXPECT_EQ(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--server=" + address}, probe_log), 0)
       << ReadFile(probe_log);
   EXPECT_EQ(
-      RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--addr=" + address, "--service=shipctl.v1.ShipControl"},
+      RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--server=" + address, "--service=shipctl.v1.ShipControl"},
                 probe_log),
       0)
       << ReadFile(probe_log);
@@ -239,7 +239,7 @@ TEST(ServerBinaryTest, SigtermMidStreamDrainsAndExitsZero) {
   EXPECT_TRUE(absl::StrContains(server.Log(), "stopped")) << server.Log();
   // The port file is removed on exit, and the probe now fails.
   EXPECT_TRUE(ReadFile(server.port_file()).empty());
-  EXPECT_NE(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--addr=" + address, "--timeout_s=1"}, probe_log),
+  EXPECT_NE(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--server=" + address, "--timeout_s=1"}, probe_log),
             0);
   std::remove(probe_log.c_str());
 }
@@ -300,7 +300,7 @@ TEST(ServerBinaryTest, ProbeFailsWithoutServer) {
     EXPECT_EQ(WEXITSTATUS(status), 0);
   }
   const std::string log = TempPath("probe_gone.log");
-  EXPECT_EQ(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--addr=" + address, "--timeout_s=0.5"}, log), 2)
+  EXPECT_EQ(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--server=" + address, "--timeout_s=0.5"}, log), 1)
       << ReadFile(log);
   std::remove(log.c_str());
 }
