@@ -104,7 +104,12 @@ int UsageError(absl::string_view binary, absl::string_view message) {
 
 ParsedCommandLine ParseCommandLineOrExit(absl::string_view binary, absl::string_view usage,
                                          int argc, char** argv) {
-  absl::SetProgramUsageMessage(usage);
+  // absl allows one usage message per process (for its --helpfull).
+  static const bool usage_set = [&] {
+    absl::SetProgramUsageMessage(usage);
+    return true;
+  }();
+  (void)usage_set;
   absl::FlagsUsageConfig config;
   const std::string version_line = VersionLine(binary) + "\n";
   config.version_string = [version_line] { return version_line; };
