@@ -4,7 +4,7 @@
 
 #include "gtest/gtest.h"
 
-#include "tests/temp_dir.h"
+#include "tests/testing/temp_dir.h"
 
 namespace shipctl {
 namespace {

@@ -8,7 +8,7 @@
 #include "gtest/gtest.h"
 
 #include "shipctl/v1/control_service.pb.h"
-#include "tests/temp_dir.h"
+#include "tests/testing/temp_dir.h"
 
 namespace shipctl {
 namespace {
