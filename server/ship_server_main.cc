@@ -53,9 +53,10 @@ ABSL_FLAG(int, max_sessions, 1000, "Maximum live sessions; beyond it CreateSessi
 ABSL_FLAG(double, idle_timeout_s, 600,
           "Close sessions without a successful Step/Update for this long; <= 0: never");
 ABSL_FLAG(int, threads, 0,
-          "Max unary RPCs handled at once, each on its own thread (Control streams hold "
-          "none; --max_streams bounds them); beyond it RESOURCE_EXHAUSTED; 0: no cap (gRPC "
-          "adds threads as needed)");
+          "Worker threads for the work of every RPC, unary calls and stream steps: at most "
+          "this many run at once; a unary call that finds all busy gets RESOURCE_EXHAUSTED, a "
+          "stream's step waits for one (idle streams hold none; --max_streams bounds them); "
+          "0: no cap (the work runs on gRPC's callback threads)");
 ABSL_FLAG(int, max_message_bytes, 4 << 20,
           "Maximum request and reply size, bytes; a session whose largest Step reply or "
           "ExportSession reply would not fit is refused at CreateSession");
@@ -163,8 +164,8 @@ int main(int argc, char** argv) {
       "  ship_server --listen=127.0.0.1:50051 [--metrics_listen=127.0.0.1:9464]\n"
       "      [--state_dir=DIR [--snapshot_interval_s=1]]\n"
       "      [--max_streams=2000] [--max_inflight_steps=1024] [--threads=0]\n"
-      "Overload: --threads caps the unary RPCs handled at once (gRPC refuses one more with\n"
-      "RESOURCE_EXHAUSTED; streams hold no thread), --max_streams the open\n"
+      "Overload: --threads caps the RPC work done at once (one more unary call is refused with\n"
+      "RESOURCE_EXHAUSTED, a stream's step waits), --max_streams the open\n"
       "Control streams and --max_inflight_steps the steps being computed, each refused at once\n"
       "with RESOURCE_EXHAUSTED rather than queued; a request whose deadline has passed when\n"
       "its handler runs is dropped unprocessed (DEADLINE_EXCEEDED). All are counted in\n"

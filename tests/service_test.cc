@@ -341,9 +341,9 @@ TEST_F(ServiceTest, OpenStreamsHoldNoThreads) {
   }
 }
 
-TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsButNotStreams) {
+TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsAndStreamSteps) {
   // While `hold` is set, a step waits in the step hook until released, so
-  // that unary steps occupy the handler threads. Shared with the hook, so
+  // that unary steps occupy the worker threads. Shared with the hook, so
   // that it outlives the server's threads.
   struct Gate {
     std::mutex mu;
@@ -364,9 +364,8 @@ TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsButNotStreams) {
   Start(options);
   const std::string id[3] = {MustCreate(), MustCreate(), MustCreate()};
 
-  // Control streams are callback-driven and hold no handler thread: more
-  // streams than threads step side by side (with the sync API the third
-  // would have been refused).
+  // Streams hold a worker only while a step runs: more streams than threads
+  // step side by side (with the sync API the third would have been refused).
   using Stream = grpc::ClientReaderWriter<v1::StepRequest, v1::StepReply>;
   std::unique_ptr<grpc::ClientContext> ctx[3];
   std::unique_ptr<Stream> stream[3];
@@ -426,21 +425,26 @@ TEST_F(ServiceTest, ThreadCapBoundsUnaryCallsButNotStreams) {
     s = Get(id[0], &info);
     EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
   }
+  // A stream's step is work on the same threads: it waits for one (it is not
+  // refused) and reaches the step hook only once a unary step has let go.
+  ASSERT_TRUE(stream[0]->Write(StepAt(id[0], 2)));
   // Released and joined on every path, so that a failure above cannot leave
   // a server thread in the hook or a joinable thread behind.
+  int arrived_while_held = 0;
   {
     std::lock_guard<std::mutex> lock(gate->mu);
     gate->hold = false;
+    arrived_while_held = gate->arrived;
   }
+  EXPECT_EQ(arrived_while_held, 2);
   gate->cv.notify_all();
   for (std::thread& t : held) t.join();
   EXPECT_EQ(held_ok.load(), 2);
-  // Threads free again: calls go through, and the streams were unaffected.
-  s = get_with_retry(&info);
-  EXPECT_TRUE(s.ok()) << s.error_message();
-  ASSERT_TRUE(stream[0]->Write(StepAt(id[0], 2)));
+  // Threads free again: the stream's step is answered, calls go through.
   ASSERT_TRUE(stream[0]->Read(&reply));
   EXPECT_EQ(reply.seq(), 2u);
+  s = get_with_retry(&info);
+  EXPECT_TRUE(s.ok()) << s.error_message();
   for (int i = 0; i < 3; ++i) {
     stream[i]->WritesDone();
     EXPECT_TRUE(stream[i]->Finish().ok()) << "stream " << i;

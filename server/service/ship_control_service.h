@@ -1,5 +1,5 @@
-// The shipctl.v1.ShipControl gRPC service over a SessionManager: the unary
-// RPCs on gRPC's sync API, the Control stream on its callback API.
+// The shipctl.v1.ShipControl gRPC service over a SessionManager, every
+// method on gRPC's callback API.
 #ifndef SHIPCTL_SERVER_SERVICE_SHIP_CONTROL_SERVICE_H_
 #define SHIPCTL_SERVER_SERVICE_SHIP_CONTROL_SERVICE_H_
 
@@ -15,6 +15,8 @@
 #include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/quota.h"
+#include "server/service/rpc_executor.h"
+#include "server/service/rpc_preamble.h"
 #include "server/service/session_manager.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
 
@@ -24,10 +26,16 @@ namespace shipctl {
 // RESOURCE_EXHAUSTED instead of queueing (a client should back off and
 // retry), and a request whose deadline has passed by the time its handler
 // runs is dropped unprocessed with DEADLINE_EXCEEDED. Each refusal is
-// counted in shipctl_requests_shed_total. (ShipServerOptions::threads caps
-// the unary RPCs handled at once, in gRPC itself; Control streams hold no
-// thread, so only max_streams bounds them.)
+// counted in shipctl_rpcs_total by its code, and all but the threads' one in
+// shipctl_requests_shed_total.
 struct OverloadLimits {
+  // The threads that do the work of every RPC (RpcExecutor): at most this
+  // many unary calls and stream steps run at once. A unary call that finds
+  // all of them busy is refused; a stream's next step waits for one (a
+  // stream has one step at a time, and max_streams bounds the streams).
+  // 0: no pool and no cap; the work runs on the gRPC callback thread that
+  // received the call.
+  int threads = 0;
   // Open Control streams; one more is refused when it starts. 0: no cap.
   int max_streams = 0;
   // Steps being computed at once, unary and stream together (a step waiting
@@ -47,19 +55,17 @@ struct OverloadLimits {
 // the first rejected step ends the stream with its status and leaves the
 // session as it was.
 //
-// Control is a callback (reactor) method: a stream holds no thread while it
-// waits for its next message, and each step runs on the gRPC thread that
-// received it (gRPC runs two or more such threads). With the sync API every
-// open stream held a thread blocked in Read (about 800 threads at 1,000
-// streams) and each message was handed to it from a poller thread;
-// docs/performance.md has the before/after figures. A step is CPU work of
-// microseconds to milliseconds (the GA, long horizons) and does no I/O; while
-// it runs, other streams' messages wait for the other callback threads.
-class ShipControlService final
-    : public v1::ShipControl::WithCallbackMethod_Control<v1::ShipControl::Service> {
+// Every method is on gRPC's callback API: no call holds a thread while it
+// waits for the network (a stream between its messages). What every call
+// does first (deadline admission, authentication, the session-id check) runs
+// on the gRPC thread that received it, and is cheap; the call's own work (a
+// step: microseconds to seconds for the GA) runs on the RpcExecutor of
+// OverloadLimits::threads, unary and stream alike (rpc_preamble.h).
+class ShipControlService final : public v1::ShipControl::CallbackService {
  public:
   // `sessions` must outlive the service; `metrics` may be null.
   ShipControlService(SessionManager* sessions, Metrics* metrics);
+  ~ShipControlService() override;
 
   // Graceful shutdown, first half: from now on new Control streams are
   // refused and open ones end with UNAVAILABLE "server shutting down" at
@@ -74,48 +80,57 @@ class ShipControlService final
   // otherwise) and acts for the resulting Caller: sessions are owned by
   // their creator, others get NOT_FOUND (SessionManager::Caller).
   void set_authenticator(std::shared_ptr<const Authenticator> authenticator) {
-    authenticator_ = std::move(authenticator);
+    gate_.set_authenticator(std::move(authenticator));
   }
-  // Set before serving; the default sheds nothing but expired requests.
-  void set_overload_limits(OverloadLimits limits) { limits_ = std::move(limits); }
+  // Set before serving (it starts the threads); the default sheds nothing
+  // but expired requests and runs the work on gRPC's threads.
+  void set_overload_limits(OverloadLimits limits);
 
-  grpc::Status CreateSession(grpc::ServerContext* context, const v1::CreateSessionRequest* request,
-                             v1::CreateSessionResponse* response) override;
-  grpc::Status Step(grpc::ServerContext* context, const v1::StepRequest* request,
-                    v1::StepReply* response) override;
+  grpc::ServerUnaryReactor* CreateSession(grpc::CallbackServerContext* context,
+                                          const v1::CreateSessionRequest* request,
+                                          v1::CreateSessionResponse* response) override;
+  grpc::ServerUnaryReactor* Step(grpc::CallbackServerContext* context,
+                                 const v1::StepRequest* request, v1::StepReply* response) override;
   grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply>* Control(
       grpc::CallbackServerContext* context) override;
-  grpc::Status GetSession(grpc::ServerContext* context, const v1::GetSessionRequest* request,
-                          v1::SessionInfo* response) override;
-  grpc::Status ListSessions(grpc::ServerContext* context, const v1::ListSessionsRequest* request,
-                            v1::ListSessionsResponse* response) override;
-  grpc::Status UpdateSession(grpc::ServerContext* context, const v1::UpdateSessionRequest* request,
-                             v1::SessionInfo* response) override;
-  grpc::Status CloseSession(grpc::ServerContext* context, const v1::CloseSessionRequest* request,
-                            v1::CloseSessionResponse* response) override;
-  grpc::Status ExportSession(grpc::ServerContext* context, const v1::ExportSessionRequest* request,
-                             v1::ExportSessionResponse* response) override;
-  grpc::Status ImportSession(grpc::ServerContext* context, const v1::ImportSessionRequest* request,
-                             v1::ImportSessionResponse* response) override;
+  grpc::ServerUnaryReactor* GetSession(grpc::CallbackServerContext* context,
+                                       const v1::GetSessionRequest* request,
+                                       v1::SessionInfo* response) override;
+  grpc::ServerUnaryReactor* ListSessions(grpc::CallbackServerContext* context,
+                                         const v1::ListSessionsRequest* request,
+                                         v1::ListSessionsResponse* response) override;
+  grpc::ServerUnaryReactor* UpdateSession(grpc::CallbackServerContext* context,
+                                          const v1::UpdateSessionRequest* request,
+                                          v1::SessionInfo* response) override;
+  grpc::ServerUnaryReactor* CloseSession(grpc::CallbackServerContext* context,
+                                         const v1::CloseSessionRequest* request,
+                                         v1::CloseSessionResponse* response) override;
+  grpc::ServerUnaryReactor* ExportSession(grpc::CallbackServerContext* context,
+                                          const v1::ExportSessionRequest* request,
+                                          v1::ExportSessionResponse* response) override;
+  grpc::ServerUnaryReactor* ImportSession(grpc::CallbackServerContext* context,
+                                          const v1::ImportSessionRequest* request,
+                                          v1::ImportSessionResponse* response) override;
 
  private:
   class ControlReactor;  // one Control stream (ship_control_service.cc)
 
-  // The caller of an RPC, or UNAUTHENTICATED. Call first in every RPC.
-  absl::StatusOr<Caller> Authenticate(const grpc::ServerContextBase& context) const;
-  // DEADLINE_EXCEEDED (counted) when the call's deadline has already passed.
-  grpc::Status Admit(const grpc::ServerContextBase& context, RpcMethod method) const;
+  // ServeUnary (rpc_preamble.h) with this service's gate and executor.
+  template <typename Body>
+  grpc::ServerUnaryReactor* Serve(grpc::CallbackServerContext* context, RpcMethod method,
+                                  const std::string* session_id, Body body) {
+    return ServeUnary(gate_, *executor_, context, method, session_id, std::move(body));
+  }
 
   // One control cycle, validated and counted.
   absl::StatusOr<v1::StepReply> RunStep(const v1::StepRequest& request, StepTransport transport,
                                         const Caller& caller);
-  // The principal's quota (quota.h); none without an authenticator.
-  PrincipalQuota QuotaFor(const std::string& principal) const;
 
   SessionManager* const sessions_;
   Metrics* const metrics_;
-  std::shared_ptr<const Authenticator> authenticator_;
+  RpcGate gate_;
   OverloadLimits limits_;
+  std::unique_ptr<RpcExecutor> executor_;
   std::atomic<int> open_streams_{0};
   std::atomic<int> inflight_steps_{0};
   StepRateLimiter step_rate_;  // PrincipalQuota::max_steps_per_s, on limits_.clock

@@ -17,7 +17,6 @@
 #include <grpc/grpc.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
-#include <grpcpp/resource_quota.h>
 #include <grpcpp/server_builder.h>
 
 namespace shipctl {
@@ -176,6 +175,7 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   server->service_ = std::make_unique<ShipControlService>(server->sessions_.get(), metrics);
   server->service_->set_authenticator(options.authenticator);
   OverloadLimits limits;
+  limits.threads = options.threads;
   limits.max_streams = options.max_streams;
   limits.max_inflight_steps = options.max_inflight_steps;
   if (options.deadline_clock) limits.clock = options.deadline_clock;
@@ -247,18 +247,6 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   builder.RegisterService(server->service_.get());
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
-  if (options.threads > 0) {
-    // One completion queue with one idle poller thread; every unary RPC
-    // being handled holds one more thread (Control streams are callback-
-    // driven and hold none).
-    // The quota counts both, hence +1. A request that finds the pool full is
-    // answered RESOURCE_EXHAUSTED ("Server Threadpool Exhausted") at once.
-    builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::NUM_CQS, 1);
-    builder.SetSyncServerOption(grpc::ServerBuilder::SyncServerOption::MIN_POLLERS, 1);
-    grpc::ResourceQuota quota("ship_server");
-    quota.SetMaxThreads(options.threads + 1);
-    builder.SetResourceQuota(quota);
-  }
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, ClampedMillis(options.keepalive_time));
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS,
                              ClampedMillis(options.keepalive_timeout));

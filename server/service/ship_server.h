@@ -42,10 +42,12 @@ struct ShipServerOptions {
 
   int max_sessions = 1000;
   absl::Duration idle_timeout = absl::Seconds(600);  // <= 0: sessions never expire
-  // At most this many unary RPCs are handled at once (the sync server runs
-  // each on its own thread); one more gets RESOURCE_EXHAUSTED at once. Control
-  // streams are callback-driven and hold no thread: max_streams bounds them.
-  // 0: no cap.
+  // The worker threads that do the work of every ShipControl RPC, unary
+  // calls and stream steps alike (OverloadLimits::threads): a unary call
+  // that finds them all busy gets RESOURCE_EXHAUSTED at once, a stream's
+  // step waits for one. No call holds a thread while it waits for the
+  // network, so max_streams bounds the streams. 0: no cap; the work runs on
+  // gRPC's callback threads.
   int threads = 0;
   int max_message_bytes = 4 << 20;
   // Per-session caps (SessionLimits): segments + waypoints of a path and

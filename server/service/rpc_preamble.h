@@ -1,0 +1,192 @@
+// What every ShipControl RPC does around its own logic, written once: the
+// deadline admission and authentication it passes first, the session-id
+// check, the timing and counting of the call by its final code, the retry
+// hint of a refusal, and the mapping to grpc::Status. ServeUnary runs a
+// unary method's body on the RpcExecutor; the Control stream's reactor
+// (ship_control_service.cc) uses the same pieces for each of its steps.
+#ifndef SHIPCTL_SERVER_SERVICE_RPC_PREAMBLE_H_
+#define SHIPCTL_SERVER_SERVICE_RPC_PREAMBLE_H_
+
+#include <atomic>
+#include <functional>
+#include <memory>
+#include <string>
+#include <utility>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "control/step_budget.h"
+#include <grpcpp/grpcpp.h>
+
+#include "server/service/auth.h"
+#include "server/service/metrics.h"
+#include "server/service/quota.h"
+#include "server/service/rpc_executor.h"
+#include "server/service/session_manager.h"
+#include "server/service/tsan.h"
+
+namespace shipctl {
+
+// INVALID_ARGUMENT when `session_id` is empty.
+absl::Status RequireSessionId(const std::string& session_id);
+
+// A refusal the client may retry after a back-off carries the server's hint
+// in the trailing metadata (quota.h kRetryAfterMetadata); other statuses add
+// nothing.
+void AddRetryHint(grpc::ServerContextBase* context, const absl::Status& status);
+
+// The budget of a step run for a call: the call's deadline, and stop once the
+// call is cancelled (the client went away, its deadline passed, or the drain
+// deadline of a shutdown passed: gRPC then cancels every call left), so no
+// one computes an answer nobody waits for and a drain is not held by a step.
+// `context` must outlive the budget.
+control::StepBudget CallBudget(const grpc::ServerContextBase& context);
+
+// Stores `value` in `*out`, or returns its error.
+template <typename T>
+absl::Status SetOr(absl::StatusOr<T> value, T* out) {
+  if (!value.ok()) return value.status();
+  *out = *std::move(value);
+  return absl::OkStatus();
+}
+
+// One of `limit` counted slots (an open stream, a step in flight), held for
+// the object's life; not acquired when `limit` (> 0) are taken already.
+class Slot {
+ public:
+  Slot(std::atomic<int>* count, int limit);
+  ~Slot() { Release(); }
+  Slot(const Slot&) = delete;
+  Slot& operator=(const Slot&) = delete;
+  bool acquired() const { return count_ != nullptr; }
+
+ private:
+  void Release();
+  std::atomic<int>* count_;
+};
+
+// Times one RPC from its construction and counts it by its final code.
+class RpcScope {
+ public:
+  RpcScope(Metrics* metrics, RpcMethod method)
+      : metrics_(metrics), method_(method), start_(absl::Now()) {}
+  // Records the call once, and returns its status for the wire.
+  grpc::Status Done(const absl::Status& status);
+
+ private:
+  Metrics* const metrics_;
+  const RpcMethod method_;
+  const absl::Time start_;
+};
+
+// The checks every ShipControl call passes before any work, and who it is
+// for. Configure before serving; const (thread-safe) afterwards.
+class RpcGate {
+ public:
+  explicit RpcGate(Metrics* metrics) : metrics_(metrics) {}
+
+  // Null (the default): every call is the anonymous principal "".
+  void set_authenticator(std::shared_ptr<const Authenticator> authenticator) {
+    authenticator_ = std::move(authenticator);
+  }
+  void set_clock(std::function<absl::Time()> clock) { clock_ = std::move(clock); }
+
+  Metrics* metrics() const { return metrics_; }
+  absl::Time Now() const { return clock_(); }
+
+  // DEADLINE_EXCEEDED (counted as shed for `method`) when the call's
+  // deadline has passed by now: a request can reach its handler after its
+  // deadline (it waited for a thread or a busy server), and working on it
+  // would only add load for an answer nobody waits for.
+  absl::Status CheckDeadline(const grpc::ServerContextBase& context, RpcMethod method) const;
+  // The caller, or UNAUTHENTICATED.
+  absl::StatusOr<Caller> Authenticate(const grpc::ServerContextBase& context) const;
+  // CheckDeadline, then Authenticate: the first thing every RPC does.
+  absl::StatusOr<Caller> Admit(const grpc::ServerContextBase& context, RpcMethod method) const;
+  // The principal's quota (quota.h); none without an authenticator.
+  PrincipalQuota QuotaFor(const std::string& principal) const;
+
+ private:
+  Metrics* const metrics_;
+  std::shared_ptr<const Authenticator> authenticator_;
+  std::function<absl::Time()> clock_ = [] { return absl::Now(); };
+};
+
+// gRPC orders one call's reactions inside Debian's uninstrumented libgrpc,
+// where ThreadSanitizer cannot see it. A reaction calls AfterHandOff first and
+// HandOff just before and again just after it starts the next operation
+// (StartRead, StartWrite, Finish), after which it touches no member: that
+// tells TSan about the order, with the reactor as the synchronisation object
+// (the second HandOff covers what gRPC's header code did in the Start call;
+// the operation completes a network round trip later). No-ops in other
+// builds.
+inline void AfterHandOff([[maybe_unused]] const void* reactor) {
+#if SHIPCTL_TSAN
+  __tsan_acquire(const_cast<void*>(reactor));
+#endif
+}
+inline void HandOff([[maybe_unused]] const void* reactor) {
+#if SHIPCTL_TSAN
+  __tsan_release(const_cast<void*>(reactor));
+#endif
+}
+
+// One unary call, from its handler to OnDone, which deletes it. Finish is
+// called once, by Done, from whichever thread ran the call's work; gRPC
+// frees the request and response after OnDone.
+class UnaryReactor final : public grpc::ServerUnaryReactor {
+ public:
+  UnaryReactor(grpc::CallbackServerContext* context, Metrics* metrics, RpcMethod method)
+      : context_(context), rpc_(metrics, method) {}
+  // The retry hint of `status`, its metrics, then Finish. Touches nothing of
+  // the call afterwards.
+  void Done(const absl::Status& status);
+  void OnDone() override {
+    AfterHandOff(this);
+    delete this;
+  }
+
+ private:
+  grpc::CallbackServerContext* const context_;
+  RpcScope rpc_;
+};
+
+// RESOURCE_EXHAUSTED without a retry hint: every one of the executor's
+// threads is busy.
+absl::Status ExecutorBusy(const RpcExecutor& executor);
+
+// A unary method's handler: admission (RpcGate::Admit), then the session-id
+// check when `session_id` is not null, on the gRPC thread; then
+// `body(const Caller&) -> absl::Status`, which fills the response, on
+// `executor` (refused at once when its threads are busy); then Done. The
+// body may use the request, the response and `context` (the call is not
+// finished while it runs).
+template <typename Body>
+grpc::ServerUnaryReactor* ServeUnary(const RpcGate& gate, RpcExecutor& executor,
+                                     grpc::CallbackServerContext* context, RpcMethod method,
+                                     const std::string* session_id, Body body) {
+  auto* reactor = new UnaryReactor(context, gate.metrics(), method);
+  absl::StatusOr<Caller> caller = gate.Admit(*context, method);
+  if (!caller.ok()) {
+    reactor->Done(caller.status());
+    return reactor;
+  }
+  if (session_id != nullptr) {
+    if (absl::Status s = RequireSessionId(*session_id); !s.ok()) {
+      reactor->Done(s);
+      return reactor;
+    }
+  }
+  const bool started =
+      executor.TryRun([reactor, caller = *std::move(caller), body = std::move(body)]() mutable {
+        reactor->Done(body(static_cast<const Caller&>(caller)));
+      });
+  if (!started) reactor->Done(ExecutorBusy(executor));
+  return reactor;
+}
+
+}  // namespace shipctl
+
+#endif  // SHIPCTL_SERVER_SERVICE_RPC_PREAMBLE_H_
