@@ -68,10 +68,13 @@ v1::StepRequest StepAt(const std::string& id, uint64_t k) {
   return req;
 }
 
-class LongStepTest : public ::testing::Test {
+// The parameter is ShipServerOptions::threads: the steps run on gRPC's
+// callback threads (0) or on the server's workers.
+class LongStepTest : public ::testing::TestWithParam<int> {
  protected:
   void Start(ShipServerOptions options = {}) {
     options.listen = "127.0.0.1:0";
+    options.threads = GetParam();
     absl::StatusOr<std::unique_ptr<ShipServer>> server = ShipServer::Start(options);
     ASSERT_TRUE(server.ok()) << server.status();
     server_ = *std::move(server);
@@ -124,7 +127,7 @@ class LongStepTest : public ::testing::Test {
   std::unique_ptr<v1::ShipControl::Stub> stub_;
 };
 
-TEST_F(LongStepTest, ListingsAndSnapshotsDoNotWaitForALongStep) {
+TEST_P(LongStepTest, ListingsAndSnapshotsDoNotWaitForALongStep) {
   TempDir dir("long_step_test");
   ShipServerOptions options;
   options.state_dir = dir.path();
@@ -172,7 +175,7 @@ TEST_F(LongStepTest, ListingsAndSnapshotsDoNotWaitForALongStep) {
   step.join();
 }
 
-TEST_F(LongStepTest, TheDrainDeadlineHoldsWithALongStepRunning) {
+TEST_P(LongStepTest, TheDrainDeadlineHoldsWithALongStepRunning) {
   TempDir dir("long_step_test");
   ShipServerOptions options;
   options.state_dir = dir.path();
@@ -190,7 +193,7 @@ TEST_F(LongStepTest, TheDrainDeadlineHoldsWithALongStepRunning) {
   EXPECT_LE(took, absl::Seconds(2)) << absl::FormatDuration(took);
 }
 
-TEST_F(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
+TEST_P(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
   Start();
   // At the cost cap: 0.1-0.5 s a step in an optimised build on the 2-core
   // VM, more under sanitizers; the client waits 20 ms.
@@ -216,6 +219,12 @@ TEST_F(LongStepTest, AStepWhoseClientHasGoneStopsEarly) {
   }
   EXPECT_TRUE(cut) << "the GA ran all its generations for a client that had gone";
 }
+
+INSTANTIATE_TEST_SUITE_P(Threads, LongStepTest, ::testing::Values(0, 2),
+                         [](const ::testing::TestParamInfo<int>& info) {
+                           return info.param == 0 ? std::string("CallbackThreads")
+                                                  : "Workers" + std::to_string(info.param);
+                         });
 
 }  // namespace
 }  // namespace shipctl
