@@ -1,5 +1,6 @@
-// RpcExecutor: inline without workers; with N, at most N tasks at once,
-// TryRun refused when all are taken, Run queued in order.
+// RpcExecutor: without a cap, Start never refuses and Queue runs inline;
+// with N, at most N tasks at once, Start refused when all are taken, Queue
+// in order.
 #include "server/service/rpc_executor.h"
 
 #include <condition_variable>
@@ -48,27 +49,41 @@ struct Gate {
   }
 };
 
-TEST(RpcExecutorTest, WithoutThreadsATaskRunsOnTheCallersThread) {
+TEST(RpcExecutorTest, WithoutACapQueueRunsInlineAndStartNeverWaits) {
   RpcExecutor executor(0);
   EXPECT_EQ(executor.threads(), 0);
   std::thread::id ran_on;
-  executor.Run([&] { ran_on = std::this_thread::get_id(); });
+  executor.Queue([&] { ran_on = std::this_thread::get_id(); });
   EXPECT_EQ(ran_on, std::this_thread::get_id());
-  ran_on = std::thread::id();
-  EXPECT_TRUE(executor.TryRun([&] { ran_on = std::this_thread::get_id(); }));
-  EXPECT_EQ(ran_on, std::this_thread::get_id());
+  Gate gate;
+  // Each blocked task has a thread of its own: all are inside at once.
+  for (int i = 1; i <= 3; ++i) ASSERT_TRUE(executor.Start([&gate, i] { gate.Enter(i); }));
+  gate.WaitInside(3);
+  gate.Open();
+  gate.WaitDone(3);
+  // An idle worker is reused, and a task never runs on the caller's thread.
+  std::thread::id started_on;
+  ASSERT_TRUE(executor.Start([&] {
+    std::lock_guard<std::mutex> lock(gate.mu);
+    started_on = std::this_thread::get_id();
+    ++gate.done;
+    gate.cv.notify_all();
+  }));
+  gate.WaitDone(4);
+  std::lock_guard<std::mutex> lock(gate.mu);
+  EXPECT_NE(started_on, std::this_thread::get_id());
 }
 
-TEST(RpcExecutorTest, TryRunIsRefusedWhileEveryThreadIsBusy) {
+TEST(RpcExecutorTest, StartIsRefusedWhileEveryThreadIsBusy) {
   Gate gate;
   {
     RpcExecutor executor(2);
     EXPECT_EQ(executor.threads(), 2);
-    ASSERT_TRUE(executor.TryRun([&] { gate.Enter(1); }));
-    ASSERT_TRUE(executor.TryRun([&] { gate.Enter(2); }));
+    ASSERT_TRUE(executor.Start([&] { gate.Enter(1); }));
+    ASSERT_TRUE(executor.Start([&] { gate.Enter(2); }));
     gate.WaitInside(2);
     bool ran = false;
-    EXPECT_FALSE(executor.TryRun([&] { ran = true; }));
+    EXPECT_FALSE(executor.Start([&] { ran = true; }));
     gate.Open();
     gate.WaitDone(2);
     EXPECT_FALSE(ran);
@@ -76,16 +91,16 @@ TEST(RpcExecutorTest, TryRunIsRefusedWhileEveryThreadIsBusy) {
   EXPECT_EQ(gate.max_inside, 2);
 }
 
-TEST(RpcExecutorTest, RunQueuesBehindBusyThreadsInOrder) {
+TEST(RpcExecutorTest, QueueWaitsBehindBusyThreadsInOrder) {
   Gate gate;
   {
     RpcExecutor executor(1);
-    executor.Run([&] { gate.Enter(1); });
+    executor.Queue([&] { gate.Enter(1); });
     gate.WaitInside(1);
-    executor.Run([&] { gate.Enter(2); });
-    executor.Run([&] { gate.Enter(3); });
-    // A task is waiting for the one thread: TryRun does not jump the queue.
-    EXPECT_FALSE(executor.TryRun([] {}));
+    executor.Queue([&] { gate.Enter(2); });
+    executor.Queue([&] { gate.Enter(3); });
+    // A task is waiting for the one thread: Start does not jump the queue.
+    EXPECT_FALSE(executor.Start([] {}));
     gate.Open();
     gate.WaitDone(3);
   }
@@ -98,9 +113,9 @@ TEST(RpcExecutorTest, TheDestructorRunsWhatIsQueued) {
   {
     Gate gate;
     RpcExecutor executor(1);
-    executor.Run([&] { gate.Enter(1); });
+    executor.Queue([&] { gate.Enter(1); });
     gate.WaitInside(1);
-    for (int i = 0; i < 5; ++i) executor.Run([&] { ++ran; });
+    for (int i = 0; i < 5; ++i) executor.Queue([&] { ++ran; });
     gate.Open();
   }
   EXPECT_EQ(ran, 5);

@@ -4,22 +4,40 @@
 
 namespace shipctl {
 
-RpcExecutor::RpcExecutor(int threads) {
-  workers_.reserve(threads > 0 ? threads : 0);
-  for (int i = 0; i < threads; ++i) workers_.emplace_back([this] { Work(); });
+RpcExecutor::RpcExecutor(int threads) : cap_(threads > 0 ? threads : 0) {
+  std::lock_guard<std::mutex> lock(mu_);
+  workers_.reserve(cap_);
+  for (int i = 0; i < cap_; ++i) workers_.emplace_back([this] { Work(); });
 }
 
 RpcExecutor::~RpcExecutor() {
+  std::vector<std::thread> workers;
   {
     std::lock_guard<std::mutex> lock(mu_);
     stopping_ = true;
+    workers = std::move(workers_);
   }
   wake_.notify_all();
-  for (std::thread& worker : workers_) worker.join();
+  for (std::thread& worker : workers) worker.join();
 }
 
-void RpcExecutor::Run(std::function<void()> task) {
-  if (workers_.empty()) {
+bool RpcExecutor::Start(std::function<void()> task) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    const int waiting = static_cast<int>(queue_.size());
+    if (cap_ > 0 && busy_ + waiting >= cap_) return false;
+    queue_.push_back(std::move(task));
+    // Without a cap every task has a worker of its own to go to.
+    if (cap_ == 0 && waiting + 1 > static_cast<int>(workers_.size()) - busy_) {
+      workers_.emplace_back([this] { Work(); });
+    }
+  }
+  wake_.notify_one();
+  return true;
+}
+
+void RpcExecutor::Queue(std::function<void()> task) {
+  if (cap_ == 0) {
     task();
     return;
   }
@@ -28,20 +46,6 @@ void RpcExecutor::Run(std::function<void()> task) {
     queue_.push_back(std::move(task));
   }
   wake_.notify_one();
-}
-
-bool RpcExecutor::TryRun(std::function<void()> task) {
-  if (workers_.empty()) {
-    task();
-    return true;
-  }
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    if (busy_ + static_cast<int>(queue_.size()) >= threads()) return false;
-    queue_.push_back(std::move(task));
-  }
-  wake_.notify_one();
-  return true;
 }
 
 void RpcExecutor::Work() {

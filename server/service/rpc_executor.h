@@ -1,5 +1,5 @@
-// Where the work of ShipControl's RPCs runs: a fixed pool of worker threads,
-// or, with none, the gRPC callback thread that received the call.
+// Where the work of ShipControl's RPCs runs: worker threads of its own, so
+// that a long step does not hold one of gRPC's few callback threads.
 #ifndef SHIPCTL_SERVER_SERVICE_RPC_EXECUTOR_H_
 #define SHIPCTL_SERVER_SERVICE_RPC_EXECUTOR_H_
 
@@ -14,10 +14,11 @@
 
 namespace shipctl {
 
-// With threads > 0, at most `threads` tasks run at once, each on one of as
-// many workers, in the order they were handed over. With 0, a task runs at
-// once on the thread that hands it over (no hand-off, no cap). Thread-safe.
-// Tasks must not block on one another; the destructor runs what is still
+// With threads > 0: that many workers, started at construction; at most
+// that many tasks run at once, in the order they were handed over. With 0
+// (no cap): Start never refuses, a task that finds no idle worker gets a new
+// one (the workers grow to the peak of tasks at once), and Queue runs its
+// task on the calling thread. Thread-safe. The destructor runs what is still
 // queued, then joins the workers.
 class RpcExecutor {
  public:
@@ -26,23 +27,26 @@ class RpcExecutor {
   RpcExecutor(const RpcExecutor&) = delete;
   RpcExecutor& operator=(const RpcExecutor&) = delete;
 
-  int threads() const { return static_cast<int>(workers_.size()); }
+  // The cap; 0: none.
+  int threads() const { return cap_; }
 
-  // Runs `task` now (no workers) or queues it for the next free worker.
-  void Run(std::function<void()> task);
-  // As Run, but refuses (false, `task` not run) instead of queueing when
-  // every worker is busy or has a task waiting for it.
-  bool TryRun(std::function<void()> task);
+  // Starts `task` on a worker now, or refuses (false, `task` not run) when
+  // all `threads` are busy or have a task waiting for them.
+  bool Start(std::function<void()> task);
+  // Queues `task` for the next free worker (never refused); without a cap,
+  // runs it at once on the calling thread.
+  void Queue(std::function<void()> task);
 
  private:
   void Work();
 
+  const int cap_;
   std::mutex mu_;
   std::condition_variable wake_;
   std::deque<std::function<void()>> queue_ ABSL_GUARDED_BY(mu_);
   int busy_ ABSL_GUARDED_BY(mu_) = 0;  // workers running a task
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
-  std::vector<std::thread> workers_;  // fixed at construction
+  std::vector<std::thread> workers_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace shipctl

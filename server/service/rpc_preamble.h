@@ -180,7 +180,7 @@ grpc::ServerUnaryReactor* ServeUnary(const RpcGate& gate, RpcExecutor& executor,
     }
   }
   const bool started =
-      executor.TryRun([reactor, caller = *std::move(caller), body = std::move(body)]() mutable {
+      executor.Start([reactor, caller = *std::move(caller), body = std::move(body)]() mutable {
         reactor->Done(body(static_cast<const Caller&>(caller)));
       });
   if (!started) reactor->Done(ExecutorBusy(executor));

@@ -168,7 +168,7 @@ class ShipControlService::ControlReactor final
     }
     // Waits for a worker rather than being refused: a stream has at most
     // one step queued, and max_streams bounds the streams.
-    service_->executor_->Run([this] { StepAndReply(); });
+    service_->executor_->Queue([this] { StepAndReply(); });
   }
 
   void OnWriteDone(bool ok) override {

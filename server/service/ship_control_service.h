@@ -33,8 +33,9 @@ struct OverloadLimits {
   // many unary calls and stream steps run at once. A unary call that finds
   // all of them busy is refused; a stream's next step waits for one (a
   // stream has one step at a time, and max_streams bounds the streams).
-  // 0: no pool and no cap; the work runs on the gRPC callback thread that
-  // received the call.
+  // 0: no cap; each unary call's work gets a worker of its own (added as
+  // needed, as gRPC's sync server did) and a stream's step runs on the gRPC
+  // callback thread that received its message.
   int threads = 0;
   // Open Control streams; one more is refused when it starts. 0: no cap.
   int max_streams = 0;
@@ -59,7 +60,7 @@ struct OverloadLimits {
 // waits for the network (a stream between its messages). What every call
 // does first (deadline admission, authentication, the session-id check) runs
 // on the gRPC thread that received it, and is cheap; the call's own work (a
-// step: microseconds to seconds for the GA) runs on the RpcExecutor of
+// step: microseconds to seconds for the GA) goes to the RpcExecutor of
 // OverloadLimits::threads, unary and stream alike (rpc_preamble.h).
 class ShipControlService final : public v1::ShipControl::CallbackService {
  public:
@@ -83,7 +84,7 @@ class ShipControlService final : public v1::ShipControl::CallbackService {
     gate_.set_authenticator(std::move(authenticator));
   }
   // Set before serving (it starts the threads); the default sheds nothing
-  // but expired requests and runs the work on gRPC's threads.
+  // but expired requests and caps no threads.
   void set_overload_limits(OverloadLimits limits);
 
   grpc::ServerUnaryReactor* CreateSession(grpc::CallbackServerContext* context,

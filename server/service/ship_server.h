@@ -46,8 +46,9 @@ struct ShipServerOptions {
   // calls and stream steps alike (OverloadLimits::threads): a unary call
   // that finds them all busy gets RESOURCE_EXHAUSTED at once, a stream's
   // step waits for one. No call holds a thread while it waits for the
-  // network, so max_streams bounds the streams. 0: no cap; the work runs on
-  // gRPC's callback threads.
+  // network, so max_streams bounds the streams. 0: no cap (a unary call's
+  // work gets a thread of its own, a stream's step runs on the gRPC callback
+  // thread that received it).
   int threads = 0;
   int max_message_bytes = 4 << 20;
   // Per-session caps (SessionLimits): segments + waypoints of a path and
