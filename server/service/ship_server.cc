@@ -19,6 +19,8 @@
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/server_builder.h>
 
+#include "server/service/session_limits.h"
+
 namespace shipctl {
 namespace {
 
@@ -197,6 +199,12 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     server->metrics_address_ =
         JoinHostPort(metrics_host, ports.empty() ? metrics_port : ports.front());
   }
+
+  // Protobuf resolves its descriptors' field types lazily, the first time
+  // reflection asks (SessionManager::Create's reply-size check walks every
+  // field of the largest reply): here, before any call, rather than inside
+  // the first CreateSession on a worker thread.
+  LargestExportBytes(v1::SessionSnapshot());
 
   // Both are process-wide switches read by ServerBuilder; idempotent.
   grpc::EnableDefaultHealthCheckService(true);
