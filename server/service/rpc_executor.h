@@ -1,0 +1,54 @@
+// Where the work of ShipControl's RPCs runs: worker threads of its own, so
+// that a long step does not hold one of gRPC's few callback threads.
+#ifndef SHIPCTL_SERVER_SERVICE_RPC_EXECUTOR_H_
+#define SHIPCTL_SERVER_SERVICE_RPC_EXECUTOR_H_
+
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+
+namespace shipctl {
+
+// With threads > 0: that many workers, started at construction; at most
+// that many tasks run at once, in the order they were handed over. With 0
+// (no cap): Start never refuses, a task that finds no idle worker gets a new
+// one (the workers grow to the peak of tasks at once), and Queue runs its
+// task on the calling thread. Thread-safe. The destructor runs what is still
+// queued, then joins the workers.
+class RpcExecutor {
+ public:
+  explicit RpcExecutor(int threads);
+  ~RpcExecutor();
+  RpcExecutor(const RpcExecutor&) = delete;
+  RpcExecutor& operator=(const RpcExecutor&) = delete;
+
+  // The cap; 0: none.
+  int threads() const { return cap_; }
+
+  // Starts `task` on a worker now, or refuses (false, `task` not run) when
+  // all `threads` are busy or have a task waiting for them.
+  bool Start(std::function<void()> task);
+  // Queues `task` for the next free worker (never refused); without a cap,
+  // runs it at once on the calling thread.
+  void Queue(std::function<void()> task);
+
+ private:
+  void Work();
+
+  const int cap_;
+  std::mutex mu_;
+  std::condition_variable wake_;
+  std::deque<std::function<void()>> queue_ ABSL_GUARDED_BY(mu_);
+  int busy_ ABSL_GUARDED_BY(mu_) = 0;  // workers running a task
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::vector<std::thread> workers_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace shipctl
+
+#endif  // SHIPCTL_SERVER_SERVICE_RPC_EXECUTOR_H_
