@@ -7,6 +7,7 @@
 
 #include "absl/status/status.h"
 
+#include "control/controller_state.h"
 #include "control/qp.h"
 #include "control/state_codec.h"
 #include "control/types.h"
@@ -64,6 +65,13 @@ class Controller {
   // Unimplemented.
   virtual void SaveState(StateWriter& w) const {}
   virtual absl::Status RestoreState(StateReader& r) {
+    return absl::UnimplementedError("this component has no snapshot support");
+  }
+  // The same state, typed (controller_state.h), for snapshots. SetState
+  // validates as RestoreState does, and also rejects another controller's
+  // (or observer's) state and parts that do not fit the configuration.
+  virtual ControllerState GetState() const { return std::monostate{}; }
+  virtual absl::Status SetState(const ControllerState& state) {
     return absl::UnimplementedError("this component has no snapshot support");
   }
 };

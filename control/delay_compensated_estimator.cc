@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 #include <limits>
 
 #include "absl/strings/str_cat.h"
@@ -156,18 +157,46 @@ absl::Status DelayCompensatedEstimator::UpdateInPlace(const Vector3d& nu_observe
   return absl::OkStatus();
 }
 
-void DelayCompensatedEstimator::SaveState(StateWriter& w) const {
-  w.Put(has_prev_);
-  w.Put(nu_lagged_prev_);
-  w.Put(applied_prev_);
-  w.Put(applied_prev_known_);
-  w.Put(d_hat_);
-  w.Put(d_fit_);
-  w.Put(slope_);
-  w.Put(has_fit_);
-  w.Put(nu_now_);
-  w.Put(gap_);
+namespace {
+// The positional layout (state_codec.h), in the order RestoreState reads.
+void Put(StateWriter& w, const DelayCompensatedEstimatorState& s) {
+  w.Put(s.has_prev);
+  w.Put(s.nu_lagged_prev);
+  w.Put(s.applied_prev);
+  w.Put(s.applied_prev_known);
+  w.Put(s.d_hat);
+  w.Put(s.d_fit);
+  w.Put(s.slope);
+  w.Put(s.has_fit);
+  w.Put(s.nu_now);
+  w.Put(s.gap);
 }
+}  // namespace
+
+DelayCompensatedEstimatorState DelayCompensatedEstimator::GetState() const {
+  DelayCompensatedEstimatorState s;
+  s.has_prev = has_prev_;
+  s.nu_lagged_prev = nu_lagged_prev_;
+  s.applied_prev = applied_prev_;
+  s.applied_prev_known = applied_prev_known_;
+  s.d_hat = d_hat_;
+  s.d_fit = d_fit_;
+  s.slope = slope_;
+  s.has_fit = has_fit_;
+  s.nu_now = nu_now_;
+  s.gap = gap_;
+  return s;
+}
+
+absl::Status DelayCompensatedEstimator::SetState(const DelayCompensatedEstimatorState& s) {
+  std::vector<double> v;
+  StateWriter w(&v);
+  Put(w, s);
+  StateReader r(v);
+  return RestoreState(r);
+}
+
+void DelayCompensatedEstimator::SaveState(StateWriter& w) const { Put(w, GetState()); }
 
 absl::Status DelayCompensatedEstimator::RestoreState(StateReader& r) {
   DelayCompensatedEstimator next(config_);  // read into a copy: nothing changes on error

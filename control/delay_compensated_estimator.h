@@ -36,6 +36,7 @@
 #include "absl/status/statusor.h"
 
 #include "control/discretization.h"
+#include "control/controller_state.h"
 #include "control/state_codec.h"
 #include "control/types.h"
 
@@ -78,6 +79,10 @@ class DelayCompensatedEstimator {
   // nothing changes, on non-finite values or a gap outside [0,
   // kMaxIntegrationSpanS].
   void SaveState(StateWriter& w) const;
+  // The same state, typed (controller_state.h); SetState validates as
+  // RestoreState does.
+  DelayCompensatedEstimatorState GetState() const;
+  absl::Status SetState(const DelayCompensatedEstimatorState& s);
   absl::Status RestoreState(StateReader& r);
 
  private:

@@ -1,6 +1,8 @@
 #include "control/direct_observer.h"
 
 #include <cmath>
+#include <variant>
+#include <vector>
 
 #include "control/angles.h"
 #include "control/ship_model.h"
@@ -79,14 +81,42 @@ absl::Status DirectObserver::Update(const PoseMeasurement& z, const Vector2d& ap
   return absl::OkStatus();
 }
 
-void DirectObserver::SaveState(StateWriter& w) const {
-  w.Put(initialized_);
-  w.Put(t_);
-  w.Put(t_measured_);
-  w.Put(last_measured_);
-  w.Put(eta_dot_);
-  w.Put(estimate_.state);
+namespace {
+// The positional layout (state_codec.h), in the order RestoreState reads.
+void Put(StateWriter& w, const DirectObserverState& s) {
+  w.Put(s.initialized);
+  w.Put(s.t);
+  w.Put(s.t_measured);
+  w.Put(s.last_measured);
+  w.Put(s.eta_dot);
+  w.Put(s.estimate);
 }
+}  // namespace
+
+ObserverState DirectObserver::GetState() const {
+  DirectObserverState s;
+  s.initialized = initialized_;
+  s.t = t_;
+  s.t_measured = t_measured_;
+  s.last_measured = last_measured_;
+  s.eta_dot = eta_dot_;
+  s.estimate = estimate_.state;
+  return s;
+}
+
+absl::Status DirectObserver::SetState(const ObserverState& state) {
+  const DirectObserverState* s = std::get_if<DirectObserverState>(&state);
+  if (s == nullptr) {
+    return absl::InvalidArgumentError("direct observer: the snapshot holds another observer's state");
+  }
+  std::vector<double> v;
+  StateWriter w(&v);
+  Put(w, *s);
+  StateReader r(v);
+  return RestoreState(r);
+}
+
+void DirectObserver::SaveState(StateWriter& w) const { Put(w, std::get<DirectObserverState>(GetState())); }
 
 absl::Status DirectObserver::RestoreState(StateReader& r) {
   DirectObserver next(config_);  // read into a copy: nothing changes on error

@@ -79,6 +79,8 @@ class DirectObserver : public StateObserver {
   // Snapshot support (observer.h). RestoreState rejects non-finite values and
   // a last valid sample later than the last update.
   void SaveState(StateWriter& w) const override;
+  ObserverState GetState() const override;
+  absl::Status SetState(const ObserverState& state) override;
   absl::Status RestoreState(StateReader& r) override;
 
  private:

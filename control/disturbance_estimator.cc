@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include <Eigen/LU>
@@ -144,11 +145,32 @@ absl::StatusOr<Vector2d> DisturbanceEstimator::Update(const Vector3d& nu_prev, c
   return estimate_;
 }
 
-void DisturbanceEstimator::SaveState(StateWriter& w) const {
-  w.Put(estimate_);
-  w.Put(raw_);
-  w.Put(prediction_);
+namespace {
+// The positional layout (state_codec.h), in the order RestoreState reads.
+void Put(StateWriter& w, const DisturbanceEstimatorState& s) {
+  w.Put(s.estimate);
+  w.Put(s.raw);
+  w.Put(s.prediction);
 }
+}  // namespace
+
+DisturbanceEstimatorState DisturbanceEstimator::GetState() const {
+  DisturbanceEstimatorState s;
+  s.estimate = estimate_;
+  s.raw = raw_;
+  s.prediction = prediction_;
+  return s;
+}
+
+absl::Status DisturbanceEstimator::SetState(const DisturbanceEstimatorState& s) {
+  std::vector<double> v;
+  StateWriter w(&v);
+  Put(w, s);
+  StateReader r(v);
+  return RestoreState(r);
+}
+
+void DisturbanceEstimator::SaveState(StateWriter& w) const { Put(w, GetState()); }
 
 absl::Status DisturbanceEstimator::RestoreState(StateReader& r) {
   Vector2d estimate, raw;

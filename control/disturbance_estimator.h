@@ -33,6 +33,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 
+#include "control/controller_state.h"
 #include "control/state_codec.h"
 #include "control/types.h"
 
@@ -80,6 +81,10 @@ class DisturbanceEstimator {
   // RestoreState: InvalidArgument, and nothing changes, when the values are
   // not finite or do not fit the layout.
   void SaveState(StateWriter& w) const;
+  // The same state, typed (controller_state.h); SetState validates as
+  // RestoreState does.
+  DisturbanceEstimatorState GetState() const;
+  absl::Status SetState(const DisturbanceEstimatorState& s);
   absl::Status RestoreState(StateReader& r);
 
  private:

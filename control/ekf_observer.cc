@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <variant>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include <Eigen/Cholesky>
@@ -203,13 +205,40 @@ absl::Status EkfObserver::Update(const PoseMeasurement& z, const Vector2d& appli
   return absl::OkStatus();
 }
 
-void EkfObserver::SaveState(StateWriter& w) const {
-  w.Put(initialized_);
-  w.Put(t_);
-  w.Put(z_);
-  w.Put(p_);
-  w.Put(innovation_);
+namespace {
+// The positional layout (state_codec.h), in the order RestoreState reads.
+void Put(StateWriter& w, const EkfState& s) {
+  w.Put(s.initialized);
+  w.Put(s.t);
+  w.Put(s.x);
+  w.Put(s.p);
+  w.Put(s.innovation);
 }
+}  // namespace
+
+ObserverState EkfObserver::GetState() const {
+  EkfState s;
+  s.initialized = initialized_;
+  s.t = t_;
+  s.x = z_;
+  s.p = p_;
+  s.innovation = innovation_;
+  return s;
+}
+
+absl::Status EkfObserver::SetState(const ObserverState& state) {
+  const EkfState* s = std::get_if<EkfState>(&state);
+  if (s == nullptr) {
+    return absl::InvalidArgumentError("ekf: the snapshot holds another observer's state");
+  }
+  std::vector<double> v;
+  StateWriter w(&v);
+  Put(w, *s);
+  StateReader r(v);
+  return RestoreState(r);
+}
+
+void EkfObserver::SaveState(StateWriter& w) const { Put(w, std::get<EkfState>(GetState())); }
 
 absl::Status EkfObserver::RestoreState(StateReader& r) {
   bool initialized = false;

@@ -112,6 +112,7 @@ struct EkfObserverConfig {
 class EkfObserver : public StateObserver {
  public:
   static constexpr int kStates = 10;
+  static_assert(kStates == EkfState::kStates);
   using StateVector = Eigen::Matrix<double, kStates, 1>;
   using Covariance = Eigen::Matrix<double, kStates, kStates>;
   // Indices of the augmented states (the first six are StateIndex).
@@ -153,6 +154,8 @@ class EkfObserver : public StateObserver {
   // Snapshot support (observer.h). RestoreState rejects non-finite values and
   // a covariance that is not symmetric with a non-negative diagonal.
   void SaveState(StateWriter& w) const override;
+  ObserverState GetState() const override;
+  absl::Status SetState(const ObserverState& state) override;
   absl::Status RestoreState(StateReader& r) override;
 
  private:

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <optional>
 #include <utility>
+#include <variant>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -276,6 +277,70 @@ absl::Status LosPidController::Step(const StepInput& in, StepResult* out) {
   out->estimates_reset = gate.estimates_reset;
   out->compute_time_us =
       std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
+  return absl::OkStatus();
+}
+
+namespace {
+// The positional layout of the controller's own state (state_codec.h), in
+// the order RestoreState reads; the observer's and the gate's follow.
+void PutOwn(StateWriter& w, const LosPidState& s) {
+  w.Put(s.started);
+  w.Put(s.t);
+  w.Put(s.applied);
+  w.Put(s.heading_integral);
+  w.Put(s.surge_integral);
+  w.Put(s.cross_track_integral);
+  w.Put(s.along_track_error);
+  w.Put(s.cross_track_error);
+  w.Put(s.desired_heading);
+  w.Put(s.desired_speed);
+}
+}  // namespace
+
+ControllerState LosPidController::GetState() const {
+  LosPidState s;
+  s.started = started_;
+  s.t = t_;
+  s.applied = applied_;
+  s.heading_integral = heading_integral_;
+  s.surge_integral = surge_integral_;
+  s.cross_track_integral = cross_track_integral_;
+  s.along_track_error = guidance_.along_track_error;
+  s.cross_track_error = guidance_.cross_track_error;
+  s.desired_heading = guidance_.desired_heading;
+  s.desired_speed = guidance_.desired_speed;
+  s.observer = observer_->GetState();
+  s.gate = gate_.GetState();
+  return s;
+}
+
+absl::Status LosPidController::SetState(const ControllerState& state) {
+  const LosPidState* s = std::get_if<LosPidState>(&state);
+  if (s == nullptr) {
+    return absl::InvalidArgumentError("los_pid: the snapshot holds another controller's state");
+  }
+  // The parts first (each validates its own), then the whole through
+  // RestoreState, which checks them against each other; on any failure the
+  // observer goes back to what it was.
+  std::vector<double> observer_before;
+  StateWriter wb(&observer_before);
+  observer_->SaveState(wb);
+  PoseGate gate = gate_;
+  if (absl::Status st = gate.SetState(s->gate); !st.ok()) return st;
+  if (absl::Status st = observer_->SetState(s->observer); !st.ok()) return st;
+  std::vector<double> v;
+  StateWriter w(&v);
+  PutOwn(w, *s);
+  observer_->SaveState(w);
+  gate.SaveState(w);
+  StateReader r(v);
+  absl::Status st = RestoreState(r);
+  if (st.ok()) st = r.Finish();
+  if (!st.ok()) {
+    StateReader back(observer_before);
+    (void)observer_->RestoreState(back);
+    return st;
+  }
   return absl::OkStatus();
 }
 

@@ -147,6 +147,8 @@ class LosPidController : public Controller {
   // other than the last step's.
   void SaveState(StateWriter& w) const override;
   absl::Status RestoreState(StateReader& r) override;
+  ControllerState GetState() const override;
+  absl::Status SetState(const ControllerState& state) override;
 
   const StateObserver& observer() const { return *observer_; }
   const LosPidConfig& config() const { return config_; }

@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <variant>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 
@@ -405,6 +407,85 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   error_prev_ = error;
   out->compute_time_us =
       std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
+  return absl::OkStatus();
+}
+
+namespace {
+// The positional layout of the MPC's own state (state_codec.h), in the
+// order RestoreState reads; the components' follow.
+void PutOwn(StateWriter& w, const MpcState& s) {
+  w.Put(s.initialized);
+  w.Put(s.t_prev);
+  w.Put(s.u_prev);
+  w.Put(s.applied_prev);
+  w.Put(s.d_hat_prev);
+  w.Put(s.nu_prev);
+  w.Put(s.error_prev);
+  for (const Vector2d& u : s.plan) w.Put(u);
+}
+}  // namespace
+
+ControllerState MpcController::GetState() const {
+  MpcState s;
+  s.initialized = initialized_;
+  s.t_prev = t_prev_;
+  s.u_prev = u_prev_;
+  s.applied_prev = applied_prev_;
+  s.d_hat_prev = d_hat_prev_;
+  s.nu_prev = nu_prev_;
+  s.error_prev = error_prev_;
+  s.plan = u_plan_;
+  s.observer = observer_->GetState();
+  if (estimator_) s.estimator = estimator_->GetState();
+  if (delayed_) s.delay_compensated = delayed_->GetState();
+  s.gate = gate_.GetState();
+  return s;
+}
+
+absl::Status MpcController::SetState(const ControllerState& state) {
+  const MpcState* s = std::get_if<MpcState>(&state);
+  if (s == nullptr) {
+    return absl::InvalidArgumentError("MPC: the snapshot holds another controller's state");
+  }
+  if (s->plan.size() != u_plan_.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("MPC: plan has ", s->plan.size(),
+                                                   " inputs, the horizon is ", u_plan_.size()));
+  }
+  if (s->estimator.has_value() != (estimator_ != nullptr)) {
+    return absl::InvalidArgumentError(
+        estimator_ ? "MPC: the snapshot has no disturbance estimator state"
+                   : "MPC: the snapshot has a disturbance estimator state, the configuration none");
+  }
+  if (s->delay_compensated.has_value() != (delayed_ != nullptr)) {
+    return absl::InvalidArgumentError(
+        delayed_ ? "MPC: the snapshot has no delay-compensated estimator state"
+                 : "MPC: the snapshot has a delay-compensated estimator state, the "
+                   "configuration none");
+  }
+  // The components first (each validates its own part), then the whole
+  // through RestoreState, which checks the parts against each other; on any
+  // failure the components go back to what they were.
+  SaveComponents();
+  const std::vector<double> before = rollback_;
+  auto undo = [&](absl::Status st) {
+    rollback_ = before;
+    RestoreComponents();
+    return st;
+  };
+  absl::Status st = observer_->SetState(s->observer);
+  if (st.ok() && estimator_) st = estimator_->SetState(*s->estimator);
+  if (st.ok() && delayed_) st = delayed_->SetState(*s->delay_compensated);
+  if (st.ok()) st = gate_.SetState(s->gate);
+  if (!st.ok()) return undo(st);
+  std::vector<double> v;
+  StateWriter w(&v);
+  PutOwn(w, *s);
+  SaveComponents();
+  v.insert(v.end(), rollback_.begin(), rollback_.end());
+  StateReader r(v);
+  st = RestoreState(r);
+  if (st.ok()) st = r.Finish();
+  if (!st.ok()) return undo(st);
   return absl::OkStatus();
 }
 

@@ -114,6 +114,8 @@ class MpcController : public Controller {
   absl::Status Step(const StepInput& in, StepResult* out) override;
   void SaveState(StateWriter& w) const override;
   absl::Status RestoreState(StateReader& r) override;
+  ControllerState GetState() const override;
+  absl::Status SetState(const ControllerState& state) override;
 
   // Replaces weights and bounds from the next step on (validated first).
   absl::Status SetTuning(const MpcTuning& tuning);

@@ -7,6 +7,7 @@
 
 #include "absl/status/status.h"
 
+#include "control/controller_state.h"
 #include "control/state_codec.h"
 #include "control/types.h"
 
@@ -62,6 +63,12 @@ class StateObserver {
   // do this keep the default, which reports Unimplemented.
   virtual void SaveState(StateWriter& w) const {}
   virtual absl::Status RestoreState(StateReader& r) {
+    return absl::UnimplementedError("this component has no snapshot support");
+  }
+  // The same state, typed (controller_state.h); SetState validates as
+  // RestoreState does, and also rejects another observer's state.
+  virtual ObserverState GetState() const { return std::monostate{}; }
+  virtual absl::Status SetState(const ObserverState& state) {
     return absl::UnimplementedError("this component has no snapshot support");
   }
 };

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 #include <numbers>
 
 #include "absl/strings/str_cat.h"
@@ -219,16 +220,42 @@ absl::Status PoseGate::Observe(const PoseMeasurement& z, const Vector2d& applied
   return absl::OkStatus();
 }
 
-void PoseGate::SaveState(StateWriter& w) const {
-  w.Put(static_cast<double>(phase_));
-  w.Put(t_fix_);
-  w.Put(p_fix_);
-  w.Put(velocity_);
-  w.Put(t_settle_);
-  w.Put(has_rejected_);
-  w.Put(t_rejected_);
-  w.Put(rejected_pose_);
+namespace {
+// The positional layout (state_codec.h), in the order RestoreState reads.
+void Put(StateWriter& w, const PoseGateState& s) {
+  w.Put(static_cast<double>(s.phase));
+  w.Put(s.t_fix);
+  w.Put(s.p_fix);
+  w.Put(s.velocity);
+  w.Put(s.t_settle);
+  w.Put(s.has_rejected);
+  w.Put(s.t_rejected);
+  w.Put(s.rejected_pose);
 }
+}  // namespace
+
+PoseGateState PoseGate::GetState() const {
+  PoseGateState s;
+  s.phase = phase_;
+  s.t_fix = t_fix_;
+  s.p_fix = p_fix_;
+  s.velocity = velocity_;
+  s.t_settle = t_settle_;
+  s.has_rejected = has_rejected_;
+  s.t_rejected = t_rejected_;
+  s.rejected_pose = rejected_pose_;
+  return s;
+}
+
+absl::Status PoseGate::SetState(const PoseGateState& s) {
+  std::vector<double> v;
+  StateWriter w(&v);
+  Put(w, s);
+  StateReader r(v);
+  return RestoreState(r);
+}
+
+void PoseGate::SaveState(StateWriter& w) const { Put(w, GetState()); }
 
 void PoseGate::WriteUnknownStateAt(double t, StateWriter& w) {
   PoseGate gate;

@@ -48,6 +48,7 @@
 #include "absl/status/status.h"
 
 #include "control/observer.h"
+#include "control/controller_state.h"
 #include "control/state_codec.h"
 #include "control/types.h"
 
@@ -127,6 +128,10 @@ class PoseGate {
   // Snapshot support (state_codec.h). RestoreState: InvalidArgument, and
   // nothing changes, on non-finite values or a phase out of range.
   void SaveState(StateWriter& w) const;
+  // The same state, typed (controller_state.h); SetState validates as
+  // RestoreState does.
+  PoseGateState GetState() const;
+  absl::Status SetState(const PoseGateState& s);
   absl::Status RestoreState(StateReader& r);
   // The state of a gate that knows nothing yet but the time t: what a
   // snapshot written before the gate existed restores to (its next fix is

@@ -14,6 +14,7 @@
 #include "control/pose_gate.h"
 #include "control/step_budget.h"
 #include "config/config_convert.h"
+#include "session/snapshot_state.h"
 
 namespace shipctl {
 namespace {
@@ -327,6 +328,25 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
   return absl::OkStatus();
 }
 
+namespace {
+
+// Formats 1 and 2, migration only: the flat doubles in the order of the
+// control library's SaveState (state_codec.h). Format 1 predates the pose
+// gate: its state goes last, as a gate that has seen no fix yet.
+absl::Status RestorePositionalState(const v1::SessionSnapshot& snap,
+                                    control::Controller& controller) {
+  std::vector<double> state(snap.controller_state().begin(), snap.controller_state().end());
+  if (snap.format_version() == Session::kSnapshotFormatVersionWithoutPoseGate) {
+    control::StateWriter w(&state);
+    control::PoseGate::WriteUnknownStateAt(snap.last_t_s(), w);
+  }
+  control::StateReader r(state);
+  if (absl::Status st = controller.RestoreState(r); !st.ok()) return st;
+  return r.Finish();
+}
+
+}  // namespace
+
 v1::SessionSnapshot Session::Snapshot(bool path_elements) const {
   v1::SessionSnapshot snap = StateSnapshot();
   *snap.mutable_create_request() = impl_->request;
@@ -346,19 +366,21 @@ v1::SessionSnapshot Session::StateSnapshot() const {
   snap.set_steps(s.steps);
   *snap.mutable_last_reply() = s.last_reply;
   snap.set_last_request_fingerprint(s.last_fingerprint);
-  std::vector<double> state;
-  control::StateWriter w(&state);
-  s.controller->SaveState(w);
-  snap.mutable_controller_state()->Assign(state.begin(), state.end());
+  *snap.mutable_state() = ControllerStateToProto(s.controller->GetState());
   return snap;
 }
 
 absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnapshot& snap) {
-  if (snap.format_version() != kSnapshotFormatVersion &&
-      snap.format_version() != kSnapshotFormatVersionWithoutPoseGate) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("snapshot format version ", snap.format_version(), " is not ",
-                     kSnapshotFormatVersionWithoutPoseGate, " or ", kSnapshotFormatVersion));
+  const uint32_t version = snap.format_version();
+  if (version != kSnapshotFormatVersion && version != kSnapshotFormatVersionPositional &&
+      version != kSnapshotFormatVersionWithoutPoseGate) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "snapshot format version ", version, " is not ", kSnapshotFormatVersionWithoutPoseGate,
+        ", ", kSnapshotFormatVersionPositional, " or ", kSnapshotFormatVersion));
+  }
+  if (version == kSnapshotFormatVersion && !snap.controller_state().empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "snapshot format ", version, " has a positional controller_state (formats 1 and 2 only)"));
   }
   if (!std::isfinite(snap.last_t_s())) {
     return absl::InvalidArgumentError("snapshot last_t_s is not finite");
@@ -366,16 +388,13 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   absl::StatusOr<std::unique_ptr<Session>> session = Create(snap.create_request());
   if (!session.ok()) return session.status();
   Impl& s = *(*session)->impl_;
-  std::vector<double> state(snap.controller_state().begin(), snap.controller_state().end());
-  if (snap.format_version() == kSnapshotFormatVersionWithoutPoseGate) {
-    // Written before the pose gate existed: its state goes last, as a gate
-    // that has seen no fix yet.
-    control::StateWriter w(&state);
-    control::PoseGate::WriteUnknownStateAt(snap.last_t_s(), w);
+  if (version == kSnapshotFormatVersion) {
+    absl::StatusOr<control::ControllerState> state = ControllerStateFromProto(snap.state());
+    if (!state.ok()) return state.status();
+    if (absl::Status st = s.controller->SetState(*state); !st.ok()) return st;
+  } else if (absl::Status st = RestorePositionalState(snap, *s.controller); !st.ok()) {
+    return st;
   }
-  control::StateReader r(state);
-  if (absl::Status st = s.controller->RestoreState(r); !st.ok()) return st;
-  if (absl::Status st = r.Finish(); !st.ok()) return st;
   s.has_stepped = snap.has_stepped();
   s.last_seq = snap.last_seq();
   s.last_t_s = snap.last_t_s();

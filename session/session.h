@@ -84,14 +84,18 @@ class Session {
   v1::SessionSnapshot StateSnapshot() const;
   // Rebuilds a session from a snapshot: the next Step behaves exactly as it
   // would have on the original. InvalidArgument for a snapshot of another
-  // format version, whose state does not fit its configuration or is not
-  // valid (non-finite values, inconsistent times: see RestoreState of the
-  // control library), or whose last_t_s is not finite.
+  // format version, whose state is malformed (a part missing, a vector of
+  // the wrong length: the message names the field), does not fit its
+  // configuration or is not valid (non-finite values, inconsistent times:
+  // see SetState of the control library), or whose last_t_s is not finite.
   static absl::StatusOr<std::unique_ptr<Session>> Restore(const v1::SessionSnapshot& snapshot);
-  // Version 2 appends the pose gate's state to controller_state; version 1
-  // snapshots are still read (the gate restarts as if it had accepted the
-  // last step's fix).
-  static constexpr uint32_t kSnapshotFormatVersion = 2;
+  // Version 3 (written) has the controller's state typed per component
+  // (SessionSnapshot.state). Versions 2 and 1 (the positional
+  // controller_state; 1 without the pose gate's part, which restarts as a
+  // gate that has seen no fix) are still read, so that a --state_dir written
+  // by an older server restores.
+  static constexpr uint32_t kSnapshotFormatVersion = 3;
+  static constexpr uint32_t kSnapshotFormatVersionPositional = 2;
   static constexpr uint32_t kSnapshotFormatVersionWithoutPoseGate = 1;
 
   const v1::ControllerConfig& effective_config() const;

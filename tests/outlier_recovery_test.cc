@@ -6,6 +6,7 @@
 // an untouched twin run. Also: a persistent shift re-initialises the
 // estimates (and says so), and a snapshot taken right after a glitch
 // restores and continues like the original.
+#include <fstream>
 #include <cmath>
 #include <memory>
 #include <string>
@@ -283,13 +284,21 @@ TEST(OutlierRecoveryTest, ASnapshotAfterAGlitchContinuesExactly) {
 }
 
 // A snapshot of the format before the pose gate (its state absent) still
-// restores, and continues like the original.
+// restores, and continues like one of the format after it. Both are made
+// from the checked-in format-2 snapshot (tests/data), whose next reply
+// snapshot_state_test checks against the original session's.
 TEST(OutlierRecoveryTest, ASnapshotWithoutGateStateStillRestores) {
-  const Combo c = Combos()[0];
-  Loop a(Make(Request(c)));
-  for (int k = 0; k <= 40; ++k) ASSERT_TRUE(a.Step(k * kTa, (k + 1) * kTa).ok());
-  v1::SessionSnapshot old = a.session().Snapshot();
-  ASSERT_EQ(old.format_version(), Session::kSnapshotFormatVersion);
+  const std::string base = std::string(SHIPCTL_SOURCE_DIR) + "/tests/data/snapshot_v2_ltv_direct";
+  v1::SessionSnapshot v2;
+  v1::StepRequest r;
+  {
+    std::ifstream f(base + ".pb", std::ios::binary);
+    ASSERT_TRUE(v2.ParseFromIstream(&f));
+    std::ifstream g(base + ".next_request.pb", std::ios::binary);
+    ASSERT_TRUE(r.ParseFromIstream(&g));
+  }
+  ASSERT_EQ(v2.format_version(), Session::kSnapshotFormatVersionPositional);
+  v1::SessionSnapshot old = v2;
   std::vector<double> gate;
   control::StateWriter w(&gate);
   control::PoseGate::WriteUnknownStateAt(0, w);
@@ -297,15 +306,11 @@ TEST(OutlierRecoveryTest, ASnapshotWithoutGateStateStillRestores) {
   old.set_format_version(Session::kSnapshotFormatVersionWithoutPoseGate);
   absl::StatusOr<std::unique_ptr<Session>> restored = Session::Restore(old);
   ASSERT_TRUE(restored.ok()) << restored.status();
-  // The same next reply as the original (the gate takes the fix, as the
-  // original's does).
-  v1::StepRequest r;
-  r.set_seq(42);
-  r.set_t_s(41 * kTa);
-  r.mutable_pose()->set_x_m(a.x()[0]);
-  r.mutable_pose()->set_y_m(a.x()[1]);
-  r.mutable_pose()->set_psi_rad(a.x()[2]);
-  absl::StatusOr<v1::StepReply> ra = a.session().Step(r);
+  absl::StatusOr<std::unique_ptr<Session>> a = Session::Restore(v2);
+  ASSERT_TRUE(a.ok()) << a.status();
+  // The same next reply as the format-2 session (the gate takes the fix, as
+  // that one's does).
+  absl::StatusOr<v1::StepReply> ra = (*a)->Step(r);
   absl::StatusOr<v1::StepReply> rb = (*restored)->Step(r);
   ASSERT_TRUE(ra.ok() && rb.ok());
   EXPECT_EQ(ra->applied().surge_n(), rb->applied().surge_n());

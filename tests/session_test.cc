@@ -491,14 +491,20 @@ TEST(SessionTest, RestoreRejectsCorruptControllerStateAndTime) {
       EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument) << what;
     };
     // MpcController's u_prev (the step-restored-nan-state reproducer).
-    rejected([](v1::SessionSnapshot& s) { s.set_controller_state(2, kNaN); }, "NaN u_prev");
-    rejected([](v1::SessionSnapshot& s) { s.set_controller_state(1, kNaN); }, "NaN time");
+    rejected([](v1::SessionSnapshot& s) { s.mutable_state()->mutable_mpc()->set_u_prev(0, kNaN); },
+             "NaN u_prev");
+    rejected([](v1::SessionSnapshot& s) { s.mutable_state()->mutable_mpc()->set_t_prev_s(kNaN); },
+             "NaN time");
     rejected([](v1::SessionSnapshot& s) { s.set_last_t_s(kNaN); }, "NaN last_t_s");
     rejected(
         [](v1::SessionSnapshot& s) {
-          // The observer's time (right after the MPC's 14 + 2N values and the
-          // observer's flag) far from the last step's: the EKF reproducers.
-          s.set_controller_state(14 + 40 + 1, 1e300);
+          // The observer's time far from the last step's: the EKF reproducers.
+          v1::ObserverState* o = s.mutable_state()->mutable_mpc()->mutable_observer();
+          if (o->has_ekf()) {
+            o->mutable_ekf()->set_t_s(1e300);
+          } else {
+            o->mutable_direct()->set_t_s(1e300);
+          }
         },
         "observer time");
   }
