@@ -20,8 +20,8 @@ namespace shipctl::control {
 // DirectObserver (eq. 9-10).
 struct DirectObserverState {
   bool initialized = false;
-  double t = 0.0;           // last update, valid sample or not
-  double t_measured = 0.0;  // last valid sample
+  double t = 0.0;                             // last update, valid sample or not
+  double t_measured = 0.0;                    // last valid sample
   Vector3d last_measured = Vector3d::Zero();  // its pose, heading unwrapped
   Vector3d eta_dot = Vector3d::Zero();        // filter output (earth frame)
   Vector6d estimate = Vector6d::Zero();       // published [eta; nu]

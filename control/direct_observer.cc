@@ -107,7 +107,8 @@ ObserverState DirectObserver::GetState() const {
 absl::Status DirectObserver::SetState(const ObserverState& state) {
   const DirectObserverState* s = std::get_if<DirectObserverState>(&state);
   if (s == nullptr) {
-    return absl::InvalidArgumentError("direct observer: the snapshot holds another observer's state");
+    return absl::InvalidArgumentError(
+        "direct observer: the snapshot holds another observer's state");
   }
   std::vector<double> v;
   StateWriter w(&v);
@@ -116,7 +117,9 @@ absl::Status DirectObserver::SetState(const ObserverState& state) {
   return RestoreState(r);
 }
 
-void DirectObserver::SaveState(StateWriter& w) const { Put(w, std::get<DirectObserverState>(GetState())); }
+void DirectObserver::SaveState(StateWriter& w) const {
+  Put(w, std::get<DirectObserverState>(GetState()));
+}
 
 absl::Status DirectObserver::RestoreState(StateReader& r) {
   DirectObserver next(config_);  // read into a copy: nothing changes on error

@@ -448,8 +448,8 @@ absl::Status MpcController::SetState(const ControllerState& state) {
     return absl::InvalidArgumentError("MPC: the snapshot holds another controller's state");
   }
   if (s->plan.size() != u_plan_.size()) {
-    return absl::InvalidArgumentError(absl::StrCat("MPC: plan has ", s->plan.size(),
-                                                   " inputs, the horizon is ", u_plan_.size()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("MPC: plan has ", s->plan.size(), " inputs, the horizon is ", u_plan_.size()));
   }
   if (s->estimator.has_value() != (estimator_ != nullptr)) {
     return absl::InvalidArgumentError(

@@ -1,9 +1,9 @@
-// A flat, exact encoding of a controller's dynamic state as doubles, for
-// session snapshots (persistence and migration between replicas). Doubles
-// round-trip bit for bit through protobuf, so a restored controller continues
-// exactly where the saved one stopped. The layout is defined by the order of
-// Put/Get calls in each class's SaveState/RestoreState and by its
-// configuration (a snapshot carries the configuration it belongs to).
+// A flat, exact encoding of a controller's dynamic state as doubles: the
+// rollback point of a step, and the layout of session snapshots of formats
+// 1 and 2, which are still read (snapshots are written typed since format 3:
+// controller_state.h). The layout is defined by the order of Put/Get calls
+// in each class's SaveState/RestoreState and by its configuration; a change
+// to it must keep those snapshots readable (tests/data has format-2 ones).
 #ifndef SHIPCTL_CONTROL_STATE_CODEC_H_
 #define SHIPCTL_CONTROL_STATE_CODEC_H_
 

@@ -42,8 +42,8 @@ class Reader {
   void Vector(absl::string_view name, const RepeatedDouble& in, Eigen::MatrixBase<Derived>* m) {
     if (!status_.ok()) return;
     if (in.size() != m->size()) {
-      status_ = absl::InvalidArgumentError(absl::StrCat(path_, ".", name, ": ", in.size(),
-                                                        " values, expected ", m->size()));
+      status_ = absl::InvalidArgumentError(
+          absl::StrCat(path_, ".", name, ": ", in.size(), " values, expected ", m->size()));
       return;
     }
     int k = 0;
@@ -245,8 +245,7 @@ absl::StatusOr<ControllerState> MpcFromProto(const v1::MpcState& p, Reader r) {
   }
   if (p.has_estimator()) {
     s.estimator.emplace();
-    if (absl::Status st = FromProto(p.estimator(), r.Sub("estimator"), &*s.estimator);
-        !st.ok()) {
+    if (absl::Status st = FromProto(p.estimator(), r.Sub("estimator"), &*s.estimator); !st.ok()) {
       return st;
     }
   }

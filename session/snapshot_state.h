@@ -4,7 +4,6 @@
 #define SHIPCTL_SESSION_SNAPSHOT_STATE_H_
 
 #include "absl/status/statusor.h"
-
 #include "control/controller_state.h"
 
 #include "shipctl/v1/snapshot.pb.h"

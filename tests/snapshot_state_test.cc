@@ -9,13 +9,12 @@
 #include <string>
 #include <vector>
 
-#include "google/protobuf/util/message_differencer.h"
-#include <gtest/gtest.h>
-
+#include "config/config_convert.h"
 #include "control/angles.h"
 #include "control/discretization.h"
-#include "config/config_convert.h"
+#include "google/protobuf/util/message_differencer.h"
 #include "session/session.h"
+#include <gtest/gtest.h>
 
 namespace shipctl {
 namespace {
@@ -213,8 +212,9 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
     refused([&](v1::SessionSnapshot& s) { gate(s)->set_velocity(1, kNaN); },
             root + ".gate.velocity[1] is not finite");
     if (good.state().mpc().observer().has_ekf() || good.state().los_pid().observer().has_ekf()) {
-      refused([&](v1::SessionSnapshot& s) { observer(s)->mutable_ekf()->mutable_p()->RemoveLast(); },
-              root + ".observer.ekf.p: 99 values, expected 100");
+      refused(
+          [&](v1::SessionSnapshot& s) { observer(s)->mutable_ekf()->mutable_p()->RemoveLast(); },
+          root + ".observer.ekf.p: 99 values, expected 100");
       refused([&](v1::SessionSnapshot& s) { observer(s)->mutable_ekf()->set_x(3, kNaN); },
               root + ".observer.ekf.x[3] is not finite");
       // Another observer's state than the configuration's.
@@ -286,9 +286,8 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
             "estimator: restored gap");
       }
       // The controller of another kind.
-      refused(
-          [](v1::SessionSnapshot& s) { s.mutable_state()->mutable_los_pid()->set_t_s(1); },
-          "state.los_pid.applied");
+      refused([](v1::SessionSnapshot& s) { s.mutable_state()->mutable_los_pid()->set_t_s(1); },
+              "state.los_pid.applied");
     } else {
       refused(
           [](v1::SessionSnapshot& s) {

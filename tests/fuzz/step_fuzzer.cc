@@ -16,6 +16,7 @@
 #include <cstdlib>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
@@ -28,6 +29,36 @@
 #include "shipctl/v1/control_service.pb.h"
 #include "shipctl/v1/snapshot.pb.h"
 #include "tests/fuzz/fuzz_util.h"
+
+namespace {
+
+// Every double of the typed controller state (snapshot.proto), singular
+// (index -1) or one element of a repeated field, for the corrupt action.
+struct DoubleSlot {
+  google::protobuf::Message* message;
+  const google::protobuf::FieldDescriptor* field;
+  int index;
+};
+
+void CollectDoubles(google::protobuf::Message* m, std::vector<DoubleSlot>* out) {
+  const google::protobuf::Reflection* r = m->GetReflection();
+  std::vector<const google::protobuf::FieldDescriptor*> fields;
+  r->ListFields(*m, &fields);
+  for (const google::protobuf::FieldDescriptor* f : fields) {
+    if (f->cpp_type() == google::protobuf::FieldDescriptor::CPPTYPE_DOUBLE) {
+      if (f->is_repeated()) {
+        for (int i = 0; i < r->FieldSize(*m, f); ++i) out->push_back({m, f, i});
+      } else {
+        out->push_back({m, f, -1});
+      }
+    } else if (f->cpp_type() == google::protobuf::FieldDescriptor::CPPTYPE_MESSAGE &&
+               !f->is_repeated()) {
+      CollectDoubles(r->MutableMessage(m, f), out);
+    }
+  }
+}
+
+}  // namespace
 
 namespace shipctl {
 namespace {
@@ -212,11 +243,18 @@ void Run(const v1::fuzz::StepFuzzInput& input) {
       }
       case v1::fuzz::Action::kCorrupt: {
         v1::SessionSnapshot snap = s->Snapshot();
-        const int n = snap.controller_state_size();
+        std::vector<DoubleSlot> slots;
+        CollectDoubles(snap.mutable_state(), &slots);
+        const size_t n = slots.size();
         if (n == 0) break;
         for (const v1::fuzz::StateEdit& e : action.corrupt().edits()) {
-          snap.set_controller_state(static_cast<int>(e.index() % static_cast<uint32_t>(n)),
-                                    e.value());
+          const DoubleSlot& d = slots[e.index() % n];
+          const google::protobuf::Reflection* r = d.message->GetReflection();
+          if (d.index < 0) {
+            r->SetDouble(d.message, d.field, e.value());
+          } else {
+            r->SetRepeatedDouble(d.message, d.field, d.index, e.value());
+          }
         }
         absl::StatusOr<std::unique_ptr<Session>> corrupted = RestoreChecked(snap);
         Trace(absl::StrCat("corrupt: ", corrupted.status().ToString()));
