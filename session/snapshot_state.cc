@@ -30,8 +30,9 @@ class Reader {
  public:
   explicit Reader(std::string path) : path_(std::move(path)) {}
   Reader Sub(absl::string_view name) const { return Reader(absl::StrCat(path_, ".", name)); }
-  void Scalar(absl::string_view name, double v, double* out) {
+  void Scalar(absl::string_view name, bool has, double v, double* out) {
     if (!status_.ok()) return;
+    if (!has) return Missing(name);
     if (!std::isfinite(v)) {
       status_ = absl::InvalidArgumentError(absl::StrCat(path_, ".", name, " is not finite"));
       return;
@@ -58,6 +59,11 @@ class Reader {
         m->derived()(i, j) = v;
       }
     }
+  }
+  void Flag(absl::string_view name, bool has, bool v, bool* out) {
+    if (!status_.ok()) return;
+    if (!has) return Missing(name);
+    *out = v;
   }
   void Fail(absl::string_view name, absl::string_view problem) {
     if (status_.ok()) {
@@ -92,17 +98,21 @@ v1::PoseGateState ToProto(const control::PoseGateState& s) {
 }
 
 absl::Status FromProto(const v1::PoseGateState& p, Reader r, control::PoseGateState* s) {
+  if (!p.has_phase()) {
+    r.Missing("phase");
+    return r.status();
+  }
   if (p.phase() > 2) {
     r.Fail("phase", absl::StrCat(p.phase(), " is not 0, 1 or 2"));
     return r.status();
   }
   s->phase = static_cast<int>(p.phase());
-  r.Scalar("t_fix_s", p.t_fix_s(), &s->t_fix);
+  r.Scalar("t_fix_s", p.has_t_fix_s(), p.t_fix_s(), &s->t_fix);
   r.Vector("p_fix", p.p_fix(), &s->p_fix);
   r.Vector("velocity", p.velocity(), &s->velocity);
-  r.Scalar("t_settle_s", p.t_settle_s(), &s->t_settle);
-  s->has_rejected = p.has_rejected();
-  r.Scalar("t_rejected_s", p.t_rejected_s(), &s->t_rejected);
+  r.Scalar("t_settle_s", p.has_t_settle_s(), p.t_settle_s(), &s->t_settle);
+  r.Flag("has_rejected", p.has_has_rejected(), p.has_rejected(), &s->has_rejected);
+  r.Scalar("t_rejected_s", p.has_t_rejected_s(), p.t_rejected_s(), &s->t_rejected);
   r.Vector("rejected_pose", p.rejected_pose(), &s->rejected_pose);
   return r.status();
 }
@@ -134,9 +144,9 @@ absl::Status FromProto(const v1::ObserverState& p, Reader r, ObserverState* stat
       const v1::DirectObserverState& o = p.direct();
       Reader d = r.Sub("direct");
       control::DirectObserverState s;
-      s.initialized = o.initialized();
-      d.Scalar("t_s", o.t_s(), &s.t);
-      d.Scalar("t_measured_s", o.t_measured_s(), &s.t_measured);
+      d.Flag("initialized", o.has_initialized(), o.initialized(), &s.initialized);
+      d.Scalar("t_s", o.has_t_s(), o.t_s(), &s.t);
+      d.Scalar("t_measured_s", o.has_t_measured_s(), o.t_measured_s(), &s.t_measured);
       d.Vector("last_measured", o.last_measured(), &s.last_measured);
       d.Vector("eta_dot", o.eta_dot(), &s.eta_dot);
       d.Vector("estimate", o.estimate(), &s.estimate);
@@ -147,8 +157,8 @@ absl::Status FromProto(const v1::ObserverState& p, Reader r, ObserverState* stat
       const v1::EkfState& o = p.ekf();
       Reader e = r.Sub("ekf");
       control::EkfState s;
-      s.initialized = o.initialized();
-      e.Scalar("t_s", o.t_s(), &s.t);
+      e.Flag("initialized", o.has_initialized(), o.initialized(), &s.initialized);
+      e.Scalar("t_s", o.has_t_s(), o.t_s(), &s.t);
       e.Vector("x", o.x(), &s.x);
       e.Vector("p", o.p(), &s.p);
       e.Vector("innovation", o.innovation(), &s.innovation);
@@ -195,16 +205,17 @@ v1::DelayCompensatedEstimatorState ToProto(const control::DelayCompensatedEstima
 
 absl::Status FromProto(const v1::DelayCompensatedEstimatorState& p, Reader r,
                        control::DelayCompensatedEstimatorState* s) {
-  s->has_prev = p.has_prev();
+  r.Flag("has_prev", p.has_has_prev(), p.has_prev(), &s->has_prev);
   r.Vector("nu_lagged_prev", p.nu_lagged_prev(), &s->nu_lagged_prev);
   r.Vector("applied_prev", p.applied_prev(), &s->applied_prev);
-  s->applied_prev_known = p.applied_prev_known();
+  r.Flag("applied_prev_known", p.has_applied_prev_known(), p.applied_prev_known(),
+         &s->applied_prev_known);
   r.Vector("d_hat", p.d_hat(), &s->d_hat);
   r.Vector("d_fit", p.d_fit(), &s->d_fit);
   r.Vector("slope", p.slope(), &s->slope);
-  s->has_fit = p.has_fit();
+  r.Flag("has_fit", p.has_has_fit(), p.has_fit(), &s->has_fit);
   r.Vector("nu_now", p.nu_now(), &s->nu_now);
-  r.Scalar("gap_s", p.gap_s(), &s->gap);
+  r.Scalar("gap_s", p.has_gap_s(), p.gap_s(), &s->gap);
   return r.status();
 }
 
@@ -212,8 +223,8 @@ absl::Status FromProto(const v1::DelayCompensatedEstimatorState& p, Reader r,
 
 absl::StatusOr<ControllerState> MpcFromProto(const v1::MpcState& p, Reader r) {
   control::MpcState s;
-  s.initialized = p.initialized();
-  r.Scalar("t_prev_s", p.t_prev_s(), &s.t_prev);
+  r.Flag("initialized", p.has_initialized(), p.initialized(), &s.initialized);
+  r.Scalar("t_prev_s", p.has_t_prev_s(), p.t_prev_s(), &s.t_prev);
   r.Vector("u_prev", p.u_prev(), &s.u_prev);
   r.Vector("applied_prev", p.applied_prev(), &s.applied_prev);
   r.Vector("d_hat_prev", p.d_hat_prev(), &s.d_hat_prev);
@@ -267,16 +278,20 @@ absl::StatusOr<ControllerState> MpcFromProto(const v1::MpcState& p, Reader r) {
 
 absl::StatusOr<ControllerState> LosPidFromProto(const v1::LosPidState& p, Reader r) {
   control::LosPidState s;
-  s.started = p.started();
-  r.Scalar("t_s", p.t_s(), &s.t);
+  r.Flag("started", p.has_started(), p.started(), &s.started);
+  r.Scalar("t_s", p.has_t_s(), p.t_s(), &s.t);
   r.Vector("applied", p.applied(), &s.applied);
-  r.Scalar("heading_integral", p.heading_integral(), &s.heading_integral);
-  r.Scalar("surge_integral", p.surge_integral(), &s.surge_integral);
-  r.Scalar("cross_track_integral", p.cross_track_integral(), &s.cross_track_integral);
-  r.Scalar("along_track_error_m", p.along_track_error_m(), &s.along_track_error);
-  r.Scalar("cross_track_error_m", p.cross_track_error_m(), &s.cross_track_error);
-  r.Scalar("desired_heading_rad", p.desired_heading_rad(), &s.desired_heading);
-  r.Scalar("desired_speed_mps", p.desired_speed_mps(), &s.desired_speed);
+  r.Scalar("heading_integral", p.has_heading_integral(), p.heading_integral(), &s.heading_integral);
+  r.Scalar("surge_integral", p.has_surge_integral(), p.surge_integral(), &s.surge_integral);
+  r.Scalar("cross_track_integral", p.has_cross_track_integral(), p.cross_track_integral(),
+           &s.cross_track_integral);
+  r.Scalar("along_track_error_m", p.has_along_track_error_m(), p.along_track_error_m(),
+           &s.along_track_error);
+  r.Scalar("cross_track_error_m", p.has_cross_track_error_m(), p.cross_track_error_m(),
+           &s.cross_track_error);
+  r.Scalar("desired_heading_rad", p.has_desired_heading_rad(), p.desired_heading_rad(),
+           &s.desired_heading);
+  r.Scalar("desired_speed_mps", p.has_desired_speed_mps(), p.desired_speed_mps(), &s.desired_speed);
   if (!r.status().ok()) return r.status();
   if (!p.has_observer()) {
     r.Missing("observer");

@@ -209,6 +209,8 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
     refused([&](v1::SessionSnapshot& s) { gate(s)->mutable_p_fix()->RemoveLast(); },
             root + ".gate.p_fix: 2 values, expected 3");
     refused([&](v1::SessionSnapshot& s) { gate(s)->set_phase(7); }, root + ".gate.phase");
+    refused([&](v1::SessionSnapshot& s) { gate(s)->clear_t_fix_s(); },
+            root + ".gate.t_fix_s is missing");
     refused([&](v1::SessionSnapshot& s) { gate(s)->set_velocity(1, kNaN); },
             root + ".gate.velocity[1] is not finite");
     if (good.state().mpc().observer().has_ekf() || good.state().los_pid().observer().has_ekf()) {
@@ -221,6 +223,9 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
       refused(
           [&](v1::SessionSnapshot& s) {
             v1::DirectObserverState* o = observer(s)->mutable_direct();
+            o->set_initialized(true);
+            o->set_t_s(0);
+            o->set_t_measured_s(0);
             o->mutable_last_measured()->Resize(3, 0.0);
             o->mutable_eta_dot()->Resize(3, 0.0);
             o->mutable_estimate()->Resize(6, 0.0);
@@ -237,6 +242,8 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
       refused(
           [&](v1::SessionSnapshot& s) {
             v1::EkfState* o = observer(s)->mutable_ekf();
+            o->set_initialized(true);
+            o->set_t_s(0);
             o->mutable_x()->Resize(10, 0.0);
             o->mutable_p()->Resize(100, 0.0);
             o->mutable_innovation()->Resize(3, 0.0);
@@ -287,7 +294,7 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
       }
       // The controller of another kind.
       refused([](v1::SessionSnapshot& s) { s.mutable_state()->mutable_los_pid()->set_t_s(1); },
-              "state.los_pid.applied");
+              "state.los_pid.started is missing");
     } else {
       refused(
           [](v1::SessionSnapshot& s) {
