@@ -4,8 +4,9 @@
 #include <cmath>
 #include <cstdint>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-
+#include "config/parameters.h"
 #include "control/direct_observer.h"
 #include "control/discretization.h"
 #include "control/disturbance_estimator.h"
@@ -27,41 +28,14 @@ using control::Vector3d;
     }                                         \
   } while (0)
 
-// `value` if non-zero, else `def`; InvalidArgument for NaN/Inf or negatives.
-absl::StatusOr<double> OrDefault(double value, double def, const char* name) {
-  if (!std::isfinite(value))
-    return absl::InvalidArgumentError(absl::StrCat(name, " is not finite"));
-  if (value < 0)
-    return absl::InvalidArgumentError(absl::StrCat(name, " must be >= 0, got ", value));
-  return value == 0 ? def : value;
+// The table's defaults of the fields under `prefix` ("ship.").
+absl::Status FillDefaults(absl::string_view prefix, v1::ControllerConfig* c) {
+  const v1::ControllerConfig input = *c;
+  for (const Parameter& p : ControllerParameters()) {
+    if (absl::StartsWith(p.path, prefix)) SHIPCTL_RETURN_IF_ERROR(FillDefault(p, input, c));
+  }
+  return absl::OkStatus();
 }
-
-// Fills a double field of a proto message in place: field = OrDefault(field).
-#define SHIPCTL_DEFAULT(msg, field, def, name)                       \
-  do {                                                               \
-    absl::StatusOr<double> _v = OrDefault((msg).field(), def, name); \
-    if (!_v.ok()) return _v.status();                                \
-    (msg).set_##field(*_v);                                          \
-  } while (0)
-
-// An optional field: when present it must be finite and >= 0 (0 is kept);
-// when absent it takes `def`.
-#define SHIPCTL_OPTIONAL_DEFAULT(msg, field, def, name)                         \
-  do {                                                                          \
-    if (!(msg).has_##field()) {                                                 \
-      (msg).set_##field(def);                                                   \
-    } else if (!std::isfinite((msg).field()) || (msg).field() < 0) {            \
-      return absl::InvalidArgumentError(                                        \
-          absl::StrCat(name, " must be finite and >= 0, got ", (msg).field())); \
-    }                                                                           \
-  } while (0)
-
-absl::Status CheckFinite(double v, const char* name) {
-  return std::isfinite(v) ? absl::OkStatus()
-                          : absl::InvalidArgumentError(absl::StrCat(name, " is not finite"));
-}
-
-bool IsZero(const v1::Input& in) { return in.surge_n() == 0 && in.yaw_nm() == 0; }
 
 // The ranges of config_convert.h that keep the model's integrations finite
 // (a session that passes them can step; outside them it refuses every step
@@ -110,14 +84,6 @@ absl::Status CheckSteppableBounds(const control::InputBounds& b, const control::
   return absl::OkStatus();
 }
 
-// An EKF sigma within kMaxEkfSigmaFactor of its default: its square, and the
-// covariance products of the filter, stay far from overflow and underflow.
-absl::Status CheckEkfSigma(double v, double def, const char* name) {
-  if (v >= def / kMaxEkfSigmaFactor && v <= def * kMaxEkfSigmaFactor) return absl::OkStatus();
-  return absl::InvalidArgumentError(absl::StrCat(name, " must be in [", def / kMaxEkfSigmaFactor,
-                                                 ", ", def * kMaxEkfSigmaFactor, "], got ", v));
-}
-
 }  // namespace
 
 control::Vector3d ToVector(const v1::Pose& p) { return {p.x_m(), p.y_m(), p.psi_rad()}; }
@@ -137,14 +103,10 @@ v1::Input ToInput(const control::Vector2d& v) {
 control::Vector2d ToVector(const v1::Input& in) { return {in.surge_n(), in.yaw_nm()}; }
 
 absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& in) {
-  v1::ShipParameters p = in;
-  const control::ShipParams d;
-  SHIPCTL_DEFAULT(p, m11_kg, d.m11, "ship.m11_kg");
-  SHIPCTL_DEFAULT(p, m22_kg, d.m22, "ship.m22_kg");
-  SHIPCTL_DEFAULT(p, m33_kgm2, d.m33, "ship.m33_kgm2");
-  SHIPCTL_DEFAULT(p, d11_kgps, d.d11, "ship.d11_kgps");
-  SHIPCTL_DEFAULT(p, d22_kgps, d.d22, "ship.d22_kgps");
-  SHIPCTL_DEFAULT(p, d33_kgm2ps, d.d33, "ship.d33_kgm2ps");
+  v1::ControllerConfig c;
+  *c.mutable_ship() = in;
+  SHIPCTL_RETURN_IF_ERROR(FillDefaults("ship.", &c));
+  const v1::ShipParameters& p = c.ship();
   control::ShipParams out{p.m11_kg(),   p.m22_kg(),   p.m33_kgm2(),
                           p.d11_kgps(), p.d22_kgps(), p.d33_kgm2ps()};
   SHIPCTL_RETURN_IF_ERROR(out.Validate());
@@ -163,10 +125,12 @@ v1::ShipParameters FromShipParams(const control::ShipParams& p) {
 }
 
 absl::StatusOr<control::InputBounds> ToInputBounds(const v1::InputBounds& b) {
+  v1::ControllerConfig c;
+  *c.mutable_bounds() = b;
+  SHIPCTL_RETURN_IF_ERROR(FillDefaults("bounds.", &c));
   control::InputBounds out;
-  if (IsZero(b.min()) && IsZero(b.max())) return out;
-  out.min = ToVector(b.min());
-  out.max = ToVector(b.max());
+  out.min = ToVector(c.bounds().min());
+  out.max = ToVector(c.bounds().max());
   if (absl::Status s = out.Validate(); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("bounds: ", s.message()));
   }
@@ -238,90 +202,24 @@ void FillPathElements(const control::Reference* reference, v1::PathSpec* path) {
 
 absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::ControllerConfig& config) {
   v1::ControllerConfig c = config;
-
-  if (!v1::ControllerKind_IsValid(c.kind())) {
-    return absl::InvalidArgumentError(absl::StrCat("unknown controller kind ", c.kind()));
+  // Field by field, in the table's order: a derived default reads only
+  // fields that are already filled and checked.
+  for (const Parameter& p : ControllerParameters()) {
+    SHIPCTL_RETURN_IF_ERROR(FillDefault(p, config, &c));
+    SHIPCTL_RETURN_IF_ERROR(CheckRange(p, c));
   }
-  if (c.kind() == v1::CONTROLLER_KIND_UNSPECIFIED) c.set_kind(v1::CONTROLLER_KIND_MPC);
 
+  // The rules across fields.
   absl::StatusOr<control::ShipParams> ship = ToShipParams(c.ship());
   if (!ship.ok()) return ship.status();
-  *c.mutable_ship() = FromShipParams(*ship);
   SHIPCTL_RETURN_IF_ERROR(CheckSteppableShip(*ship));
-
-  SHIPCTL_DEFAULT(c, sample_time_s, 0.5, "sample_time_s");
-  if (c.sample_time_s() < kMinSampleTimeS || c.sample_time_s() > 60) {
-    return absl::InvalidArgumentError(absl::StrCat("sample_time_s must be in [", kMinSampleTimeS,
-                                                   ", 60] s, got ", c.sample_time_s()));
-  }
-  // The library integrates at most kMaxIntegrationSpanS in one step.
-  SHIPCTL_DEFAULT(c, max_step_gap_s, std::max(60.0, 4.0 * c.sample_time_s()), "max_step_gap_s");
-  if (c.max_step_gap_s() < c.sample_time_s() ||
-      c.max_step_gap_s() > control::kMaxIntegrationSpanS) {
-    return absl::InvalidArgumentError(absl::StrCat("max_step_gap_s must be in [sample_time_s, ",
-                                                   control::kMaxIntegrationSpanS, "] s, got ",
-                                                   c.max_step_gap_s()));
-  }
-
   absl::StatusOr<control::InputBounds> bounds = ToInputBounds(c.bounds());
   if (!bounds.ok()) return bounds.status();
-  *c.mutable_bounds()->mutable_min() = ToInput(bounds->min);
-  *c.mutable_bounds()->mutable_max() = ToInput(bounds->max);
   SHIPCTL_RETURN_IF_ERROR(CheckSteppableBounds(*bounds, *ship));
-
-  // MPC.
-  v1::MpcConfig& m = *c.mutable_mpc();
-  if (m.horizon() == 0) m.set_horizon(20);
-  if (m.horizon() > static_cast<uint32_t>(kMaxHorizon)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("horizon N must be in 1..", kMaxHorizon, ", got ", m.horizon()));
-  }
-  if (m.control_horizon() == 0) m.set_control_horizon(m.horizon());
+  const v1::MpcConfig& m = c.mpc();
   if (m.control_horizon() > m.horizon()) {
     return absl::InvalidArgumentError(absl::StrCat("control horizon Nc (", m.control_horizon(),
                                                    ") must not exceed N (", m.horizon(), ")"));
-  }
-  const control::MpcTuning td;
-  if (!m.has_q()) {
-    m.mutable_q()->set_x(td.q[0]);
-    m.mutable_q()->set_y(td.q[1]);
-    m.mutable_q()->set_psi(td.q[2]);
-  }
-  if (!m.has_r()) {
-    m.mutable_r()->set_surge(td.r[0]);
-    m.mutable_r()->set_yaw(td.r[1]);
-  }
-  SHIPCTL_DEFAULT(m, terminal_weight, td.terminal_weight, "mpc.terminal_weight");
-  SHIPCTL_DEFAULT(m, reference_gain, 0.0, "mpc.reference_gain");
-  SHIPCTL_RETURN_IF_ERROR(CheckFinite(m.rate_max().surge_n(), "mpc.rate_max.surge_n"));
-  SHIPCTL_RETURN_IF_ERROR(CheckFinite(m.rate_max().yaw_nm(), "mpc.rate_max.yaw_nm"));
-  if (!v1::LinearizationMode_IsValid(m.linearization())) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("unknown linearization mode ", m.linearization()));
-  }
-  if (m.linearization() == v1::LINEARIZATION_MODE_UNSPECIFIED) {
-    m.set_linearization(v1::LINEARIZATION_MODE_LTV);
-  }
-  if (!v1::SolverKind_IsValid(m.solver())) {
-    return absl::InvalidArgumentError(absl::StrCat("unknown solver ", m.solver()));
-  }
-  if (m.solver() == v1::SOLVER_KIND_UNSPECIFIED) m.set_solver(v1::SOLVER_KIND_QP);
-  // The solver's automatic cap for the largest problem of this size: 2 Nc
-  // inputs, and 2 Nc rate rows (rate bounds may be switched on by an update).
-  if (m.qp().max_iterations() == 0) {
-    const int nv = 2 * static_cast<int>(m.control_horizon());
-    m.mutable_qp()->set_max_iterations(control::QpIterationCap(nv, nv));
-  }
-  if (m.qp().max_iterations() > 100000) {
-    return absl::InvalidArgumentError("mpc.qp.max_iterations must be <= 100000");
-  }
-  const control::GaSolverSettings gd;
-  if (m.ga().population() == 0) m.mutable_ga()->set_population(gd.population);
-  if (m.ga().generations() == 0) m.mutable_ga()->set_generations(gd.generations);
-  if (m.ga().seed() == 0) m.mutable_ga()->set_seed(gd.seed);
-  if (m.ga().population() < 4 || m.ga().population() > 10000 || m.ga().generations() > 100000) {
-    return absl::InvalidArgumentError(
-        "mpc.ga: population must be in 4..10000, generations <= 100000");
   }
   // Each evaluation is a prediction over the horizon: bound the work per step.
   if (uint64_t{m.ga().population()} * m.ga().generations() > kMaxGaEvaluations) {
@@ -329,122 +227,9 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
         absl::StrCat("mpc.ga: population x generations must be <= ", kMaxGaEvaluations, ", got ",
                      m.ga().population(), " x ", m.ga().generations()));
   }
-
-  // Observers and estimator.
-  if (!v1::ObserverKind_IsValid(c.observer())) {
-    return absl::InvalidArgumentError(absl::StrCat("unknown observer ", c.observer()));
-  }
-  if (c.observer() == v1::OBSERVER_KIND_UNSPECIFIED) c.set_observer(v1::OBSERVER_KIND_DIRECT);
-  // T = 0 (a plain backward difference) by default: the filter's lag is what
-  // the LTV estimator must undo, and noisy poses call for the EKF anyway.
-  SHIPCTL_DEFAULT(*c.mutable_direct_observer(), filter_time_constant_s, 0.0,
-                  "direct_observer.filter_time_constant_s");
-  const control::EkfObserverConfig ed;
-  v1::EkfConfig& e = *c.mutable_ekf();
-  SHIPCTL_DEFAULT(e, position_sigma_m, ed.position_sigma_m, "ekf.position_sigma_m");
-  SHIPCTL_DEFAULT(e, heading_sigma_deg, ed.heading_sigma_deg, "ekf.heading_sigma_deg");
-  SHIPCTL_DEFAULT(e, velocity_process_sigma, ed.velocity_process_sigma,
-                  "ekf.velocity_process_sigma");
-  SHIPCTL_DEFAULT(e, yaw_rate_process_sigma, ed.yaw_rate_process_sigma,
-                  "ekf.yaw_rate_process_sigma");
-  SHIPCTL_DEFAULT(e, disturbance_process_sigma, ed.disturbance_process_sigma,
-                  "ekf.disturbance_process_sigma");
-  SHIPCTL_DEFAULT(e, current_process_sigma, ed.current_process_sigma, "ekf.current_process_sigma");
-  if (!e.has_estimate_current()) e.set_estimate_current(ed.estimate_current);
-  SHIPCTL_DEFAULT(e, surge_disturbance_process_sigma, ed.surge_disturbance_process_sigma,
-                  "ekf.surge_disturbance_process_sigma");
-  SHIPCTL_DEFAULT(e, initial_velocity_sigma_mps, ed.initial_velocity_sigma,
-                  "ekf.initial_velocity_sigma_mps");
-  SHIPCTL_DEFAULT(e, initial_yaw_rate_sigma_radps, ed.initial_yaw_rate_sigma,
-                  "ekf.initial_yaw_rate_sigma_radps");
-  SHIPCTL_DEFAULT(e, initial_disturbance_sigma, ed.initial_disturbance_sigma,
-                  "ekf.initial_disturbance_sigma");
-  SHIPCTL_OPTIONAL_DEFAULT(e, initial_current_sigma_mps, ed.initial_current_sigma,
-                           "ekf.initial_current_sigma_mps");
-  if (c.observer() == v1::OBSERVER_KIND_EKF) {
-    const struct {
-      double value, def;
-      const char* name;
-    } sigmas[] = {
-        {e.position_sigma_m(), ed.position_sigma_m, "ekf.position_sigma_m"},
-        {e.heading_sigma_deg(), ed.heading_sigma_deg, "ekf.heading_sigma_deg"},
-        {e.velocity_process_sigma(), ed.velocity_process_sigma, "ekf.velocity_process_sigma"},
-        {e.yaw_rate_process_sigma(), ed.yaw_rate_process_sigma, "ekf.yaw_rate_process_sigma"},
-        {e.disturbance_process_sigma(), ed.disturbance_process_sigma,
-         "ekf.disturbance_process_sigma"},
-        {e.current_process_sigma(), ed.current_process_sigma, "ekf.current_process_sigma"},
-        {e.surge_disturbance_process_sigma(), ed.surge_disturbance_process_sigma,
-         "ekf.surge_disturbance_process_sigma"},
-        {e.initial_velocity_sigma_mps(), ed.initial_velocity_sigma,
-         "ekf.initial_velocity_sigma_mps"},
-        {e.initial_yaw_rate_sigma_radps(), ed.initial_yaw_rate_sigma,
-         "ekf.initial_yaw_rate_sigma_radps"},
-        {e.initial_disturbance_sigma(), ed.initial_disturbance_sigma,
-         "ekf.initial_disturbance_sigma"},
-    };
-    for (const auto& sg : sigmas) SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(sg.value, sg.def, sg.name));
-    // 0 is allowed here (a known current); only the upper end matters.
-    if (e.initial_current_sigma_mps() > ed.initial_current_sigma * kMaxEkfSigmaFactor) {
-      SHIPCTL_RETURN_IF_ERROR(CheckEkfSigma(e.initial_current_sigma_mps(), ed.initial_current_sigma,
-                                            "ekf.initial_current_sigma_mps"));
-    }
-  }
-  v1::EstimatorConfig& est = *c.mutable_estimator();
-  SHIPCTL_DEFAULT(est, lowpass_time_constant_s, 0.0, "estimator.lowpass_time_constant_s");
-  if (!est.has_compensate()) est.set_compensate(true);
-  if (!est.has_delay_compensated()) {
-    est.set_delay_compensated(m.linearization() == v1::LINEARIZATION_MODE_LTV);
-  }
-
-  // LOS + PID.
-  const control::LosPidConfig ld;
-  v1::LosPidConfig& l = *c.mutable_los_pid();
-  SHIPCTL_DEFAULT(l, lookahead_m, ld.lookahead_m, "los_pid.lookahead_m");
-  SHIPCTL_DEFAULT(l, heading_kp, ld.heading_kp, "los_pid.heading_kp");
-  SHIPCTL_DEFAULT(l, heading_ki, ld.heading_ki, "los_pid.heading_ki");
-  SHIPCTL_DEFAULT(l, heading_kd, ld.heading_kd, "los_pid.heading_kd");
-  SHIPCTL_DEFAULT(l, surge_kp, ld.surge_kp, "los_pid.surge_kp");
-  SHIPCTL_DEFAULT(l, surge_ki, ld.surge_ki, "los_pid.surge_ki");
-  SHIPCTL_DEFAULT(l, along_track_gain, ld.along_track_gain, "los_pid.along_track_gain");
-  SHIPCTL_OPTIONAL_DEFAULT(l, max_speed_correction_mps, ld.max_speed_correction,
-                           "los_pid.max_speed_correction_mps");
-  SHIPCTL_OPTIONAL_DEFAULT(l, feedforward_lead_s, ld.feedforward_lead_s,
-                           "los_pid.feedforward_lead_s");
-  SHIPCTL_DEFAULT(l, cross_track_integral_gain, ld.cross_track_integral_gain,
-                  "los_pid.cross_track_integral_gain");
-  if (!l.has_compensate_current()) l.set_compensate_current(ld.compensate_current);
-
-  // Pose gate; the envelope's defaults scale with the vessel.
-  {
-    const control::PoseGateConfig gd;
-    v1::PoseGateConfig& g = *c.mutable_pose_gate();
-    constexpr double kRadToDeg = 57.29577951308232;
-    const double max_surge = std::max(std::abs(bounds->min[0]), std::abs(bounds->max[0]));
-    const double max_yaw = std::max(std::abs(bounds->min[1]), std::abs(bounds->max[1]));
-    // With the EKF the fixes' noise is known: at least 4 sigma.
-    const bool ekf = c.observer() == v1::OBSERVER_KIND_EKF;
-    SHIPCTL_DEFAULT(
-        g, position_gate_m,
-        ekf ? std::max(gd.position_gate_m, 4.0 * e.position_sigma_m()) : gd.position_gate_m,
-        "pose_gate.position_gate_m");
-    SHIPCTL_DEFAULT(g, position_gate_growth_mps, gd.position_gate_growth_mps,
-                    "pose_gate.position_gate_growth_mps");
-    SHIPCTL_DEFAULT(g, heading_gate_deg,
-                    ekf ? std::min(180.0, std::max(gd.heading_gate_rad * kRadToDeg,
-                                                   4.0 * e.heading_sigma_deg()))
-                        : gd.heading_gate_rad * kRadToDeg,
-                    "pose_gate.heading_gate_deg");
-    SHIPCTL_DEFAULT(g, heading_gate_growth_degps, gd.heading_gate_growth_radps * kRadToDeg,
-                    "pose_gate.heading_gate_growth_degps");
-    SHIPCTL_DEFAULT(g, reinitialize_after_s, gd.reinitialize_after_s,
-                    "pose_gate.reinitialize_after_s");
-    SHIPCTL_DEFAULT(g, max_speed_mps, 2.0 * max_surge / ship->d11 + 5.0, "pose_gate.max_speed_mps");
-    SHIPCTL_DEFAULT(g, max_yaw_rate_radps, 2.0 * max_yaw / ship->d33 + 0.5,
-                    "pose_gate.max_yaw_rate_radps");
-    if (absl::Status s = ToPoseGateConfig(c).Validate(); !s.ok()) return s;
-  }
-
-  // Whatever the control library checks on top (weights, ranges).
+  // Whatever the control library checks on top (Q not all zero; the rest
+  // repeats the table's ranges).
+  SHIPCTL_RETURN_IF_ERROR(ToPoseGateConfig(c).Validate());
   if (absl::Status s = ToMpcTuning(c).Validate(); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("mpc: ", s.message()));
   }

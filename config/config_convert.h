@@ -8,18 +8,22 @@
 #include <memory>
 
 #include "absl/status/statusor.h"
-
 #include "control/controller.h"
+#include "control/limits.h"
 #include "control/mpc_controller.h"
 #include "control/pose_gate.h"
 #include "control/reference.h"
 #include "control/types.h"
+
 #include "shipctl/v1/controller.pb.h"
 #include "shipctl/v1/path.pb.h"
 #include "shipctl/v1/types.pb.h"
 
 namespace shipctl {
 
+// Limits of the configuration beyond one field's range; config/parameters.h
+// has the table of every field's default and range, which uses them.
+//
 // Ranges that make a configuration steppable. Beyond them the control
 // library's fixed-substep RK4 integrations (observer, estimator, EKF) or the
 // EKF's covariances overflow, so a session accepted at CreateSession would
@@ -27,8 +31,8 @@ namespace shipctl {
 // EffectiveControllerConfig enforces them (InvalidArgument naming the field);
 // they are generous physical ranges, from model ships of a few kilograms to
 // the largest ships afloat.
-inline constexpr double kMinSampleTimeS = 1e-3;  // 1 kHz
-inline constexpr double kMinMassKg = 10.0;       // m11, m22
+inline constexpr double kMinSampleTimeS = control::kMinSampleTimeS;
+inline constexpr double kMinMassKg = 10.0;  // m11, m22
 inline constexpr double kMaxMassKg = 1e10;
 // Sway vs surge mass (added mass makes m22 the larger, typically 1-2.5 x).
 inline constexpr double kMaxMassRatio = 10.0;
@@ -48,20 +52,23 @@ inline constexpr double kMaxEkfSigmaFactor = 1e3;
 
 // Returns `config` with every default filled in, or InvalidArgument naming
 // the first bad field (NaN/Inf, out-of-range horizon or weights, min >= max
-// bounds, unknown enum values...). Pure function.
+// bounds, unknown enum values...): the defaults and ranges of the table in
+// config/parameters.h, then the rules across fields. Pure function.
 absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::ControllerConfig& config);
 
 // Limits that validation enforces.
-inline constexpr int kMaxHorizon = 200;
+inline constexpr int kMaxHorizon = control::kMaxHorizon;
 // GA fitness evaluations per step (population x generations): a CPU bound.
 inline constexpr uint64_t kMaxGaEvaluations = 200000;
 
-// Table 1 defaults for fields left at 0; InvalidArgument for negative or
-// non-finite values.
+// The table's defaults (paper Table 1) for fields left at 0; InvalidArgument
+// for negative or non-finite values. (The steppable ranges are
+// EffectiveControllerConfig's: a plant may be anything positive.)
 absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& p);
 v1::ShipParameters FromShipParams(const control::ShipParams& p);
 
-// Bounds: an unset message (all zero) takes the control library's default.
+// Bounds: an unset message (all zero) takes the table's defaults; otherwise
+// finite with min < max.
 absl::StatusOr<control::InputBounds> ToInputBounds(const v1::InputBounds& b);
 
 control::Vector3d ToVector(const v1::Pose& p);

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "absl/strings/str_cat.h"
 #include "control/angles.h"
 #include "control/ship_model.h"
 
@@ -11,8 +12,10 @@ absl::Status DirectObserverConfig::Validate() const {
   if (!std::isfinite(filter_time_constant_s) || filter_time_constant_s < 0) {
     return absl::InvalidArgumentError("direct observer: filter time constant must be finite, >= 0");
   }
-  if (!std::isfinite(sample_time_s) || sample_time_s <= 0) {
-    return absl::InvalidArgumentError("direct observer: sample time must be finite and > 0");
+  if (!ValidSampleTime(sample_time_s)) {
+    return absl::InvalidArgumentError(absl::StrCat("direct observer: sample time must be in [",
+                                                   kMinSampleTimeS, ", ", kMaxSampleTimeS,
+                                                   "] s, got ", sample_time_s));
   }
   return absl::OkStatus();
 }

@@ -37,7 +37,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-
+#include "control/limits.h"
 #include "control/observer.h"
 #include "control/types.h"
 
@@ -46,11 +46,12 @@ namespace shipctl::control {
 struct DirectObserverConfig {
   // T of D_T(s), s; >= 0 (0: a plain backward difference).
   double filter_time_constant_s = 0.1;
-  // Nominal sample time, s, > 0. Informational: the discretisation always
-  // uses the actual interval between samples.
-  double sample_time_s = 0.5;
+  // Nominal sample time, s, in [kMinSampleTimeS, kMaxSampleTimeS].
+  // Informational: the discretisation always uses the actual interval
+  // between samples.
+  double sample_time_s = kDefaultSampleTimeS;
 
-  // OK when finite, T >= 0 and sample time > 0.
+  // OK when T is finite and >= 0 and the sample time in its range.
   absl::Status Validate() const;
 };
 

@@ -8,7 +8,6 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-
 #include "control/angles.h"
 
 namespace shipctl::control {
@@ -34,8 +33,10 @@ double ChannelOutput(double base, double increment, double lo, double hi, double
 absl::Status LosPidConfig::Validate() const {
   if (absl::Status s = ship.Validate(); !s.ok()) return s;
   if (absl::Status s = bounds.Validate(); !s.ok()) return s;
-  if (!std::isfinite(sample_time_s) || sample_time_s <= 0) {
-    return absl::InvalidArgumentError("los_pid: sample time must be finite and > 0");
+  if (!ValidSampleTime(sample_time_s)) {
+    return absl::InvalidArgumentError(absl::StrCat("los_pid: sample time must be in [",
+                                                   kMinSampleTimeS, ", ", kMaxSampleTimeS,
+                                                   "] s, got ", sample_time_s));
   }
   if (!std::isfinite(lookahead_m) || lookahead_m <= 0) {
     return absl::InvalidArgumentError("los_pid: lookahead must be finite and > 0");

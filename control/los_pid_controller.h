@@ -64,8 +64,8 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-
 #include "control/controller.h"
+#include "control/limits.h"
 #include "control/observer.h"
 #include "control/pose_gate.h"
 #include "control/reference.h"
@@ -76,8 +76,9 @@ namespace shipctl::control {
 struct LosPidConfig {
   ShipParams ship;
   InputBounds bounds;
-  double sample_time_s = 0.5;  // Ta, s (preview spacing, first-step dt)
-  double lookahead_m = 40;     // LOS lookahead distance, m
+  // Ta, s (preview spacing, first-step dt), in [kMinSampleTimeS, kMaxSampleTimeS].
+  double sample_time_s = kDefaultSampleTimeS;
+  double lookahead_m = 40;  // LOS lookahead distance, m
   // Heading loop: natural frequency sqrt(kp/m33) = 0.25 rad/s, damping
   // (d33 + kd) / (2 sqrt(kp m33)) = 0.8, faster than the guidance loop
   // (lookahead/U = 10 s).
@@ -102,8 +103,8 @@ struct LosPidConfig {
   // Outlier rejection and recovery in front of the observer (pose_gate.h).
   PoseGateConfig gate;
 
-  // OK when ship and bounds are valid, sample time and lookahead > 0 and the
-  // gains finite and >= 0.
+  // OK when ship and bounds are valid, the sample time in its range,
+  // lookahead > 0 and the gains finite and >= 0.
   absl::Status Validate() const;
 };
 

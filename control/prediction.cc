@@ -4,7 +4,6 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
-
 #include "control/discretization.h"
 #include "control/ship_model.h"
 
@@ -12,12 +11,14 @@ namespace shipctl::control {
 
 absl::Status PredictionConfig::Validate() const {
   if (absl::Status s = ship.Validate(); !s.ok()) return s;
-  if (!std::isfinite(sample_time_s) || sample_time_s <= 0 || sample_time_s > 60) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("sample time must be in (0, 60] s, got ", sample_time_s));
+  if (!ValidSampleTime(sample_time_s)) {
+    return absl::InvalidArgumentError(absl::StrCat("sample time must be in [", kMinSampleTimeS,
+                                                   ", ", kMaxSampleTimeS, "] s, got ",
+                                                   sample_time_s));
   }
-  if (horizon < 1 || horizon > 200) {
-    return absl::InvalidArgumentError(absl::StrCat("horizon N must be in 1..200, got ", horizon));
+  if (horizon < 1 || horizon > kMaxHorizon) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("horizon N must be in 1..", kMaxHorizon, ", got ", horizon));
   }
   if (control_horizon < 1 || control_horizon > horizon) {
     return absl::InvalidArgumentError(

@@ -22,9 +22,9 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include <Eigen/Core>
-
+#include "control/limits.h"
 #include "control/types.h"
+#include <Eigen/Core>
 
 namespace shipctl::control {
 
@@ -32,9 +32,9 @@ enum class LinearizationMode { kLtv, kPaper };
 
 struct PredictionConfig {
   ShipParams ship;
-  double sample_time_s = 0.5;  // Ta
-  int horizon = 20;            // N
-  int control_horizon = 20;    // Nc, 1..N
+  double sample_time_s = kDefaultSampleTimeS;  // Ta, in [kMinSampleTimeS, kMaxSampleTimeS]
+  int horizon = 20;                            // N, 1..kMaxHorizon
+  int control_horizon = 20;                    // Nc, 1..N
   LinearizationMode mode = LinearizationMode::kLtv;
   int rk4_substeps = 1;  // per sample, kLtv only
 

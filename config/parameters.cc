@@ -1,0 +1,667 @@
+#include "config/parameters.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_replace.h"
+#include "absl/strings/str_split.h"
+#include "config/config_convert.h"
+#include "control/discretization.h"
+#include "control/limits.h"
+#include "control/qp_solver.h"
+#include "google/protobuf/descriptor.h"
+#include "google/protobuf/message.h"
+
+namespace shipctl {
+namespace {
+
+using google::protobuf::FieldDescriptor;
+using google::protobuf::Message;
+using google::protobuf::Reflection;
+
+constexpr double kDefaultPositionGateM = 4.0;
+constexpr double kDefaultHeadingGateDeg = 30.0;
+
+double MaxAbs(const v1::Input& lo, const v1::Input& hi, bool surge) {
+  return surge ? std::max(std::abs(lo.surge_n()), std::abs(hi.surge_n()))
+               : std::max(std::abs(lo.yaw_nm()), std::abs(hi.yaw_nm()));
+}
+bool Ekf(const v1::ControllerConfig& c) { return c.observer() == v1::OBSERVER_KIND_EKF; }
+
+// An EKF noise figure: with the EKF, within kMaxEkfSigmaFactor of its
+// default both ways (its square and the filter's covariance products stay
+// far from overflow and underflow).
+constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit, double def,
+                             absl::string_view doc) {
+  return {.path = path,
+          .unit = unit,
+          .default_value = def,
+          .min = def / kMaxEkfSigmaFactor,
+          .max = def * kMaxEkfSigmaFactor,
+          .range_with_ekf_only = true,
+          .doc = doc};
+}
+
+// The table. Enum defaults are their value numbers, bools 1/0.
+const Parameter kParameters[] = {
+    {.path = "kind",
+     .default_value = v1::CONTROLLER_KIND_MPC,
+     .doc = "Controller: MPC (bilinear / LTV model predictive control) or LOS_PID "
+            "(line-of-sight guidance + PID baseline)."},
+    // The controller's nominal model (paper Table 1).
+    {.path = "ship.m11_kg",
+     .symbol = "m11",
+     .unit = "kg",
+     .default_value = 120e3,
+     .min = kMinMassKg,
+     .max = kMaxMassKg,
+     .doc = "Surge mass, added mass included."},
+    {.path = "ship.m22_kg",
+     .symbol = "m22",
+     .unit = "kg",
+     .default_value = 177.9e3,
+     .min = kMinMassKg,
+     .max = kMaxMassKg,
+     .doc = "Sway mass, added mass included."},
+    {.path = "ship.m33_kgm2",
+     .symbol = "m33",
+     .unit = "kg m^2",
+     .default_value = 636e5,
+     .min_open = true,
+     .doc = "Yaw moment of inertia, added inertia included."},
+    {.path = "ship.d11_kgps",
+     .symbol = "d11",
+     .unit = "kg/s",
+     .default_value = 215e2,
+     .min_open = true,
+     .doc = "Linear surge damping."},
+    {.path = "ship.d22_kgps",
+     .symbol = "d22",
+     .unit = "kg/s",
+     .default_value = 177e3,
+     .min_open = true,
+     .doc = "Linear sway damping."},
+    {.path = "ship.d33_kgm2ps",
+     .symbol = "d33",
+     .unit = "kg m^2/s",
+     .default_value = 802e4,
+     .min_open = true,
+     .doc = "Linear yaw damping."},
+    {.path = "sample_time_s",
+     .symbol = "Ta",
+     .unit = "s",
+     .default_value = control::kDefaultSampleTimeS,
+     .min = control::kMinSampleTimeS,
+     .max = control::kMaxSampleTimeS,
+     .doc = "Sample time of the controller: the step interval and the prediction's stage."},
+    {.path = "max_step_gap_s",
+     .unit = "s",
+     .derive =
+         [](const v1::ControllerConfig& c) { return std::max(60.0, 4.0 * c.sample_time_s()); },
+     .rule = "max(60, 4 x sample_time_s)",
+     .max = control::kMaxIntegrationSpanS,
+     .min_field = "sample_time_s",
+     .doc = "Largest accepted t_s gap between consecutive steps; a step further ahead is "
+            "refused (the estimates and the plan are stale by then)."},
+    // Bounds on the applied input (the notes' reading of Table 1).
+    {.path = "bounds.min.surge_n",
+     .unit = "N",
+     .unset = Unset::kAllZero,
+     .default_value = -2e5,
+     .min = -kUnbounded,
+     .doc = "Lower bound of the surge force tau_u."},
+    {.path = "bounds.min.yaw_nm",
+     .unit = "N m",
+     .unset = Unset::kAllZero,
+     .default_value = -3e5,
+     .min = -kUnbounded,
+     .doc = "Lower bound of the yaw moment tau_r."},
+    {.path = "bounds.max.surge_n",
+     .unit = "N",
+     .unset = Unset::kAllZero,
+     .default_value = 2e5,
+     .min = -kUnbounded,
+     .doc = "Upper bound of the surge force tau_u."},
+    {.path = "bounds.max.yaw_nm",
+     .unit = "N m",
+     .unset = Unset::kAllZero,
+     .default_value = 3e5,
+     .min = -kUnbounded,
+     .doc = "Upper bound of the yaw moment tau_r."},
+    // MPC.
+    {.path = "mpc.horizon",
+     .symbol = "N",
+     .unit = "samples",
+     .default_value = 20,
+     .min = 1,
+     .max = control::kMaxHorizon,
+     .doc = "Prediction horizon."},
+    {.path = "mpc.control_horizon",
+     .symbol = "Nc",
+     .unit = "samples",
+     .derive = [](const v1::ControllerConfig& c) { return double(c.mpc().horizon()); },
+     .rule = "mpc.horizon",
+     .min = 1,
+     .max = control::kMaxHorizon,
+     .doc = "Control horizon, at most mpc.horizon; inputs beyond it repeat the last one. "
+            "Nc = 1 is the paper's GA set-up."},
+    {.path = "mpc.q.x",
+     .symbol = "Q",
+     .unit = "1/m^2",
+     .unset = Unset::kMessageAbsent,
+     .default_value = 1,
+     .max = 1e8,
+     .doc = "Output weight on the north error, per stage (eq. 18); Q not all zero."},
+    {.path = "mpc.q.y",
+     .symbol = "Q",
+     .unit = "1/m^2",
+     .unset = Unset::kMessageAbsent,
+     .default_value = 1,
+     .max = 1e8,
+     .doc = "Output weight on the east error, per stage."},
+    {.path = "mpc.q.psi",
+     .symbol = "Q",
+     .unit = "1/rad^2",
+     .unset = Unset::kMessageAbsent,
+     .default_value = 100,
+     .max = 1e8,
+     .doc = "Output weight on the heading error, per stage."},
+    {.path = "mpc.r.surge",
+     .symbol = "R",
+     .unit = "1/(1e5 N)^2",
+     .unset = Unset::kMessageAbsent,
+     .default_value = 0.1,
+     .max = 1e8,
+     .min_open = true,
+     .doc = "Input weight on the surge-force increments, per stage (eq. 18)."},
+    {.path = "mpc.r.yaw",
+     .symbol = "R",
+     .unit = "1/(1e5 N m)^2",
+     .unset = Unset::kMessageAbsent,
+     .default_value = 0.1,
+     .max = 1e8,
+     .min_open = true,
+     .doc = "Input weight on the yaw-moment increments, per stage."},
+    {.path = "mpc.terminal_weight",
+     .default_value = 1,
+     .max = 1e6,
+     .doc = "Multiplier on Q at the last stage (1: no terminal weight)."},
+    {.path = "mpc.reference_gain",
+     .symbol = "K'",
+     .max = 1,
+     .max_open = true,
+     .doc = "Reference shaping of the paper's section 3.5 (0: off)."},
+    {.path = "mpc.rate_max.surge_n",
+     .unit = "N",
+     .unset = Unset::kNever,
+     .doc = "Rate bound |du| per step on the surge force (0: none)."},
+    {.path = "mpc.rate_max.yaw_nm",
+     .unit = "N m",
+     .unset = Unset::kNever,
+     .doc = "Rate bound |du| per step on the yaw moment (0: none)."},
+    {.path = "mpc.linearization",
+     .default_value = v1::LINEARIZATION_MODE_LTV,
+     .doc = "LTV: successive linearisation along the previous solution's prediction; PAPER: "
+            "the paper's frozen model, eq. 7-8."},
+    {.path = "mpc.solver",
+     .default_value = v1::SOLVER_KIND_QP,
+     .doc = "QP: exact dense dual active-set QP; GA: genetic algorithm (the paper's section "
+            "3.5)."},
+    {.path = "mpc.qp.max_iterations",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           // The cap for the largest problem of this size: 2 Nc inputs, and
+           // 2 Nc rate rows (an update may switch rate bounds on).
+           const int nv = 2 * static_cast<int>(c.mpc().control_horizon());
+           return double(control::QpIterationCap(nv, nv));
+         },
+     .rule = "max(200, 8 x mpc.control_horizon)",
+     .min = 1,
+     .max = 100000,
+     .doc = "Cap on the QP's working-set changes per solve; the default suffices for a cold "
+            "solve of any problem of that size."},
+    {.path = "mpc.ga.population",
+     .default_value = 60,
+     .min = 4,
+     .max = 10000,
+     .doc = "GA population."},
+    {.path = "mpc.ga.generations",
+     .default_value = 60,
+     .min = 1,
+     .max = 100000,
+     .doc = "GA generations; a step's GA also stops early at the step's compute budget."},
+    {.path = "mpc.ga.seed",
+     .default_value = 1,
+     .doc = "GA random seed: a run to completion is reproducible from it."},
+    // Observers and estimator.
+    {.path = "observer",
+     .default_value = v1::OBSERVER_KIND_DIRECT,
+     .doc = "State observer: DIRECT (filtered differentiator, eq. 9-10) or EKF (extended "
+            "Kalman filter with disturbance states)."},
+    {.path = "direct_observer.filter_time_constant_s",
+     .symbol = "T",
+     .unit = "s",
+     .doc = "Filter of the direct observer's differentiator (0: a plain backward difference; "
+            "its lag is what the estimator must undo, and noisy poses call for the EKF)."},
+    EkfSigma("ekf.position_sigma_m", "m", 1.0, "Position measurement noise, per axis."),
+    EkfSigma("ekf.heading_sigma_deg", "deg", 0.5, "Heading measurement noise."),
+    EkfSigma("ekf.velocity_process_sigma", "m/s per sqrt(s)", 0.01,
+             "Process noise on u and v (model mismatch in the kinetics)."),
+    EkfSigma("ekf.yaw_rate_process_sigma", "rad/s per sqrt(s)", 0.001, "Process noise on r."),
+    EkfSigma("ekf.disturbance_process_sigma", "N m per sqrt(s)", 2000,
+             "Random walk of the yaw-moment disturbance d_r."),
+    EkfSigma("ekf.current_process_sigma", "m/s per sqrt(s)", 0.003,
+             "Random walk of each ocean-current component."),
+    {.path = "ekf.estimate_current",
+     .unset = Unset::kAbsent,
+     .default_value = 1,
+     .doc = "Whether the filter estimates an earth-fixed ocean current."},
+    EkfSigma("ekf.surge_disturbance_process_sigma", "N per sqrt(s)", 1500,
+             "Random walk of the surge-force disturbance d_u."),
+    EkfSigma("ekf.initial_velocity_sigma_mps", "m/s", 2.0,
+             "Initial uncertainty of u and v after a reset."),
+    EkfSigma("ekf.initial_yaw_rate_sigma_radps", "rad/s", 0.02,
+             "Initial uncertainty of r after a reset."),
+    EkfSigma("ekf.initial_disturbance_sigma", "N, N m", 3e4,
+             "Initial uncertainty of d_u and d_r after a reset."),
+    {.path = "ekf.initial_current_sigma_mps",
+     .unit = "m/s",
+     .unset = Unset::kAbsent,
+     .default_value = 0.2,
+     .max = 0.2 * kMaxEkfSigmaFactor,
+     .range_with_ekf_only = true,
+     .doc = "Initial uncertainty of each current component after a reset (explicitly 0: the "
+            "current starts known to be zero)."},
+    {.path = "estimator.lowpass_time_constant_s",
+     .unit = "s",
+     .doc = "First-order low-pass on the uncertainty estimate of eq. 15 (0: none)."},
+    {.path = "estimator.compensate",
+     .unset = Unset::kAbsent,
+     .default_value = 1,
+     .doc = "Subtract d_hat from the MPC output before applying it (step 7)."},
+    {.path = "estimator.delay_compensated",
+     .unset = Unset::kAbsent,
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return c.mpc().linearization() == v1::LINEARIZATION_MODE_LTV ? 1.0 : 0.0;
+         },
+     .rule = "true in LTV mode, false in PAPER mode",
+     .doc = "With the direct observer: form eq. 15's residual at the times the observer's "
+            "lagged velocity refers to (control/delay_compensated_estimator.h)."},
+    // LOS + PID.
+    {.path = "los_pid.lookahead_m",
+     .unit = "m",
+     .default_value = 40,
+     .min_open = true,
+     .doc = "LOS lookahead distance."},
+    {.path = "los_pid.heading_kp",
+     .unit = "N m / rad",
+     .default_value = 4e6,
+     .doc = "Heading loop proportional gain."},
+    {.path = "los_pid.heading_ki",
+     .unit = "N m / (rad s)",
+     .default_value = 8e4,
+     .doc = "Heading loop integral gain."},
+    {.path = "los_pid.heading_kd",
+     .unit = "N m s / rad",
+     .default_value = 2e7,
+     .doc = "Heading loop derivative gain."},
+    {.path = "los_pid.surge_kp",
+     .unit = "N / (m/s)",
+     .default_value = 2e5,
+     .doc = "Surge-speed loop proportional gain."},
+    {.path = "los_pid.surge_ki",
+     .unit = "N / m",
+     .default_value = 2e4,
+     .doc = "Surge-speed loop integral gain."},
+    {.path = "los_pid.along_track_gain",
+     .unit = "(m/s) / m",
+     .default_value = 0.2,
+     .doc = "Along-track speed correction."},
+    {.path = "los_pid.max_speed_correction_mps",
+     .unit = "m/s",
+     .unset = Unset::kAbsent,
+     .default_value = 1.0,
+     .doc = "Saturation of the along-track speed correction (explicitly 0: none)."},
+    {.path = "los_pid.feedforward_lead_s",
+     .unit = "s",
+     .unset = Unset::kAbsent,
+     .default_value = 3.0,
+     .doc = "How far ahead the feed-forward reads the reference (explicitly 0: no lead)."},
+    {.path = "los_pid.cross_track_integral_gain",
+     .symbol = "sigma",
+     .doc = "Integral LOS gain (0: the classic LOS)."},
+    {.path = "los_pid.compensate_current",
+     .unset = Unset::kAbsent,
+     .default_value = 1,
+     .doc = "With an observer that estimates the current (EKF): crab into it and correct the "
+            "water speed for it."},
+    // Pose gate (control/pose_gate.h); the envelope's defaults scale with the vessel.
+    {.path = "pose_gate.position_gate_m",
+     .unit = "m",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return Ekf(c) ? std::max(kDefaultPositionGateM, 4.0 * c.ekf().position_sigma_m())
+                         : kDefaultPositionGateM;
+         },
+     .rule = "4; with the EKF max(4, 4 x ekf.position_sigma_m)",
+     .min_open = true,
+     .doc = "Innovation radius after an accepted fix."},
+    {.path = "pose_gate.position_gate_growth_mps",
+     .unit = "m/s",
+     .default_value = 1,
+     .doc = "Growth of the position gate per second since the last accepted fix."},
+    {.path = "pose_gate.heading_gate_deg",
+     .unit = "deg",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return Ekf(c) ? std::min(180.0, std::max(kDefaultHeadingGateDeg,
+                                                    4.0 * c.ekf().heading_sigma_deg()))
+                         : kDefaultHeadingGateDeg;
+         },
+     .rule = "30; with the EKF min(180, max(30, 4 x ekf.heading_sigma_deg))",
+     .max = 180,
+     .min_open = true,
+     .doc = "Heading innovation bound after an accepted fix."},
+    {.path = "pose_gate.heading_gate_growth_degps",
+     .unit = "deg/s",
+     .default_value = 10,
+     .doc = "Growth of the heading gate per second since the last accepted fix."},
+    {.path = "pose_gate.reinitialize_after_s",
+     .unit = "s",
+     .default_value = 5,
+     .min_open = true,
+     .doc = "Time without an accepted fix after which two agreeing fixes re-initialise the "
+            "estimates."},
+    {.path = "pose_gate.max_speed_mps",
+     .unit = "m/s",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return 2.0 * MaxAbs(c.bounds().min(), c.bounds().max(), true) / c.ship().d11_kgps() +
+                  5.0;
+         },
+     .rule = "2 x max |surge bound| / ship.d11_kgps + 5",
+     .min_open = true,
+     .doc = "Plausible speed over ground of the estimate (2 x the steady speed at full surge "
+            "force, + 5 m/s)."},
+    {.path = "pose_gate.max_yaw_rate_radps",
+     .unit = "rad/s",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return 2.0 * MaxAbs(c.bounds().min(), c.bounds().max(), false) / c.ship().d33_kgm2ps() +
+                  0.5;
+         },
+     .rule = "2 x max |yaw bound| / ship.d33_kgm2ps + 0.5",
+     .min_open = true,
+     .doc = "Plausible yaw rate of the estimate (2 x the steady yaw rate at full moment, "
+            "+ 0.5 rad/s)."},
+};
+
+// The message holding the leaf of `path` and the leaf's field. Absent
+// messages on the way are read as their defaults (const) or created.
+const Message& ConstParent(const Message& root, absl::string_view path,
+                           const FieldDescriptor** leaf) {
+  const Message* m = &root;
+  std::vector<absl::string_view> parts = absl::StrSplit(path, '.');
+  for (size_t i = 0; i + 1 < parts.size(); ++i) {
+    const FieldDescriptor* f = m->GetDescriptor()->FindFieldByName(std::string(parts[i]));
+    m = &m->GetReflection()->GetMessage(*m, f);
+  }
+  *leaf = m->GetDescriptor()->FindFieldByName(std::string(parts.back()));
+  return *m;
+}
+
+Message* MutableParent(Message* root, absl::string_view path, const FieldDescriptor** leaf) {
+  Message* m = root;
+  std::vector<absl::string_view> parts = absl::StrSplit(path, '.');
+  for (size_t i = 0; i + 1 < parts.size(); ++i) {
+    const FieldDescriptor* f = m->GetDescriptor()->FindFieldByName(std::string(parts[i]));
+    m = m->GetReflection()->MutableMessage(m, f);
+  }
+  *leaf = m->GetDescriptor()->FindFieldByName(std::string(parts.back()));
+  return m;
+}
+
+// Whether the message that holds the leaf of `path` is present.
+bool ParentPresent(const Message& root, absl::string_view path) {
+  const Message* m = &root;
+  std::vector<absl::string_view> parts = absl::StrSplit(path, '.');
+  for (size_t i = 0; i + 1 < parts.size(); ++i) {
+    const FieldDescriptor* f = m->GetDescriptor()->FindFieldByName(std::string(parts[i]));
+    if (!m->GetReflection()->HasField(*m, f)) return false;
+    m = &m->GetReflection()->GetMessage(*m, f);
+  }
+  return true;
+}
+
+double Get(const Message& m, const FieldDescriptor* f) {
+  const Reflection* r = m.GetReflection();
+  switch (f->cpp_type()) {
+    case FieldDescriptor::CPPTYPE_DOUBLE:
+      return r->GetDouble(m, f);
+    case FieldDescriptor::CPPTYPE_UINT32:
+      return r->GetUInt32(m, f);
+    case FieldDescriptor::CPPTYPE_UINT64:
+      return static_cast<double>(r->GetUInt64(m, f));
+    case FieldDescriptor::CPPTYPE_BOOL:
+      return r->GetBool(m, f) ? 1 : 0;
+    case FieldDescriptor::CPPTYPE_ENUM:
+      return r->GetEnumValue(m, f);
+    default:  // no such leaves in ControllerConfig (parameters_test)
+      return std::nan("");
+  }
+}
+
+void Set(Message* m, const FieldDescriptor* f, double v) {
+  const Reflection* r = m->GetReflection();
+  switch (f->cpp_type()) {
+    case FieldDescriptor::CPPTYPE_DOUBLE:
+      return r->SetDouble(m, f, v);
+    case FieldDescriptor::CPPTYPE_UINT32:
+      return r->SetUInt32(m, f, static_cast<uint32_t>(v));
+    case FieldDescriptor::CPPTYPE_UINT64:
+      return r->SetUInt64(m, f, static_cast<uint64_t>(v));
+    case FieldDescriptor::CPPTYPE_BOOL:
+      return r->SetBool(m, f, v != 0);
+    case FieldDescriptor::CPPTYPE_ENUM:
+      return r->SetEnumValue(m, f, static_cast<int>(v));
+    default:
+      return;
+  }
+}
+
+bool IsNumber(const FieldDescriptor* f) {
+  return f->cpp_type() != FieldDescriptor::CPPTYPE_BOOL &&
+         f->cpp_type() != FieldDescriptor::CPPTYPE_ENUM;
+}
+bool IsDouble(const FieldDescriptor* f) { return f->cpp_type() == FieldDescriptor::CPPTYPE_DOUBLE; }
+
+const FieldDescriptor* Leaf(absl::string_view path) {
+  const FieldDescriptor* f;
+  ConstParent(v1::ControllerConfig::default_instance(), path, &f);
+  return f;
+}
+
+std::string Number(double v) { return absl::StrCat(v); }
+
+std::string DefaultText(const Parameter& p) {
+  if (p.derive != nullptr) return std::string(p.rule);
+  const FieldDescriptor* f = Leaf(p.path);
+  if (f->cpp_type() == FieldDescriptor::CPPTYPE_BOOL)
+    return p.default_value != 0 ? "true" : "false";
+  if (f->cpp_type() == FieldDescriptor::CPPTYPE_ENUM) {
+    return f->enum_type()->FindValueByNumber(static_cast<int>(p.default_value))->name();
+  }
+  return Number(p.default_value);
+}
+
+std::string UnsetText(const Parameter& p) {
+  switch (p.unset) {
+    case Unset::kZero:
+      return Leaf(p.path)->cpp_type() == FieldDescriptor::CPPTYPE_ENUM ? "UNSPECIFIED" : "0";
+    case Unset::kAbsent:
+      return "absent";
+    case Unset::kMessageAbsent:
+      return absl::StrCat(p.path.substr(0, p.path.rfind('.')), " absent");
+    case Unset::kAllZero:
+      return absl::StrCat("all of ", p.path.substr(0, p.path.find('.')), " 0");
+    case Unset::kNever:
+      return "-";
+  }
+  return "";
+}
+
+std::string AcceptedText(const Parameter& p) {
+  const FieldDescriptor* f = Leaf(p.path);
+  if (f->cpp_type() == FieldDescriptor::CPPTYPE_BOOL) return "true, false";
+  if (f->cpp_type() == FieldDescriptor::CPPTYPE_ENUM) {
+    std::string s;
+    for (int i = 1; i < f->enum_type()->value_count(); ++i) {
+      absl::StrAppend(&s, i > 1 ? ", " : "", f->enum_type()->value(i)->name());
+    }
+    return s;
+  }
+  if (f->cpp_type() == FieldDescriptor::CPPTYPE_UINT64 && p.max == kUnbounded) return "any";
+  std::string s = RangeText(p);
+  if (p.range_with_ekf_only) absl::StrAppend(&s, " with the EKF (otherwise >= 0)");
+  return s;
+}
+
+}  // namespace
+
+absl::Span<const Parameter> ControllerParameters() { return kParameters; }
+
+const Parameter* FindParameter(absl::string_view path) {
+  for (const Parameter& p : kParameters) {
+    if (p.path == path) return &p;
+  }
+  return nullptr;
+}
+
+double ParameterValue(const v1::ControllerConfig& c, absl::string_view path) {
+  const FieldDescriptor* f;
+  const Message& m = ConstParent(c, path, &f);
+  return Get(m, f);
+}
+
+absl::Status FillDefault(const Parameter& p, const v1::ControllerConfig& input,
+                         v1::ControllerConfig* c) {
+  const FieldDescriptor* f;
+  const Message& now = ConstParent(*c, p.path, &f);
+  const double v = Get(now, f);
+  if (IsDouble(f) && !std::isfinite(v)) {
+    return absl::InvalidArgumentError(absl::StrCat(p.path, " is not finite"));
+  }
+  bool unset = false;
+  switch (p.unset) {
+    case Unset::kZero:
+      if (IsDouble(f) && v < 0) {
+        return absl::InvalidArgumentError(absl::StrCat(p.path, " must be >= 0, got ", v));
+      }
+      if (f->cpp_type() == FieldDescriptor::CPPTYPE_ENUM &&
+          f->enum_type()->FindValueByNumber(static_cast<int>(v)) == nullptr) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("unknown ", p.path, " ", v, " (not a ", f->enum_type()->full_name(), ")"));
+      }
+      unset = v == 0;
+      break;
+    case Unset::kAbsent:
+      unset = !now.GetReflection()->HasField(now, f);
+      if (!unset && IsDouble(f) && !(v >= 0)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat(p.path, " must be finite and >= 0, got ", v));
+      }
+      break;
+    case Unset::kMessageAbsent:
+      unset = !ParentPresent(input, p.path);
+      break;
+    case Unset::kAllZero: {
+      const absl::string_view group = p.path.substr(0, p.path.find('.') + 1);
+      unset = true;
+      for (const Parameter& q : kParameters) {
+        if (q.unset == Unset::kAllZero && absl::StartsWith(q.path, group)) {
+          unset = unset && ParameterValue(input, q.path) == 0;
+        }
+      }
+      break;
+    }
+    case Unset::kNever:
+      return absl::OkStatus();
+  }
+  // Zero-defaulted fields (and bounds) are always written, so that the
+  // effective configuration holds every message they live in.
+  if (unset || p.unset == Unset::kZero || p.unset == Unset::kAllZero) {
+    Message* m = MutableParent(c, p.path, &f);
+    if (unset) Set(m, f, p.derive != nullptr ? p.derive(*c) : p.default_value);
+  }
+  return absl::OkStatus();
+}
+
+std::string RangeText(const Parameter& p) {
+  const std::string lo = p.min_field.empty() ? Number(p.min) : std::string(p.min_field);
+  if (p.min == -kUnbounded && p.max == kUnbounded) return "finite";
+  if (p.max == kUnbounded) return absl::StrCat(p.min_open ? "> " : ">= ", lo);
+  return absl::StrCat("in ", p.min_open ? "(" : "[", lo, ", ", Number(p.max),
+                      p.max_open ? ")" : "]");
+}
+
+absl::Status CheckRange(const Parameter& p, const v1::ControllerConfig& c) {
+  const FieldDescriptor* f;
+  const Message& m = ConstParent(c, p.path, &f);
+  if (!IsNumber(f)) return absl::OkStatus();
+  if (p.range_with_ekf_only && !Ekf(c)) return absl::OkStatus();
+  const double v = Get(m, f);
+  const double lo = p.min_field.empty() ? p.min : ParameterValue(c, p.min_field);
+  const bool above = p.min_open ? v > lo : v >= lo;
+  const bool below = p.max_open ? v < p.max : v <= p.max;
+  if (above && below && std::isfinite(v)) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrCat(p.path, p.symbol.empty() ? "" : absl::StrCat(" (", p.symbol, ")"), " must be ",
+                   RangeText(p), p.unit.empty() ? "" : absl::StrCat(" ", p.unit), ", got ", v));
+}
+
+std::string ConfigurationReferenceMarkdown() {
+  std::string s =
+      "<!-- Generated from config/parameters.cc by shipctl_config_reference; do not edit. "
+      "Regenerate: cmake --build build --target update_configuration_doc -->\n"
+      "# Controller configuration reference\n\n"
+      "Every scalar field of `shipctl.v1.ControllerConfig` (proto/shipctl/v1/controller.proto): "
+      "what it takes when unset, the values accepted, its unit and meaning. CreateSession and "
+      "UpdateSession (and the simulator's scenario files) fill the defaults and return the "
+      "*effective* configuration; a value outside its range is refused with INVALID_ARGUMENT "
+      "naming the field. Doubles must be finite everywhere.\n\n"
+      "| Field | Symbol | Unit | Default | Taken when | Accepted | Meaning |\n"
+      "|---|---|---|---|---|---|---|\n";
+  // A '|' inside a cell would end it.
+  const auto cell = [](absl::string_view text) {
+    return absl::StrReplaceAll(text, {{"|", "\\|"}});
+  };
+  for (const Parameter& p : kParameters) {
+    absl::StrAppend(&s, "| `", p.path, "` | ", p.symbol, " | ", p.unit, " | ", cell(DefaultText(p)),
+                    " | ", UnsetText(p), " | ", cell(AcceptedText(p)), " | ", cell(p.doc), " |\n");
+  }
+  absl::StrAppend(
+      &s,
+      "\n## Rules across fields\n\n"
+      "Checked after the defaults are filled; they keep an accepted configuration steppable "
+      "(the model's fixed-substep integrations and the EKF's covariances stay finite) and its "
+      "work per step bounded.\n\n",
+      "- `ship.m22_kg / ship.m11_kg` in [", 1 / kMaxMassRatio, ", ", kMaxMassRatio, "].\n",
+      "- `ship.m33_kgm2 / ship.m11_kg` (radius of gyration squared) in [", kMinGyrationSquaredM2,
+      ", ", kMaxGyrationSquaredM2, "] m^2.\n",
+      "- Damping time constants `m11/d11`, `m22/d22`, `m33/d33` >= ", kMinDampingTimeConstantS,
+      " s.\n", "- `bounds`: min < max in each channel; max |surge bound| / `ship.m11_kg` <= ",
+      kMaxSurgeAccelerationMps2,
+      " m/s^2; max |yaw bound| / `ship.m33_kgm2` <= ", kMaxYawAccelerationRadps2, " rad/s^2.\n",
+      "- `mpc.control_horizon` <= `mpc.horizon`.\n", "- `mpc.q`: not all zero.\n",
+      "- `mpc.ga.population` x `mpc.ga.generations` <= ", kMaxGaEvaluations,
+      "; the session also bounds population x (generations + 1) x control_horizon^2 "
+      "(session/session.h, kMaxGaWork).\n");
+  return s;
+}
+
+}  // namespace shipctl
