@@ -41,9 +41,9 @@ enum class Unset {
 inline constexpr double kUnbounded = std::numeric_limits<double>::infinity();
 
 struct Parameter {
-  absl::string_view path;    // field path in ControllerConfig, e.g. "mpc.ga.population"
-  absl::string_view symbol;  // the model's name for it ("Ta", "K'"), or empty
-  absl::string_view unit;    // SI unit, or empty
+  absl::string_view path = {};    // field path in ControllerConfig, e.g. "mpc.ga.population"
+  absl::string_view symbol = {};  // the model's name for it ("Ta", "K'"), or empty
+  absl::string_view unit = {};    // SI unit, or empty
   Unset unset = Unset::kZero;
   // The default: a number, an enum value's number, 1/0 for a bool. Ignored
   // when `derive` is set.
@@ -51,17 +51,17 @@ struct Parameter {
   // A default computed from the fields before this one in the table (their
   // values already filled and checked), and its rule in words.
   double (*derive)(const v1::ControllerConfig& partial) = nullptr;
-  absl::string_view rule;
+  absl::string_view rule = {};
   // Range of an accepted value (numbers only; an enum must name a value).
   double min = 0;
   double max = kUnbounded;
   bool min_open = false;
   bool max_open = false;
   // The lower bound is this field's value instead of `min`.
-  absl::string_view min_field;
+  absl::string_view min_field = {};
   // The range applies only with observer = EKF (otherwise only finite, >= 0).
   bool range_with_ekf_only = false;
-  absl::string_view doc;
+  absl::string_view doc = {};
 };
 
 // The table, in the order EffectiveControllerConfig applies it (a derived
