@@ -75,7 +75,7 @@ TEST(ConfigConvertTest, EmptyConfigGetsTheDocumentedDefaults) {
   EXPECT_EQ(e.ship().d11_kgps(), 215e2);
   EXPECT_EQ(e.ship().d22_kgps(), 177e3);
   EXPECT_EQ(e.ship().d33_kgm2ps(), 802e4);
-  // LOS+PID defaults are filled too (documented in controller.proto).
+  // LOS+PID defaults are filled too (docs/configuration.md).
   EXPECT_EQ(e.los_pid().lookahead_m(), 40.0);
 }
 
