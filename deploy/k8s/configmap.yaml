@@ -9,7 +9,7 @@ metadata:
 data:
   MAX_SESSIONS: "1000"
   IDLE_TIMEOUT_S: "600"
-  THREADS: "0"          # max unary RPCs handled at once (a thread each); 0: no cap, as --threads says
+  THREADS: "0"          # RPC worker threads (unary calls and stream steps); 0: no cap, as --threads says
   MAX_MESSAGE_BYTES: "4194304"
   # Must stay below terminationGracePeriodSeconds (30) in deployment.yaml.
   DRAIN_DEADLINE_S: "20"
