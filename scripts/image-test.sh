@@ -188,7 +188,7 @@ log "ship_server: pid $server_pid, uid $uid, listening on $addr"
 # 3. The health probe (as the HEALTHCHECK runs it).
 serving=0
 for _ in $(seq 1 50); do
-  if as_user /usr/local/bin/ship_health_probe --addr="$addr" >/dev/null 2>&1; then
+  if as_user /usr/local/bin/ship_health_probe --server="$addr" >/dev/null 2>&1; then
     serving=1
     break
   fi
