@@ -194,7 +194,7 @@ for _ in $(seq 1 50); do
   fi
   sleep 0.2
 done
-((serving)) || { server_log; fail "ship_health_probe --addr=$addr never reported SERVING"; }
+((serving)) || { server_log; fail "ship_health_probe --server=$addr never reported SERVING"; }
 log "ship_health_probe: SERVING"
 
 # 4. A client creates a session from the paper scenario and steps it.
