@@ -71,9 +71,15 @@ class CallTracker::Interceptor final : public grpc::experimental::Interceptor {
 
 class CallTracker::Factory final : public grpc::experimental::ServerInterceptorFactoryInterface {
  public:
-  explicit Factory(std::shared_ptr<Counters> counters) : counters_(std::move(counters)) {}
+  // Built before the server starts and used on gRPC's threads, which a
+  // previous server in the same process may have started earlier: the
+  // hand-over is inside libgrpc, so it is told to TSan here as well.
+  explicit Factory(std::shared_ptr<Counters> counters) : counters_(std::move(counters)) {
+    Release(this);
+  }
   grpc::experimental::Interceptor* CreateServerInterceptor(
       grpc::experimental::ServerRpcInfo* info) override {
+    Acquire(this);
     return new Interceptor(counters_, info);
   }
 
