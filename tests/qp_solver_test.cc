@@ -84,7 +84,7 @@ QpProblem RandomProblem(const RandomSpec& spec, std::mt19937_64& rng,
   return p;
 }
 
-// KKT conditions of qp.h's convention, relative to 1e-8 (see the issue's item 4).
+// KKT conditions of qp.h's convention, relative to 1e-8.
 void ExpectKkt(const QpProblem& p, const QpSolution& s, double tol = 1e-8) {
   ASSERT_EQ(s.status, QpStatus::kOptimal);
   const Eigen::VectorXd& x = s.x;
@@ -93,7 +93,7 @@ void ExpectKkt(const QpProblem& p, const QpSolution& s, double tol = 1e-8) {
   ASSERT_EQ(x.size(), n);
   ASSERT_EQ(s.y_bounds.size(), n);
   ASSERT_EQ(s.y_rows.size(), m);
-  // Stationarity, norm-wise as in the issue and component-wise (stronger for bad scaling).
+  // Stationarity, norm-wise and component-wise (stronger for bad scaling).
   Eigen::VectorXd res = p.P * x + p.q + s.y_bounds;
   if (m > 0) res += p.A.transpose() * s.y_rows;
   const double pnorm = p.P.cwiseAbs().rowwise().sum().maxCoeff();
