@@ -20,7 +20,10 @@ TEST(StatusMappingTest, EveryCanonicalCodeMapsBothWaysWithItsMessage) {
 TEST(StatusMappingTest, OutOfRangeCodesBecomeUnknown) {
   EXPECT_EQ(ToGrpcStatus(absl::Status(static_cast<absl::StatusCode>(42), "x")).error_code(),
             grpc::StatusCode::UNKNOWN);
-  const absl::Status back = FromGrpcStatus(grpc::Status(static_cast<grpc::StatusCode>(99), "y"));
+  // grpc::StatusCode has no fixed underlying type: its values are 0..31 (the
+  // bits of UNAUTHENTICATED = 16), so 20 is a valid value no code names; 99
+  // would be undefined behaviour (UBSan says so).
+  const absl::Status back = FromGrpcStatus(grpc::Status(static_cast<grpc::StatusCode>(20), "y"));
   EXPECT_EQ(back.code(), absl::StatusCode::kUnknown);
   EXPECT_EQ(back.message(), "y");
 }
