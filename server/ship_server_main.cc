@@ -101,6 +101,17 @@ ABSL_FLAG(double, principal_max_steps_per_s, 0,
           "second's worth); beyond it its steps are RESOURCE_EXHAUSTED (others unaffected); "
           "the tokens file's steps_per_s= overrides it; needs --tokens_file or "
           "--tls_client_ca; 0: no cap");
+ABSL_FLAG(std::string, session_store, "",
+          "Share sessions with other replicas through this Redis: redis://HOST[:PORT][/DB] or "
+          "unix:///path/redis.sock[?db=N] (password: env SHIPCTL_SESSION_STORE_PASSWORD). "
+          "Every step is stored before its reply; any replica continues any session "
+          "(deploy/README.md); excludes --state_dir; empty: sessions live in this process");
+ABSL_FLAG(double, session_store_timeout_s, 0.25,
+          "With --session_store: connect/reply timeout of each store round trip; beyond it the "
+          "call is UNAVAILABLE (clients retry)");
+ABSL_FLAG(std::string, replica_id, "",
+          "This replica's name in the session store (who holds a session) and its logs; "
+          "empty: <hostname>:<pid>");
 ABSL_FLAG(double, snapshot_interval_s, 1,
           "With --state_dir: write the sessions that changed this often (a kill -9 loses at "
           "most about this much session state)");
@@ -163,6 +174,7 @@ int main(int argc, char** argv) {
       "Hosts shipctl controller sessions over gRPC.\n"
       "  ship_server --listen=127.0.0.1:50051 [--metrics_listen=127.0.0.1:9464]\n"
       "      [--state_dir=DIR [--snapshot_interval_s=1]]\n"
+      "      [--session_store=redis://HOST:PORT [--replica_id=NAME]]\n"
       "      [--max_streams=2000] [--max_inflight_steps=1024] [--threads=0]\n"
       "Overload: --threads caps the RPC work done at once (one more unary call is refused with\n"
       "RESOURCE_EXHAUSTED, a stream's step waits), --max_streams the open\n"
@@ -208,6 +220,14 @@ int main(int argc, char** argv) {
   options.max_streams = absl::GetFlag(FLAGS_max_streams);
   options.max_inflight_steps = absl::GetFlag(FLAGS_max_inflight_steps);
   options.state_dir = absl::GetFlag(FLAGS_state_dir);
+  options.session_store = absl::GetFlag(FLAGS_session_store);
+  options.replica_id = absl::GetFlag(FLAGS_replica_id);
+  const double session_store_timeout_s = absl::GetFlag(FLAGS_session_store_timeout_s);
+  if (!(session_store_timeout_s > 0) || session_store_timeout_s > 60) {
+    std::fprintf(stderr, "ship_server: --session_store_timeout_s must be in (0, 60]\n");
+    return shipctl::kExitUsage;
+  }
+  options.session_store_timeout = Seconds(session_store_timeout_s);
   options.max_connections = absl::GetFlag(FLAGS_max_connections);
   options.max_health_watchers = absl::GetFlag(FLAGS_max_health_watchers);
   const double handshake_timeout_s = absl::GetFlag(FLAGS_handshake_timeout_s);

@@ -37,6 +37,20 @@ prometheus::ClientMetric Sample(std::vector<prometheus::ClientMetric::Label> lab
   return m;
 }
 
+// One family with one unlabelled sample.
+void AddScalar(std::vector<prometheus::MetricFamily>* out, std::string name, std::string help,
+               prometheus::MetricType type, double value) {
+  auto family = Family(std::move(name), std::move(help), type);
+  auto sample = Sample({});
+  if (type == prometheus::MetricType::Counter) {
+    sample.counter.value = value;
+  } else {
+    sample.gauge.value = value;
+  }
+  family.metric.push_back(std::move(sample));
+  out->push_back(std::move(family));
+}
+
 }  // namespace
 
 absl::string_view RpcMethodName(RpcMethod method) {
@@ -173,6 +187,32 @@ void Metrics::RecordShed(RpcMethod method, ShedReason reason) {
   shed_[static_cast<int>(method)][static_cast<int>(reason)].fetch_add(1, std::memory_order_relaxed);
 }
 
+const std::vector<std::string>& Metrics::StoreOpNames() {
+  // The operations of SharedSessionStore, as RedisStoreOptions::on_op names them.
+  static const std::vector<std::string> names = {"insert",  "claim",  "save", "load",
+                                                 "summary", "remove", "list", "ping"};
+  return names;
+}
+
+void Metrics::EnableStore() { store_enabled_.store(true, std::memory_order_relaxed); }
+
+void Metrics::RecordStoreOp(absl::string_view op, bool ok, absl::Duration latency) {
+  const std::vector<std::string>& names = StoreOpNames();
+  for (int i = 0; i < kStoreOps && i < static_cast<int>(names.size()); ++i) {
+    if (names[i] != op) continue;
+    store_ops_[i][ok ? 0 : 1].fetch_add(1, std::memory_order_relaxed);
+    store_latency_[i].Observe(latency);
+    break;
+  }
+  SetStoreUp(ok);
+}
+
+void Metrics::SetStoreUp(bool up) { store_up_.store(up, std::memory_order_relaxed); }
+void Metrics::StoreTakeover() { store_takeovers_.fetch_add(1, std::memory_order_relaxed); }
+void Metrics::StoreDroppedCopy(DroppedCopy reason) {
+  store_dropped_[static_cast<int>(reason)].fetch_add(1, std::memory_order_relaxed);
+}
+
 std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   using prometheus::MetricType;
   std::vector<prometheus::MetricFamily> out;
@@ -241,15 +281,7 @@ std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   out.push_back(std::move(shed));
 
   const auto scalar = [&out](std::string name, std::string help, MetricType type, double value) {
-    auto family = Family(std::move(name), std::move(help), type);
-    auto sample = Sample({});
-    if (type == MetricType::Counter) {
-      sample.counter.value = value;
-    } else {
-      sample.gauge.value = value;
-    }
-    family.metric.push_back(std::move(sample));
-    out.push_back(std::move(family));
+    AddScalar(&out, std::move(name), std::move(help), type, value);
   };
   scalar("shipctl_solver_failures_total",
          "Steps whose solver failed or that kept the previous input", MetricType::Counter,
@@ -269,7 +301,55 @@ std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   scalar("shipctl_sessions_reaped_total", "Sessions closed by the idle-timeout reaper",
          MetricType::Counter,
          static_cast<double>(sessions_reaped_.load(std::memory_order_relaxed)));
+  if (store_enabled_.load(std::memory_order_relaxed)) CollectStore(&out);
   return out;
+}
+
+void Metrics::CollectStore(std::vector<prometheus::MetricFamily>* out) const {
+  using prometheus::MetricType;
+  const auto scalar = [out](std::string name, std::string help, MetricType type, double value) {
+    AddScalar(out, std::move(name), std::move(help), type, value);
+  };
+  scalar("shipctl_store_up", "1 when the last round trip to the session store succeeded",
+         MetricType::Gauge, store_up_.load(std::memory_order_relaxed) ? 1.0 : 0.0);
+  auto ops = Family("shipctl_store_ops_total", "Session store round trips by operation and result",
+                    MetricType::Counter);
+  auto latency = Family("shipctl_store_op_duration_seconds", "Latency of session store round trips",
+                        MetricType::Histogram);
+  const std::vector<std::string>& names = StoreOpNames();
+  for (int i = 0; i < kStoreOps; ++i) {
+    for (int r = 0; r < 2; ++r) {
+      const uint64_t n = store_ops_[i][r].load(std::memory_order_relaxed);
+      if (n == 0) continue;
+      auto sample = Sample({{"op", names[i]}, {"result", r == 0 ? "ok" : "error"}});
+      sample.counter.value = static_cast<double>(n);
+      ops.metric.push_back(std::move(sample));
+    }
+    prometheus::ClientMetric::Histogram h = store_latency_[i].Snapshot();
+    if (h.sample_count == 0) continue;
+    auto sample = Sample({{"op", names[i]}});
+    sample.histogram = std::move(h);
+    latency.metric.push_back(std::move(sample));
+  }
+  out->push_back(std::move(ops));
+  out->push_back(std::move(latency));
+  scalar("shipctl_store_takeovers_total", "Sessions this replica took over from the session store",
+         MetricType::Counter,
+         static_cast<double>(store_takeovers_.load(std::memory_order_relaxed)));
+  scalar("shipctl_store_fenced_writes_total",
+         "Writes the store refused because another replica had taken the session over",
+         MetricType::Counter,
+         static_cast<double>(store_dropped_[0].load(std::memory_order_relaxed)));
+  auto dropped =
+      Family("shipctl_store_dropped_copies_total",
+             "Session copies dropped after the store refused their write", MetricType::Counter);
+  constexpr const char* kReasons[] = {"fenced", "gone", "store_error"};
+  for (int r = 0; r < 3; ++r) {
+    auto sample = Sample({{"reason", kReasons[r]}});
+    sample.counter.value = static_cast<double>(store_dropped_[r].load(std::memory_order_relaxed));
+    dropped.metric.push_back(std::move(sample));
+  }
+  out->push_back(std::move(dropped));
 }
 
 std::string Metrics::TextFormat() const {

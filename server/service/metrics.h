@@ -17,6 +17,15 @@
 //                                              principal_sessions |
 //                                              principal_step_rate
 //                                              (RESOURCE_EXHAUSTED)
+// With a shared session store (--session_store) also:
+//   shipctl_store_up                           1 when the last store round trip succeeded
+//   shipctl_store_ops_total{op,result}         store round trips, result = ok | error
+//   shipctl_store_op_duration_seconds{op}      their latency (histogram)
+//   shipctl_store_takeovers_total              sessions this replica took over from the store
+//   shipctl_store_fenced_writes_total          writes refused: another replica had taken the
+//                                              session over (this replica's copy dropped)
+//   shipctl_store_dropped_copies_total{reason} copies dropped after a refused write:
+//                                              fenced | gone | store_error
 //
 // The values live in fixed arrays of atomics owned here (a prometheus
 // Collectable), not in prometheus-cpp's metric objects: recording is
@@ -119,6 +128,17 @@ class Metrics final : public prometheus::Collectable {
   // under its status code).
   void RecordShed(RpcMethod method, ShedReason reason);
 
+  // Shared session store. The store series appear once EnableStore() was
+  // called (a server without a store exports none).
+  void EnableStore();
+  // `op`: one of StoreOpNames() (others are ignored).
+  void RecordStoreOp(absl::string_view op, bool ok, absl::Duration latency);
+  void SetStoreUp(bool up);
+  void StoreTakeover();
+  enum class DroppedCopy { kFenced, kGone, kStoreError };
+  void StoreDroppedCopy(DroppedCopy reason);
+  static const std::vector<std::string>& StoreOpNames();
+
   // prometheus::Collectable: the current values. Series with a zero count
   // are left out until they first happen.
   std::vector<prometheus::MetricFamily> Collect() const override;
@@ -133,6 +153,14 @@ class Metrics final : public prometheus::Collectable {
   std::array<LatencyHistogram, kRpcMethodCount> rpc_latency_;
   std::array<CodeCounters, kStepTransportCount> steps_{};
   std::array<LatencyHistogram, kStepTransportCount> step_latency_;
+  void CollectStore(std::vector<prometheus::MetricFamily>* out) const;
+  static constexpr int kStoreOps = 8;
+  std::atomic<bool> store_enabled_{false};
+  std::atomic<bool> store_up_{false};
+  std::array<std::array<std::atomic<uint64_t>, 2>, kStoreOps> store_ops_{};
+  std::array<LatencyHistogram, kStoreOps> store_latency_;
+  std::atomic<uint64_t> store_takeovers_{0};
+  std::array<std::atomic<uint64_t>, 3> store_dropped_{};
   std::atomic<uint64_t> solver_failures_{0};
   std::atomic<uint64_t> pose_rejections_{0};
   std::atomic<uint64_t> estimate_resets_{0};

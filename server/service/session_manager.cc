@@ -14,10 +14,10 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-
-#include "control/step_budget.h"
-#include "server/service/quota.h"
 #include "config/config_convert.h"
+#include "control/step_budget.h"
+
+#include "server/service/quota.h"
 #include "server/service/state_store.h"
 
 namespace shipctl {
@@ -70,20 +70,65 @@ bool ParsePageToken(const std::string& token, absl::Time* created, std::string* 
   return true;
 }
 
-absl::Duration EffectiveReapInterval(const SessionManagerOptions& options) {
-  if (options.reap_interval > absl::ZeroDuration()) return options.reap_interval;
-  return std::clamp(options.idle_timeout / 4, absl::Milliseconds(10), absl::Seconds(10));
-}
-
 bool ReapingEnabled(const SessionManagerOptions& options) {
   return options.idle_timeout > absl::ZeroDuration() &&
          options.idle_timeout != absl::InfiniteDuration();
 }
 
+// How long this process keeps a session nobody steps: the idle timeout; with
+// a shared store, which expires sessions itself, its copy is dropped sooner
+// (it is a cache of the store, and a session that moved to another replica
+// must not hold this one's memory for long).
+absl::Duration LocalIdleLimit(const SessionManagerOptions& options) {
+  const absl::Duration idle =
+      ReapingEnabled(options) ? options.idle_timeout : absl::InfiniteDuration();
+  if (options.shared_store == nullptr) return idle;
+  return std::min(idle, std::max(options.local_copy_idle, absl::Milliseconds(1)));
+}
+
+absl::Duration EffectiveReapInterval(const SessionManagerOptions& options) {
+  if (options.reap_interval > absl::ZeroDuration()) return options.reap_interval;
+  return std::clamp(LocalIdleLimit(options) / 4, absl::Milliseconds(10), absl::Seconds(10));
+}
+
+bool LocalReapingEnabled(const SessionManagerOptions& options) {
+  return LocalIdleLimit(options) != absl::InfiniteDuration();
+}
+
+v1::SessionInfo MakeInfo(const std::string& id, const std::string& owner, absl::Time created,
+                         const v1::CreateSessionRequest& request, const v1::SessionSnapshot& state,
+                         absl::Time last_active) {
+  v1::SessionInfo info;
+  info.set_session_id(id);
+  info.set_owner(owner);
+  *info.mutable_effective_config() = request.config();
+  info.set_label(request.label());
+  info.set_last_seq(state.last_seq());
+  info.set_last_t_s(state.last_t_s());
+  info.set_steps(state.steps());
+  info.set_created_unix_s(UnixSeconds(created));
+  info.set_last_active_unix_s(UnixSeconds(last_active));
+  return info;
+}
+
+// A snapshot (as Export returns it) from the store's parts.
+absl::StatusOr<v1::SessionSnapshot> SnapshotOf(const StoredSession& stored) {
+  v1::SessionSnapshot snap;
+  if (!snap.ParseFromString(stored.state) ||
+      !snap.mutable_create_request()->ParseFromString(stored.create_request)) {
+    return absl::DataLossError(absl::StrCat("session ", QuoteId(stored.id),
+                                            ": its state in the session store does not parse"));
+  }
+  snap.set_session_id(stored.id);
+  snap.set_owner(stored.owner);
+  snap.set_created_unix_s(static_cast<double>(stored.created_unix_ns) * 1e-9);
+  return snap;
+}
+
 }  // namespace
 
 SessionManager::SessionManager(SessionManagerOptions options) : options_(std::move(options)) {
-  if (options_.start_reaper && ReapingEnabled(options_)) {
+  if (options_.start_reaper && LocalReapingEnabled(options_)) {
     reaper_ = std::thread([this] { ReaperLoop(); });
   }
 }
@@ -157,18 +202,51 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
   v1::CreateSessionResponse response;
   *response.mutable_effective_config() = (*session)->effective_config();
 
+  // With a shared store the session is there before anyone learns its id;
+  // the id is then unique in the whole cluster (Insert refuses a taken one).
+  std::string id;
+  if (SharedSessionStore* store = options_.shared_store) {
+    StoredSession stored;
+    stored.owner = owner;
+    stored.created_unix_ns = absl::ToUnixNanos(now);
+    stored.epoch = 1;
+    const v1::SessionSnapshot full = (*session)->Snapshot();
+    stored.create_request = full.create_request().SerializeAsString();
+    const v1::SessionSnapshot state = (*session)->StateSnapshot();
+    stored.state = state.SerializeAsString();
+    for (int attempt = 0;; ++attempt) {
+      stored.id = NewSessionId();
+      stored.info =
+          MakeInfo(stored.id, owner, now, full.create_request(), state, now).SerializeAsString();
+      const absl::Status s = store->Insert(stored, StoreTtl());
+      if (s.ok()) break;
+      if (s.code() != absl::StatusCode::kAlreadyExists || attempt >= 3) return s;
+    }
+    id = stored.id;
+  }
+  // Undoes the store's insert when the local one is refused after all.
+  const auto unstore = [&](absl::Status s) {
+    if (!id.empty()) options_.shared_store->Remove(id, /*epoch=*/1).IgnoreError();
+    return s;
+  };
+
   std::lock_guard<std::mutex> lock(map_mu_);
   if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
-    return limit_error();
+    return unstore(limit_error());
   }
-  if (absl::Status s = CheckOwnerQuotaLocked(owner, max_owner_sessions); !s.ok()) return s;
-  if (absl::Status s = Charge(*charge); !s.ok()) return s;
-  std::string id = NewSessionId();
-  while (sessions_.contains(id)) id = NewSessionId();
+  if (absl::Status s = CheckOwnerQuotaLocked(owner, max_owner_sessions); !s.ok()) {
+    return unstore(s);
+  }
+  if (absl::Status s = Charge(*charge); !s.ok()) return unstore(s);
+  if (id.empty()) {
+    id = NewSessionId();
+    while (sessions_.contains(id)) id = NewSessionId();
+  }
   auto entry = std::make_shared<Entry>(id, owner, now, *charge);
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);
+    entry->epoch = options_.shared_store != nullptr ? 1 : 0;
     PublishLocked(*entry, /*request_changed=*/true, now);
   }
   sessions_.emplace(id, std::move(entry));
@@ -205,44 +283,81 @@ std::string SessionManager::ShadowKey(const std::string& id, const std::string& 
 
 absl::StatusOr<v1::StepReply> SessionManager::Step(const v1::StepRequest& request, bool* replayed,
                                                    const Caller* caller) {
-  absl::StatusOr<std::shared_ptr<Entry>> entry =
-      Find(request.session_id(), caller, &Caller::CanSteer);
-  if (!entry.ok()) return entry.status();
-  Entry& e = **entry;
-  std::lock_guard<std::mutex> lock(e.mu);
-  if (e.closed) return NotFound(request.session_id());
-  const bool replay = e.session->has_stepped() && request.seq() == e.session->last_seq();
-  // The wait for the lock may have outlasted the caller (a long step before
-  // this one): then do not start one for nobody.
-  if (const control::StepBudget* budget = control::StepBudget::Current();
-      !replay && budget != nullptr && budget->Exhausted()) {
-    return absl::DeadlineExceededError(
-        "the step's caller went away or its deadline passed before the step could start; not run");
+  // With a shared store a copy found here may be being dropped (its write
+  // was refused) by the call ahead of this one: then look again, which
+  // takes the session over from the store.
+  const int attempts = options_.shared_store != nullptr ? 3 : 1;
+  for (int attempt = 1;; ++attempt) {
+    absl::StatusOr<std::shared_ptr<Entry>> entry = FindOrAdopt(request.session_id(), caller);
+    if (!entry.ok()) return entry.status();
+    bool dropped = false;
+    absl::Status store_failure;
+    absl::StatusOr<v1::StepReply> reply =
+        StepEntry(**entry, request, replayed, &dropped, &store_failure);
+    if (dropped && attempt < attempts) continue;
+    if (!store_failure.ok()) return DropAfterStoreFailure(*entry, store_failure);
+    return reply;
   }
-  absl::StatusOr<v1::StepReply> reply = e.session->Step(request);
-  if (!reply.ok()) return reply.status();
-  const absl::Time now = options_.clock();
-  if (replay) {
-    std::lock_guard<std::mutex> published(e.published_mu);
-    e.last_active = now;
-  } else {
-    PublishLocked(e, /*request_changed=*/false, now);
+}
+
+absl::StatusOr<v1::StepReply> SessionManager::StepEntry(Entry& e, const v1::StepRequest& request,
+                                                        bool* replayed, bool* dropped,
+                                                        absl::Status* store_failure) {
+  absl::StatusOr<v1::StepReply> reply;
+  bool replay = false;
+  {
+    std::lock_guard<std::mutex> lock(e.mu);
+    if (e.closed) {
+      *dropped = true;
+      return NotFound(request.session_id());
+    }
+    replay = e.session->has_stepped() && request.seq() == e.session->last_seq();
+    // The wait for the lock may have outlasted the caller (a long step
+    // before this one): then do not start one for nobody.
+    if (const control::StepBudget* budget = control::StepBudget::Current();
+        !replay && budget != nullptr && budget->Exhausted()) {
+      return absl::DeadlineExceededError(
+          "the step's caller went away or its deadline passed before the step could start; not "
+          "run");
+    }
+    reply = e.session->Step(request);
+    if (!reply.ok()) return reply.status();
+    const absl::Time now = options_.clock();
+    if (replay) {
+      // Nothing changed, and the store already has this state.
+      std::lock_guard<std::mutex> published(e.published_mu);
+      e.last_active = now;
+    } else if (options_.shared_store != nullptr) {
+      // In the store before the reply leaves: a replica that takes the
+      // session over after this continues from here.
+      v1::SessionSnapshot state = e.session->StateSnapshot();
+      *store_failure = SaveLocked(e, state, /*request_changed=*/false, now);
+      if (store_failure->ok()) {
+        PublishLocked(e, /*request_changed=*/false, now, std::move(state));
+      } else {
+        CloseLocked(e);
+      }
+    } else {
+      PublishLocked(e, /*request_changed=*/false, now);
+    }
   }
+  if (!store_failure->ok()) return *store_failure;
   reply->set_session_id(e.id);
   if (replayed != nullptr) *replayed = replay;
   return reply;
 }
 
-void SessionManager::PublishLocked(Entry& entry, bool request_changed, absl::Time now) const {
+void SessionManager::PublishLocked(Entry& entry, bool request_changed, absl::Time now,
+                                   std::optional<v1::SessionSnapshot> state) const {
   std::shared_ptr<const Published> previous = PublishedOf(entry);
   auto next = std::make_shared<Published>();
   next->create_request =
       request_changed || previous == nullptr
           ? std::make_shared<const v1::CreateSessionRequest>(entry.session->create_request())
           : previous->create_request;
-  next->reference = request_changed || previous == nullptr ? entry.session->reference()
-                                                           : previous->reference;
-  next->state = entry.session->StateSnapshot();
+  next->reference =
+      request_changed || previous == nullptr ? entry.session->reference() : previous->reference;
+  next->state = state.has_value() ? *std::move(state) : entry.session->StateSnapshot();
   next->changes = previous == nullptr ? 1 : previous->changes + 1;
   std::lock_guard<std::mutex> lock(entry.published_mu);
   entry.published = std::move(next);
@@ -265,21 +380,19 @@ void SessionManager::CloseLocked(Entry& entry) {
 
 v1::SessionInfo SessionManager::InfoOf(const Entry& entry, const Published& published,
                                        absl::Time last_active) const {
-  v1::SessionInfo info;
-  info.set_session_id(entry.id);
-  info.set_owner(entry.owner);
-  *info.mutable_effective_config() = published.create_request->config();
-  info.set_label(published.create_request->label());
-  info.set_last_seq(published.state.last_seq());
-  info.set_last_t_s(published.state.last_t_s());
-  info.set_steps(published.state.steps());
-  info.set_created_unix_s(UnixSeconds(entry.created));
-  info.set_last_active_unix_s(UnixSeconds(last_active));
-  return info;
+  return MakeInfo(entry.id, entry.owner, entry.created, *published.create_request, published.state,
+                  last_active);
 }
 
 absl::StatusOr<v1::SessionInfo> SessionManager::Get(const std::string& session_id,
                                                     const Caller* caller) {
+  if (SharedSessionStore* store = options_.shared_store) {
+    absl::StatusOr<StoredSummary> summary = store->Summary(session_id);
+    if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+    if (!summary.ok()) return summary.status();
+    if (caller != nullptr && !caller->CanManage(summary->owner)) return NotFound(session_id);
+    return StoredInfo(*summary);
+  }
   absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) return entry.status();
   absl::Time last_active;
@@ -289,6 +402,18 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Get(const std::string& session_i
 }
 
 std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
+  if (options_.shared_store != nullptr) {
+    // Every page (a store error ends the list where it happened).
+    std::vector<v1::SessionInfo> infos;
+    v1::ListSessionsRequest request;
+    do {
+      absl::StatusOr<v1::ListSessionsResponse> page = ListPageFromStore(request, caller);
+      if (!page.ok()) break;
+      for (v1::SessionInfo& info : *page->mutable_sessions()) infos.push_back(std::move(info));
+      request.set_page_token(page->next_page_token());
+    } while (!request.page_token().empty());
+    return infos;
+  }
   std::vector<std::shared_ptr<Entry>> entries;
   {
     std::lock_guard<std::mutex> lock(map_mu_);
@@ -324,6 +449,7 @@ absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPage(
   if (resume && !ParsePageToken(request.page_token(), &after_created, &after_id)) {
     return absl::InvalidArgumentError("page_token is not one ListSessions returned");
   }
+  if (options_.shared_store != nullptr) return ListPageFromStore(request, caller);
   std::vector<std::shared_ptr<Entry>> entries;
   {
     std::lock_guard<std::mutex> lock(map_mu_);
@@ -371,12 +497,28 @@ absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPage(
 
 absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRequest& request,
                                                        const Caller* caller) {
-  absl::StatusOr<std::shared_ptr<Entry>> entry =
-      Find(request.session_id(), caller, &Caller::CanSteer);
-  if (!entry.ok()) return entry.status();
-  Entry& e = **entry;
+  const int attempts = options_.shared_store != nullptr ? 3 : 1;  // as Step
+  for (int attempt = 1;; ++attempt) {
+    absl::StatusOr<std::shared_ptr<Entry>> entry = FindOrAdopt(request.session_id(), caller);
+    if (!entry.ok()) return entry.status();
+    bool dropped = false;
+    absl::Status store_failure;
+    absl::StatusOr<v1::SessionInfo> info = UpdateEntry(**entry, request, &dropped, &store_failure);
+    if (dropped && attempt < attempts) continue;
+    if (!store_failure.ok()) return DropAfterStoreFailure(*entry, store_failure);
+    return info;
+  }
+}
+
+absl::StatusOr<v1::SessionInfo> SessionManager::UpdateEntry(Entry& e,
+                                                            const v1::UpdateSessionRequest& request,
+                                                            bool* dropped,
+                                                            absl::Status* store_failure) {
   std::lock_guard<std::mutex> lock(e.mu);
-  if (e.closed) return NotFound(request.session_id());
+  if (e.closed) {
+    *dropped = true;
+    return NotFound(request.session_id());
+  }
   size_t new_charge = 0;
   if (request.update_path()) {
     if (absl::Status s = CheckPathSize(request.path(), options_.limits); !s.ok()) return s;
@@ -409,7 +551,17 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Update(const v1::UpdateSessionRe
     }
   }
   const absl::Time now = options_.clock();
-  PublishLocked(e, /*request_changed=*/true, now);
+  if (options_.shared_store != nullptr) {
+    v1::SessionSnapshot state = e.session->StateSnapshot();
+    *store_failure = SaveLocked(e, state, /*request_changed=*/true, now);
+    if (!store_failure->ok()) {
+      CloseLocked(e);
+      return *store_failure;
+    }
+    PublishLocked(e, /*request_changed=*/true, now, std::move(state));
+  } else {
+    PublishLocked(e, /*request_changed=*/true, now);
+  }
   return InfoOf(e, *PublishedOf(e), now);
 }
 
@@ -428,6 +580,7 @@ bool SessionManager::Erase(const std::shared_ptr<Entry>& entry) {
 }
 
 absl::Status SessionManager::Close(const std::string& session_id, const Caller* caller) {
+  if (options_.shared_store != nullptr) return CloseInStore(session_id, caller);
   absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) return entry.status();
   if (!Erase(*entry)) return NotFound(session_id);
@@ -478,7 +631,11 @@ void SessionManager::Release(size_t bytes) {
 }
 
 int SessionManager::ReapIdle() {
-  if (!ReapingEnabled(options_)) return 0;
+  if (!LocalReapingEnabled(options_)) return 0;
+  const absl::Duration limit = LocalIdleLimit(options_);
+  // With a shared store this only forgets copies: the session stays in the
+  // store (which expires it on its own clock), so it is not "reaped".
+  const bool forget_only = options_.shared_store != nullptr;
   std::vector<std::shared_ptr<Entry>> entries;
   {
     std::lock_guard<std::mutex> lock(map_mu_);
@@ -492,9 +649,13 @@ int SessionManager::ReapIdle() {
     if (!entry->mu.try_lock()) continue;
     absl::Time last_active;
     PublishedOf(*entry, &last_active);
-    const bool idle = !entry->closed && now - last_active > options_.idle_timeout;
+    const bool idle = !entry->closed && now - last_active > limit;
     if (idle) CloseLocked(*entry);
     entry->mu.unlock();
+    if (idle && forget_only) {
+      Erase(entry);
+      continue;
+    }
     if (idle && Erase(entry)) {
       ++reaped;
       if (options_.on_session_reaped) options_.on_session_reaped();
@@ -514,6 +675,7 @@ v1::SessionSnapshot SessionManager::SnapshotLocked(const Entry& entry) const {
 
 absl::StatusOr<v1::SessionSnapshot> SessionManager::Export(const std::string& session_id,
                                                            bool close_after, const Caller* caller) {
+  if (options_.shared_store != nullptr) return ExportFromStore(session_id, close_after, caller);
   absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) return entry.status();
   v1::SessionSnapshot snap;
@@ -574,6 +736,30 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
   const absl::Time created = snapshot.created_unix_s() > 0
                                  ? absl::UnixEpoch() + absl::Seconds(snapshot.created_unix_s())
                                  : now;
+  if (SharedSessionStore* store = options_.shared_store) {
+    // Into the store only: the replica that the session's calls reach takes
+    // it from there. An id that is taken is ALREADY_EXISTS whoever owns it
+    // (the store has one session per id; the id is 128 random bits that
+    // only a holder of the snapshot knows).
+    const v1::SessionSnapshot state = (*session)->StateSnapshot();
+    StoredSession stored;
+    stored.id = id;
+    stored.owner = snapshot.owner();
+    stored.created_unix_ns = absl::ToUnixNanos(created);
+    stored.epoch = 1;
+    stored.create_request = (*session)->Snapshot().create_request().SerializeAsString();
+    stored.state = state.SerializeAsString();
+    v1::SessionInfo info =
+        MakeInfo(id, snapshot.owner(), created, (*session)->create_request(), state, now);
+    stored.info = info.SerializeAsString();
+    if (absl::Status s = store->Insert(stored, StoreTtl()); !s.ok()) {
+      if (s.code() == absl::StatusCode::kAlreadyExists) {
+        return absl::AlreadyExistsError(absl::StrCat("session ", QuoteId(id), " already exists"));
+      }
+      return s;
+    }
+    return info;
+  }
   std::lock_guard<std::mutex> lock(map_mu_);
   const auto exists = [&] {
     return absl::AlreadyExistsError(absl::StrCat("session ", QuoteId(id), " already exists"));
@@ -642,6 +828,242 @@ std::vector<v1::SessionSnapshot> SessionManager::SnapshotsToSave(bool all) {
     snap.set_created_unix_s(UnixSeconds(entry->created));
   }
   return out;
+}
+
+// ---------------------------------------------------------------------------
+// With a shared store.
+
+absl::Duration SessionManager::StoreTtl() const {
+  return ReapingEnabled(options_) ? options_.idle_timeout : absl::InfiniteDuration();
+}
+
+absl::StatusOr<std::shared_ptr<SessionManager::Entry>> SessionManager::FindOrAdopt(
+    const std::string& session_id, const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller, &Caller::CanSteer);
+  if (entry.ok() || options_.shared_store == nullptr ||
+      entry.status().code() != absl::StatusCode::kNotFound) {
+    return entry;
+  }
+  return Adopt(session_id, caller);
+}
+
+absl::StatusOr<std::shared_ptr<SessionManager::Entry>> SessionManager::Adopt(
+    const std::string& session_id, const Caller* caller) {
+  // Only ids of our form can be in the store; anything else is unknown
+  // without a round trip.
+  if (!IsValidSessionId(session_id)) return NotFound(session_id);
+  std::lock_guard<std::mutex> stripe(
+      adopt_mu_[std::hash<std::string>{}(session_id) % kAdoptStripes]);
+  // Another call may have taken it over while this one waited.
+  if (absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller, &Caller::CanSteer);
+      entry.ok()) {
+    return entry;
+  }
+  {
+    std::lock_guard<std::mutex> lock(map_mu_);
+    if (sessions_.size() >= static_cast<size_t>(std::max(0, options_.max_sessions))) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "session limit reached (", options_.max_sessions, " sessions on this replica)"));
+    }
+  }
+  absl::StatusOr<StoredSession> stored =
+      options_.shared_store->Claim(session_id, options_.replica_id, StoreTtl(),
+                                   caller != nullptr ? &caller->principal : nullptr);
+  if (stored.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+  if (!stored.ok()) return stored.status();
+  absl::StatusOr<v1::SessionSnapshot> snap = SnapshotOf(*stored);
+  if (!snap.ok()) return snap.status();
+  absl::StatusOr<size_t> charge = ChargeFor(snap->create_request());
+  if (!charge.ok()) return charge.status();
+  absl::StatusOr<std::unique_ptr<Session>> session = Session::Restore(*snap);
+  if (!session.ok()) {
+    return absl::DataLossError(absl::StrCat(
+        "session ", QuoteId(session_id),
+        ": its state in the session store does not restore: ", session.status().message()));
+  }
+  const absl::Time now = options_.clock();
+  auto entry = std::make_shared<Entry>(session_id, stored->owner,
+                                       absl::FromUnixNanos(stored->created_unix_ns), *charge);
+  {
+    std::lock_guard<std::mutex> entry_lock(entry->mu);
+    entry->session = *std::move(session);
+    entry->epoch = stored->epoch;
+    PublishLocked(*entry, /*request_changed=*/true, now);
+  }
+  {
+    std::lock_guard<std::mutex> lock(map_mu_);
+    if (absl::Status s = Charge(*charge); !s.ok()) return s;
+    sessions_.emplace(session_id, entry);
+    ++owner_sessions_[entry->owner];
+    if (options_.on_active_sessions) options_.on_active_sessions(sessions_.size());
+  }
+  StoreEvent(SessionManagerOptions::StoreEvent::kTakeover);
+  return entry;
+}
+
+absl::Status SessionManager::SaveLocked(Entry& entry, const v1::SessionSnapshot& state,
+                                        bool request_changed, absl::Time now) {
+  StoredUpdate update;
+  update.state = state.SerializeAsString();
+  const v1::CreateSessionRequest& request = entry.session->create_request();
+  update.info =
+      MakeInfo(entry.id, entry.owner, entry.created, request, state, now).SerializeAsString();
+  if (request_changed) {
+    v1::CreateSessionRequest full = request;
+    FillPathElements(entry.session->reference().get(), full.mutable_path());
+    update.create_request = full.SerializeAsString();
+  }
+  return options_.shared_store->Save(entry.id, entry.epoch, update, StoreTtl());
+}
+
+absl::Status SessionManager::DropAfterStoreFailure(const std::shared_ptr<Entry>& entry,
+                                                   const absl::Status& why) {
+  Erase(entry);
+  switch (why.code()) {
+    case absl::StatusCode::kAborted:
+      StoreEvent(SessionManagerOptions::StoreEvent::kFenced);
+      // Retryable: the proxy's next attempt reaches the replica that holds
+      // the session now (or one that takes it over from the store), which
+      // answers this very seq.
+      return absl::UnavailableError(absl::StrCat("session ", QuoteId(entry->id),
+                                                 " moved to another replica; retry (",
+                                                 why.message(), ")"));
+    case absl::StatusCode::kNotFound:
+      StoreEvent(SessionManagerOptions::StoreEvent::kGone);
+      return NotFound(entry->id);
+    default:
+      StoreEvent(SessionManagerOptions::StoreEvent::kStoreError);
+      return absl::UnavailableError(absl::StrCat(
+          "the session's new state could not be stored, so it was not applied; retry (",
+          why.message(), ")"));
+  }
+}
+
+absl::StatusOr<v1::SessionInfo> SessionManager::StoredInfo(const StoredSummary& summary) const {
+  v1::SessionInfo info;
+  if (!info.ParseFromString(summary.info)) {
+    return absl::DataLossError(absl::StrCat("session ", QuoteId(summary.id),
+                                            ": its info in the session store does not parse"));
+  }
+  return info;
+}
+
+absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPageFromStore(
+    const v1::ListSessionsRequest& request, const Caller* caller) {
+  const size_t max_bytes =
+      static_cast<size_t>(std::max<int64_t>(options_.limits.max_message_bytes, 0));
+  if (request.page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
+  const int page_size = request.page_size() == 0 || request.page_size() > kMaxPageSize
+                            ? kMaxPageSize
+                            : request.page_size();
+  absl::Time after_created = absl::UnixEpoch();
+  std::string after_id;
+  if (!request.page_token().empty() &&
+      !ParsePageToken(request.page_token(), &after_created, &after_id)) {
+    return absl::InvalidArgumentError("page_token is not one ListSessions returned");
+  }
+  int64_t cursor_ns = absl::ToUnixNanos(after_created);
+  std::string cursor_id = after_id;
+  v1::ListSessionsResponse response;
+  constexpr size_t kTokenRoom = 160;  // as ListPage
+  size_t bytes = kTokenRoom;
+  int64_t last_ns = 0;
+  std::string last_id;
+  bool more = false;
+  while (!more) {
+    absl::StatusOr<std::vector<StoredSummary>> batch =
+        options_.shared_store->List(cursor_ns, cursor_id, page_size + 1);
+    if (!batch.ok()) return batch.status();
+    for (const StoredSummary& summary : *batch) {
+      cursor_ns = summary.created_unix_ns;
+      cursor_id = summary.id;
+      if (caller != nullptr && !caller->CanManage(summary.owner)) continue;
+      if (response.sessions_size() >= page_size) {
+        more = true;
+        break;
+      }
+      absl::StatusOr<v1::SessionInfo> info = StoredInfo(summary);
+      if (!info.ok()) continue;  // listed by the next writer's correct copy
+      const size_t size = info->ByteSizeLong();
+      if (max_bytes > 0 && response.sessions_size() > 0 && bytes + size + 6 > max_bytes) {
+        more = true;
+        break;
+      }
+      bytes += size + 6;
+      *response.add_sessions() = *std::move(info);
+      last_ns = summary.created_unix_ns;
+      last_id = summary.id;
+    }
+    if (batch->size() < static_cast<size_t>(page_size + 1)) break;  // the end
+  }
+  if (more && !last_id.empty()) {
+    response.set_next_page_token(PageToken(absl::FromUnixNanos(last_ns), last_id));
+  }
+  return response;
+}
+
+absl::Status SessionManager::CloseInStore(const std::string& session_id, const Caller* caller) {
+  if (!IsValidSessionId(session_id)) return NotFound(session_id);
+  SharedSessionStore* store = options_.shared_store;
+  if (caller != nullptr) {
+    absl::StatusOr<StoredSummary> summary = store->Summary(session_id);
+    if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+    if (!summary.ok()) return summary.status();
+    if (!caller->CanManage(summary->owner)) return NotFound(session_id);
+  }
+  absl::Status removed = store->Remove(session_id, std::nullopt);
+  if (removed.code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+  if (!removed.ok()) return removed;
+  // This replica's copy, if it has one (another replica's goes at its next
+  // write, which finds the session gone).
+  if (absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id); entry.ok()) {
+    if (Erase(*entry)) {
+      std::lock_guard<std::mutex> lock((*entry)->mu);
+      CloseLocked(**entry);
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<v1::SessionSnapshot> SessionManager::ExportFromStore(const std::string& session_id,
+                                                                    bool close_after,
+                                                                    const Caller* caller) {
+  if (!IsValidSessionId(session_id)) return NotFound(session_id);
+  SharedSessionStore* store = options_.shared_store;
+  if (!close_after) {
+    absl::StatusOr<StoredSession> stored = store->Load(session_id);
+    if (stored.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+    if (!stored.ok()) return stored.status();
+    if (caller != nullptr && !caller->CanManage(stored->owner)) return NotFound(session_id);
+    return SnapshotOf(*stored);
+  }
+  if (caller != nullptr) {
+    absl::StatusOr<StoredSummary> summary = store->Summary(session_id);
+    if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+    if (!summary.ok()) return summary.status();
+    if (!caller->CanManage(summary->owner)) return NotFound(session_id);
+  }
+  // Taken over (so that whoever holds it can no longer write), then removed
+  // at that epoch: no step lands between the snapshot and the close. A
+  // replica that takes it over in between makes the removal fail; then try
+  // again.
+  for (int attempt = 0;; ++attempt) {
+    absl::StatusOr<StoredSession> stored =
+        store->Claim(session_id, options_.replica_id, StoreTtl(), nullptr);
+    if (stored.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+    if (!stored.ok()) return stored.status();
+    absl::Status removed = store->Remove(session_id, stored->epoch);
+    if (removed.code() == absl::StatusCode::kAborted && attempt < 3) continue;
+    if (removed.code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+    if (!removed.ok()) return removed;
+    if (absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id); entry.ok()) {
+      if (Erase(*entry)) {
+        std::lock_guard<std::mutex> lock((*entry)->mu);
+        CloseLocked(**entry);
+      }
+    }
+    return SnapshotOf(*stored);
+  }
 }
 
 void SessionManager::ReaperLoop() {

@@ -4,6 +4,7 @@
 #ifndef SHIPCTL_SERVER_SERVICE_SESSION_MANAGER_H_
 #define SHIPCTL_SERVER_SERVICE_SESSION_MANAGER_H_
 
+#include <array>
 #include <atomic>
 #include <condition_variable>
 #include <cstddef>
@@ -11,6 +12,7 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -21,9 +23,10 @@
 #include "absl/status/statusor.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "session/session.h"
 
 #include "server/service/session_limits.h"
-#include "session/session.h"
+#include "server/service/shared_session_store.h"
 #include "shipctl/v1/control_service.pb.h"
 
 namespace shipctl {
@@ -57,6 +60,37 @@ struct SessionManagerOptions {
   // Export with close_after), once it has left the map, outside the
   // manager's locks (the state directory deletes its file here).
   std::function<void(const std::string& session_id)> on_session_removed;
+
+  // A session store shared with other replicas (shared_session_store.h);
+  // null: sessions live in this process only. With one:
+  //  - Create and Import write the session to the store before answering;
+  //    every fresh Step and every Update writes its result, conditional on
+  //    this replica's epoch, before the reply (a replayed step writes
+  //    nothing: its state is already there);
+  //  - a Step or Update of a session this replica does not hold takes it
+  //    over from the store (epoch + 1) and continues it exactly;
+  //  - a write the store refuses (another replica took the session over;
+  //    it expired or was closed elsewhere; the store is unreachable) drops
+  //    this replica's copy, so it never answers from it again, and the call
+  //    fails: UNAVAILABLE (retry: the next attempt reloads the session
+  //    wherever it lands) or NOT_FOUND (gone);
+  //  - Get, List, Export and Close answer from the store, for the whole
+  //    cluster; idle expiry is the store's (the idle timeout as a time to
+  //    live), and this replica only forgets copies idle for
+  //    min(idle_timeout, local_copy_idle);
+  //  - max_sessions, the memory budget and the principal quotas count the
+  //    copies this replica holds.
+  // Not owned; must outlive the manager. Not combinable with a state
+  // directory (SnapshotsToSave is for one process's sessions).
+  SharedSessionStore* shared_store = nullptr;
+  // This replica's name in the store (who holds a session), for operators.
+  std::string replica_id;
+  absl::Duration local_copy_idle = absl::Seconds(60);
+  // A session taken over from the store (kTakeover), or a copy dropped
+  // because the store refused its write: fenced by a newer epoch (kFenced),
+  // gone from the store (kGone) or unreachable (kStoreError).
+  enum class StoreEvent { kTakeover, kFenced, kGone, kStoreError };
+  std::function<void(StoreEvent)> on_store_event;
 };
 
 // Who a call is made for. A session belongs to the principal that created it
@@ -231,6 +265,9 @@ class SessionManager {
     // Set when the session is removed, so a caller that looked the entry up
     // just before sees NOT_FOUND once it gets the lock.
     bool closed ABSL_GUARDED_BY(mu) = false;
+    // The fencing epoch this replica holds the session at (shared store
+    // only; 0 without one).
+    uint64_t epoch ABSL_GUARDED_BY(mu) = 0;
     // Bytes charged against the memory budget; changes with a path Update
     // (under mu), set to 0 by Erase, which releases it.
     std::atomic<size_t> charge;
@@ -255,7 +292,9 @@ class SessionManager {
   // Requires entry.mu held and the session open: publishes its state after
   // a change (`request_changed`: also its create request), or for the first
   // time. `now` becomes its last-active time.
-  void PublishLocked(Entry& entry, bool request_changed, absl::Time now) const;
+  // `state`: the session's StateSnapshot() when the caller has made it.
+  void PublishLocked(Entry& entry, bool request_changed, absl::Time now,
+                     std::optional<v1::SessionSnapshot> state = std::nullopt) const;
   // The published state of an open session, or null once it is removed.
   static std::shared_ptr<const Published> PublishedOf(const Entry& entry,
                                                       absl::Time* last_active = nullptr);
@@ -274,6 +313,45 @@ class SessionManager {
   absl::Status Charge(size_t more);
   void Release(size_t bytes);
   void ReaperLoop();
+
+  // --- With a shared store (options_.shared_store).
+  absl::Duration StoreTtl() const;
+  // The entry of a session this replica does not hold, taken over from the
+  // store (`caller` set: only if it may steer it). NOT_FOUND as Find.
+  absl::StatusOr<std::shared_ptr<Entry>> Adopt(const std::string& session_id, const Caller* caller);
+  // Find, or Adopt when this replica does not hold the session.
+  absl::StatusOr<std::shared_ptr<Entry>> FindOrAdopt(const std::string& session_id,
+                                                     const Caller* caller);
+  // Writes the session's state (and, with `request_changed`, its request)
+  // at the entry's epoch; requires entry.mu held. On failure the caller
+  // must drop the entry (DropAfterStoreFailure, after unlocking mu).
+  absl::Status SaveLocked(Entry& entry, const v1::SessionSnapshot& state, bool request_changed,
+                          absl::Time now);
+  // Removes a copy whose write failed, and maps the store's error to the
+  // call's: UNAVAILABLE for a fenced write or an unreachable store (a
+  // retry reloads the session), NOT_FOUND when it is gone.
+  absl::Status DropAfterStoreFailure(const std::shared_ptr<Entry>& entry, const absl::Status& why);
+  absl::StatusOr<v1::SessionInfo> StoredInfo(const StoredSummary& summary) const;
+  // Step's and Update's work under the entry's lock. `dropped`: the entry
+  // was closed before the lock was had (look it up again); `store_failure`:
+  // the store refused the write (drop the entry: DropAfterStoreFailure).
+  absl::StatusOr<v1::StepReply> StepEntry(Entry& entry, const v1::StepRequest& request,
+                                          bool* replayed, bool* dropped,
+                                          absl::Status* store_failure);
+  absl::StatusOr<v1::SessionInfo> UpdateEntry(Entry& entry, const v1::UpdateSessionRequest& request,
+                                              bool* dropped, absl::Status* store_failure);
+  absl::StatusOr<v1::ListSessionsResponse> ListPageFromStore(const v1::ListSessionsRequest& request,
+                                                             const Caller* caller);
+  absl::StatusOr<v1::SessionSnapshot> ExportFromStore(const std::string& session_id,
+                                                      bool close_after, const Caller* caller);
+  absl::Status CloseInStore(const std::string& session_id, const Caller* caller);
+  void StoreEvent(SessionManagerOptions::StoreEvent event) const {
+    if (options_.on_store_event) options_.on_store_event(event);
+  }
+  // Serialises takeovers of one id (striped by its hash): two calls that
+  // find a session missing at once take it over once.
+  static constexpr size_t kAdoptStripes = 32;
+  std::array<std::mutex, kAdoptStripes> adopt_mu_;
 
   const SessionManagerOptions options_;
 

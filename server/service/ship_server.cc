@@ -1,11 +1,13 @@
 #include "server/service/ship_server.h"
 
 #include <arpa/inet.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <climits>
 #include <cstdint>
 #include <cstdio>
+#include <cstdlib>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -19,6 +21,7 @@
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/server_builder.h>
 
+#include "server/service/redis_session_store.h"
 #include "server/service/session_limits.h"
 
 namespace shipctl {
@@ -59,11 +62,25 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
   if (!o.state_dir.empty() && o.snapshot_interval <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("snapshot_interval must be > 0");
   }
+  if (!o.state_dir.empty() && !o.session_store.empty()) {
+    return absl::InvalidArgumentError(
+        "--state_dir and --session_store exclude each other: with a shared store the store keeps "
+        "every session's state");
+  }
+  if (!o.session_store.empty() && o.session_store_timeout <= absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("session_store_timeout must be > 0");
+  }
   return absl::OkStatus();
 }
 
 // Persistence problems are not fatal to serving; they go to stderr.
 void LogLine(const std::string& line) { std::fprintf(stderr, "ship_server: %s\n", line.c_str()); }
+
+std::string DefaultReplicaId() {
+  char host[256] = {};
+  if (gethostname(host, sizeof(host) - 1) != 0) std::snprintf(host, sizeof(host), "unknown");
+  return absl::StrCat(host, ":", getpid());
+}
 
 }  // namespace
 
@@ -135,6 +152,30 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     server->state_store_ = *std::move(store);
   }
 
+  if (!options.session_store.empty()) {
+    absl::StatusOr<RedisAddress> address = ParseRedisUrl(options.session_store);
+    if (!address.ok()) return address.status();
+    RedisStoreOptions store_options;
+    store_options.address = *address;
+    if (const char* password = std::getenv("SHIPCTL_SESSION_STORE_PASSWORD")) {
+      store_options.password = password;
+    }
+    store_options.timeout = options.session_store_timeout;
+    store_options.on_op = [metrics](absl::string_view op, const absl::Status& status,
+                                    absl::Duration latency) {
+      metrics->RecordStoreOp(op, status.ok(), latency);
+    };
+    absl::StatusOr<std::unique_ptr<RedisSessionStore>> store =
+        RedisSessionStore::Create(std::move(store_options));
+    if (!store.ok()) return store.status();
+    metrics->EnableStore();
+    if (absl::Status s = (*store)->Ping(); !s.ok()) {
+      LogLine(absl::StrCat("session store not reachable yet (serving anyway): ", s.message()));
+    }
+    server->shared_store_ = *std::move(store);
+    server->replica_id_ = options.replica_id.empty() ? DefaultReplicaId() : options.replica_id;
+  }
+
   SessionManagerOptions session_options;
   session_options.max_sessions = options.max_sessions;
   session_options.limits.max_path_points = options.max_path_points;
@@ -148,6 +189,26 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   if (StateStore* store = server->state_store_.get()) {
     session_options.on_session_removed = [store](const std::string& id) {
       if (absl::Status s = store->Remove(id); !s.ok()) LogLine(std::string(s.message()));
+    };
+  }
+  if (server->shared_store_ != nullptr) {
+    session_options.shared_store = server->shared_store_.get();
+    session_options.replica_id = server->replica_id_;
+    session_options.on_store_event = [metrics](SessionManagerOptions::StoreEvent event) {
+      switch (event) {
+        case SessionManagerOptions::StoreEvent::kTakeover:
+          metrics->StoreTakeover();
+          break;
+        case SessionManagerOptions::StoreEvent::kFenced:
+          metrics->StoreDroppedCopy(Metrics::DroppedCopy::kFenced);
+          break;
+        case SessionManagerOptions::StoreEvent::kGone:
+          metrics->StoreDroppedCopy(Metrics::DroppedCopy::kGone);
+          break;
+        case SessionManagerOptions::StoreEvent::kStoreError:
+          metrics->StoreDroppedCopy(Metrics::DroppedCopy::kStoreError);
+          break;
+      }
     };
   }
   server->sessions_ = std::make_unique<SessionManager>(std::move(session_options));

@@ -83,6 +83,18 @@ struct ShipServerOptions {
   std::string state_dir;
   absl::Duration snapshot_interval = absl::Seconds(1);
 
+  // A session store shared with other replicas (SessionManagerOptions::
+  // shared_store; redis_session_store.h): "redis://HOST[:PORT][/DB]" or
+  // "unix:///path/redis.sock[?db=N]"; the password, if Redis wants one, from
+  // the environment variable SHIPCTL_SESSION_STORE_PASSWORD. Empty: sessions
+  // live in this process only. Exclusive with state_dir. The server starts
+  // whether or not Redis answers (calls that need it are UNAVAILABLE until
+  // it does; shipctl_store_up says which).
+  std::string session_store;
+  absl::Duration session_store_timeout = absl::Milliseconds(250);
+  // This replica's name in the store and its logs; empty: "<hostname>:<pid>".
+  std::string replica_id;
+
   // Keepalive: the server pings an idle connection every keepalive_time and
   // drops it if no ack arrives within keepalive_timeout (so a vanished
   // client's streams end). Clients may ping while idle, but not more often
@@ -154,6 +166,10 @@ class ShipServer {
   int max_connections() const { return max_connections_; }
   const ConnectionAcceptor* acceptor() const { return acceptor_.get(); }
   const CallTracker& calls() const { return *calls_; }
+  // The shared session store (null without --session_store) and this
+  // replica's name in it.
+  SharedSessionStore* shared_store() { return shared_store_.get(); }
+  const std::string& replica_id() const { return replica_id_; }
 
   // Health -> NOT_SERVING, open Control streams end with UNAVAILABLE at their
   // next message, stops accepting connections and waits for in-flight calls
@@ -175,6 +191,8 @@ class ShipServer {
   std::shared_ptr<Metrics> metrics_;  // shared with the Exposer (weakly)
   // Before sessions_: the manager's on_session_removed uses it.
   std::unique_ptr<StateStore> state_store_;
+  std::unique_ptr<SharedSessionStore> shared_store_;
+  std::string replica_id_;
   int restored_sessions_ = 0;
   std::vector<std::string> state_problems_;
   std::unique_ptr<SessionManager> sessions_;
