@@ -1,0 +1,52 @@
+// Test support: a real redis-server (Debian's redis-server package) on a free
+// loopback port, in a temporary directory of its own, with AOF on
+// (appendfsync always, as deploy/ runs it). Stopped at destruction.
+#ifndef SHIPCTL_TESTS_TESTING_REDIS_SERVER_H_
+#define SHIPCTL_TESTS_TESTING_REDIS_SERVER_H_
+
+#include <sys/types.h>
+
+#include <memory>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace shipctl::test_support {
+
+class RedisServer {
+ public:
+  // NotFound when redis-server is not installed (tests then skip);
+  // Unavailable when it does not answer PING within a few seconds.
+  static absl::StatusOr<std::unique_ptr<RedisServer>> Start();
+  ~RedisServer();  // SIGKILL if still running, then removes its directory
+  RedisServer(const RedisServer&) = delete;
+  RedisServer& operator=(const RedisServer&) = delete;
+
+  int port() const { return port_; }
+  // "redis://127.0.0.1:<port>", as --session_store takes it.
+  std::string url() const;
+
+  // SIGTERM (Redis flushes its AOF and exits) and waits for the exit.
+  absl::Status Stop();
+  // Starts it again on the same port and directory (it reloads the AOF).
+  absl::Status Restart();
+  // SIGSTOP / SIGCONT: a Redis that is there but does not answer.
+  void Pause();
+  void Resume();
+
+ private:
+  RedisServer(std::string dir, int port) : dir_(std::move(dir)), port_(port) {}
+  absl::Status Launch();
+
+  std::string dir_;
+  int port_ = 0;
+  pid_t pid_ = -1;
+};
+
+// A free TCP port on 127.0.0.1 (bound to port 0 and released).
+int FreeLoopbackPort();
+
+}  // namespace shipctl::test_support
+
+#endif  // SHIPCTL_TESTS_TESTING_REDIS_SERVER_H_
