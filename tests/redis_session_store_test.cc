@@ -39,9 +39,10 @@ TEST(ParseRedisUrlTest, AcceptsTcpAndUnixForms) {
 }
 
 TEST(ParseRedisUrlTest, RefusesWhatItCannotUse) {
-  for (const char* url : {"", "http://x:1", "redis://", "redis://host:0", "redis://host:70000",
-                          "redis://host:12x", "redis://host/abc", "redis://:secret@host:6379",
-                          "unix://relative.sock", "unix:///x.sock?database=1", "redis://[::1"}) {
+  for (const char* url :
+       {"", "http://x:1", "redis://", "redis://host:0", "redis://host:70000", "redis://host:12x",
+        "redis://host/abc", "redis://:secret@host:6379", "unix://relative.sock",
+        "unix:///x.sock?database=1", "redis://[::1", "redis://10.0.0.1:6379:7"}) {
     absl::StatusOr<RedisAddress> a = ParseRedisUrl(url);
     EXPECT_EQ(a.status().code(), absl::StatusCode::kInvalidArgument) << url;
   }

@@ -170,7 +170,8 @@ absl::StatusOr<RedisAddress> ParseRedisUrl(absl::string_view url) {
   }
   absl::string_view host = hostport;
   absl::string_view port;
-  if (absl::ConsumePrefix(&host, "[")) {
+  const bool bracketed = absl::ConsumePrefix(&host, "[");
+  if (bracketed) {
     const size_t close = host.find(']');
     if (close == absl::string_view::npos) return bad("unclosed [ in the host");
     absl::string_view after = host.substr(close + 1);
@@ -184,6 +185,9 @@ absl::StatusOr<RedisAddress> ParseRedisUrl(absl::string_view url) {
     host = host.substr(0, colon);
   }
   if (host.empty()) return bad("no host");
+  if (!bracketed && host.find(':') != absl::string_view::npos) {
+    return bad("more than one ':' (an IPv6 host goes in [brackets])");
+  }
   if (!port.empty() &&
       (!absl::SimpleAtoi(port, &address.port) || address.port <= 0 || address.port > 65535)) {
     return bad(absl::StrCat("port \"", port, "\" is not in [1, 65535]"));

@@ -174,6 +174,16 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     }
     server->shared_store_ = *std::move(store);
     server->replica_id_ = options.replica_id.empty() ? DefaultReplicaId() : options.replica_id;
+    ShipServer* self = server.get();
+    server->store_monitor_ = std::thread([self] {
+      std::unique_lock<std::mutex> lock(self->store_monitor_mu_);
+      while (!self->store_monitor_cv_.wait_for(lock, std::chrono::seconds(1),
+                                               [self] { return self->stop_store_monitor_; })) {
+        lock.unlock();
+        self->shared_store_->Ping().IgnoreError();  // the gauge is set by on_op
+        lock.lock();
+      }
+    });
   }
 
   SessionManagerOptions session_options;
@@ -399,6 +409,14 @@ void ShipServer::Shutdown(absl::Duration drain_deadline) {
     server_->Wait();
   }
   if (sessions_ != nullptr) sessions_->StopReaper();
+  if (store_monitor_.joinable()) {
+    {
+      std::lock_guard<std::mutex> monitor_lock(store_monitor_mu_);
+      stop_store_monitor_ = true;
+    }
+    store_monitor_cv_.notify_all();
+    store_monitor_.join();
+  }
   if (snapshot_writer_ != nullptr) {
     // After the drain: every step that was answered is in the files.
     snapshot_writer_->Stop();

@@ -5,10 +5,12 @@
 #ifndef SHIPCTL_SERVER_SERVICE_SHIP_SERVER_H_
 #define SHIPCTL_SERVER_SERVICE_SHIP_SERVER_H_
 
+#include <condition_variable>
 #include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
@@ -193,6 +195,12 @@ class ShipServer {
   std::unique_ptr<StateStore> state_store_;
   std::unique_ptr<SharedSessionStore> shared_store_;
   std::string replica_id_;
+  // Pings the shared store every second, so that shipctl_store_up is true
+  // of now even when no call has used the store lately.
+  std::thread store_monitor_;
+  std::mutex store_monitor_mu_;
+  std::condition_variable store_monitor_cv_;
+  bool stop_store_monitor_ ABSL_GUARDED_BY(store_monitor_mu_) = false;
   int restored_sessions_ = 0;
   std::vector<std::string> state_problems_;
   std::unique_ptr<SessionManager> sessions_;
