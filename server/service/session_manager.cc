@@ -387,6 +387,7 @@ v1::SessionInfo SessionManager::InfoOf(const Entry& entry, const Published& publ
 absl::StatusOr<v1::SessionInfo> SessionManager::Get(const std::string& session_id,
                                                     const Caller* caller) {
   if (SharedSessionStore* store = options_.shared_store) {
+    if (!IsValidSessionId(session_id)) return NotFound(session_id);
     absl::StatusOr<StoredSummary> summary = store->Summary(session_id);
     if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
     if (!summary.ok()) return summary.status();
@@ -983,7 +984,9 @@ absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPageFromStore(
         break;
       }
       absl::StatusOr<v1::SessionInfo> info = StoredInfo(summary);
-      if (!info.ok()) continue;  // listed by the next writer's correct copy
+      // An entry whose info does not parse is left out rather than failing
+      // the whole page.
+      if (!info.ok()) continue;
       const size_t size = info->ByteSizeLong();
       if (max_bytes > 0 && response.sessions_size() > 0 && bytes + size + 6 > max_bytes) {
         more = true;
