@@ -10,13 +10,14 @@ set -euo pipefail
 build_pkgs=(
   build-essential cmake ninja-build pkg-config git
   libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
-  libabsl-dev libeigen3-dev prometheus-cpp-dev
+  libabsl-dev libeigen3-dev prometheus-cpp-dev libhiredis-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
 )
 test_pkgs=(
   clang libclang-rt-dev
   python3 python3-grpcio python3-protobuf python3-numpy python3-matplotlib
   mmdebstrap tini openssl
+  python3-yaml haproxy redis-server
 )
 
 pkgs=("${build_pkgs[@]}")

@@ -500,7 +500,7 @@ TEST(ListenerLimitsTest, KubernetesConfigAgreesWithTheBinary) {
   std::remove(help_log.c_str());
   ASSERT_TRUE(absl::StrContains(help, "--threads")) << help;
 
-  const std::string deployment = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/deployment.yaml");
+  const std::string deployment = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/server.yaml");
   const std::string configmap = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/configmap.yaml");
   ASSERT_FALSE(deployment.empty());
   ASSERT_FALSE(configmap.empty());

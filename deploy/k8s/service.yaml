@@ -1,16 +1,17 @@
-# ClusterIP service for the gRPC port and the metrics port. Clients should not use it directly
-# with several replicas: sessions are per replica, so put a session-aware proxy (Envoy with a
-# ring-hash on the x-shipctl-session header, deploy/README.md) in front. The headless service
-# below gives that proxy the individual pod addresses.
+# The replicas' headless Service: the StatefulSet's serviceName (server.yaml), which gives each
+# pod its DNS name shipctl-server-N.shipctl-server-pods.<namespace>.svc.cluster.local for HAProxy
+# (haproxy.yaml). Only ready pods have a record, so a draining pod (NOT_SERVING) also leaves the
+# ring by name. Clients do not use it: they connect to the `shipctl` Service (HAProxy), which
+# sends every call about a session to the replica the session's id hashes to.
 apiVersion: v1
 kind: Service
 metadata:
-  name: shipctl-server
+  name: shipctl-server-pods
   labels:
     app.kubernetes.io/name: shipctl
     app.kubernetes.io/component: server
 spec:
-  type: ClusterIP
+  clusterIP: None
   selector:
     app.kubernetes.io/name: shipctl
     app.kubernetes.io/component: server
@@ -25,22 +26,3 @@ spec:
       targetPort: metrics
       protocol: TCP
       appProtocol: http
----
-apiVersion: v1
-kind: Service
-metadata:
-  name: shipctl-server-pods
-  labels:
-    app.kubernetes.io/name: shipctl
-    app.kubernetes.io/component: server
-spec:
-  clusterIP: None  # headless: DNS returns every ready pod, for Envoy's STRICT_DNS cluster
-  selector:
-    app.kubernetes.io/name: shipctl
-    app.kubernetes.io/component: server
-  ports:
-    - name: grpc
-      port: 50051
-      targetPort: grpc
-      protocol: TCP
-      appProtocol: grpc

@@ -1,0 +1,65 @@
+#!/bin/bash
+# tests/check_deploy.py must catch what it is for: each fault planted in a copy of deploy/ must
+# make it fail with that fault's message, which the unchanged copy does not print. (The unchanged
+# copy itself may fail, e.g. on a flag not on main yet: deploy_files_match_binaries judges that.)
+set -euo pipefail
+usage="usage: run_deploy_canary_test.sh SOURCE_DIR SHIP_SERVER SHIP_SIM SHIP_HEALTH_PROBE"
+src=${1:?$usage}
+bins=(--ship_server "${2:?$usage}" --ship_sim "${3:?$usage}" --ship_health_probe "${4:?$usage}")
+check=$src/tests/check_deploy.py
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+
+fresh() { rm -rf "$tmp/tree"; mkdir -p "$tmp/tree"; cp -r "$src/deploy" "$tmp/tree/"; }
+run() { /usr/bin/python3 "$check" --source_dir "$tmp/tree" "${bins[@]}" >"$tmp/out" 2>&1; }
+
+fresh
+run || true
+cp "$tmp/out" "$tmp/clean"
+
+n=0
+plant() {  # name, expected message (grep -F), then a command that edits $tmp/tree
+  local name=$1 expect=$2
+  shift 2
+  fresh
+  "$@"
+  if run; then
+    echo "canary '$name' passed the check:"; cat "$tmp/out"; exit 1
+  fi
+  if ! grep -qF -- "$expect" "$tmp/out"; then
+    echo "canary '$name': the check failed without saying '$expect':"; cat "$tmp/out"; exit 1
+  fi
+  if grep -qF -- "$expect" "$tmp/clean"; then
+    echo "canary '$name': the unchanged tree already says '$expect'"; exit 1
+  fi
+  n=$((n + 1))
+}
+d=$tmp/tree/deploy
+
+plant compose-flag "r2 command: ship_server has no flag --no_such_flag_canary" \
+  sed -i 's/      - --replica_id=r2/      - --replica_id=r2\n      - --no_such_flag_canary=1/' "$d/docker-compose.yml"
+plant compose-sim-flag "sim command: ship_sim has no flag --scenarios" \
+  sed -i 's/--scenario=/--scenarios=/' "$d/docker-compose.yml"
+plant k8s-flag "StatefulSet shipctl-server container ship-server args: ship_server has no flag --max_sesions" \
+  sed -i 's/--max_sessions=/--max_sesions=/' "$d/k8s/server.yaml"
+plant dockerfile-flag "deploy/Dockerfile: HEALTHCHECK: ship_health_probe has no flag --timeout" \
+  sed -i 's/"--timeout_s=2"\]/"--timeout=2"]/' "$d/Dockerfile"
+plant compose-metrics-port "haproxy server r3 checks port 9464, but r3 --metrics_listen port is 9999" \
+  sed -i '/^  r3:/,/^  haproxy:/s/--metrics_listen=0.0.0.0:9464/--metrics_listen=0.0.0.0:9999/' "$d/docker-compose.yml"
+plant compose-published-port "publishes 127.0.0.1:9466:9465" \
+  sed -i 's/127.0.0.1:9466:9464/127.0.0.1:9466:9465/' "$d/docker-compose.yml"
+plant k8s-container-port "--listen port 50051 is no containerPort" \
+  sed -i 's/containerPort: 50051/containerPort: 50052/' "$d/k8s/server.yaml"
+plant k8s-scale "pod shipctl-server-3 is in no haproxy server line" \
+  sed -i 's/^  replicas: 3/  replicas: 4/' "$d/k8s/server.yaml"
+plant k8s-undefined-var "\$(SESSION_STOR) is defined neither in env nor in envFrom" \
+  sed -i 's/\$(SESSION_STORE)/$(SESSION_STOR)/' "$d/k8s/server.yaml"
+plant redis-aof "redis-server without --appendonly yes --appendfsync always" \
+  sed -i 's/^            - always/            - everysec/' "$d/k8s/redis.yaml"
+plant configmap-drift "ConfigMap shipctl-haproxy's haproxy.cfg differs from deploy/haproxy/haproxy.cfg" \
+  sed -i 's/timeout connect 1s/timeout connect 2s/' "$d/haproxy/haproxy.cfg"
+if [[ -x /usr/sbin/haproxy ]]; then
+  plant haproxy-syntax "\`haproxy -c\` fails" \
+    bash -c "sed -i 's/hash-type consistent/hash-type consistant/' '$d/haproxy/haproxy.cfg' && /usr/bin/python3 '$check' --source_dir '$tmp/tree' --update_haproxy_configmap >/dev/null"
+fi
+echo "the deploy check catches all $n planted faults"
