@@ -1,7 +1,7 @@
 # Three ship_server replicas sharing a Redis session store behind HAProxy, and a simulator that runs
 # the paper scenario through HAProxy once the replicas are healthy.
 #
-#   docker compose -f deploy/docker-compose.yml up --build --abort-on-container-exit sim
+#   docker compose -f deploy/docker-compose.yml up --build --abort-on-container-exit
 #   docker compose -f deploy/docker-compose.yml cp sim:/var/lib/shipctl/. out/   # report + CSV
 #   /usr/bin/python3 sim/plot_run.py --csv out/paper.csv --out_dir out/plots      # plots (host)
 #   docker compose -f deploy/docker-compose.yml down            # -v also drops the Redis data
@@ -115,12 +115,12 @@ services:
       context: ..
       dockerfile: deploy/haproxy/Dockerfile
     image: shipctl-haproxy:dev
-    # The file's defaults (r1:50051 .. r3:50051, checks on 9464) are these services; the
-    # variables are documented at its top.
+    # The file's defaults (r1:50051 .. r3:50051, checks on 9464) are these services; r4 and r5
+    # are disabled spare slots. The variables are documented at its top.
     environment:
       SHIPCTL_HAPROXY_BIND: ":50051"
-      SHIPCTL_HAPROXY_STATS_BIND: ":8404"
-      SHIPCTL_HAPROXY_STATS_SOCKET: /run/haproxy/admin.sock
+      SHIPCTL_HAPROXY_MONITOR_BIND: ":8404"
+      SHIPCTL_HAPROXY_STATS: /run/haproxy/admin.sock
     volumes:
       - ./haproxy/haproxy.cfg:/etc/haproxy/haproxy.cfg:ro
     tmpfs:

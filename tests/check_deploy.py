@@ -171,20 +171,20 @@ def expand_haproxy(text, env):
 
 
 def haproxy_layout(text, env):
-    """{'bind': port, 'stats': port, 'servers': [(name, host, port, check_port)]}."""
-    layout = {"bind": None, "stats": None, "servers": []}
+    """{'bind': port, 'monitor': port, 'servers': [(name, host, port, check_port, disabled)]}."""
+    layout = {"bind": None, "monitor": None, "servers": []}
     section = None
     for words in expand_haproxy(text, env):
         if words[0] in ("global", "defaults", "frontend", "backend", "listen", "resolvers"):
             section = (words[0], words[1] if len(words) > 1 else "")
         elif words[0] == "bind" and section == ("frontend", "shipctl"):
             layout["bind"] = split_addr(words[1])[1]
-        elif words[0] == "bind" and section == ("frontend", "stats"):
-            layout["stats"] = split_addr(words[1])[1]
+        elif words[0] == "bind" and section == ("frontend", "monitor"):
+            layout["monitor"] = split_addr(words[1])[1]
         elif words[0] == "server" and section == ("backend", "shipctl"):
             host, port = split_addr(words[2])
             check = int(words[words.index("port") + 1]) if "port" in words else port
-            layout["servers"].append((words[1], host, port, check))
+            layout["servers"].append((words[1], host, port, check, "disabled" in words))
     return layout
 
 
@@ -198,7 +198,7 @@ def haproxy_check(haproxy, cfg_text, env, where, zero_warnings=False):
         run_env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin")}
         run_env.update(env)
         # Where the socket would be in the container does not exist here.
-        run_env["SHIPCTL_HAPROXY_STATS_SOCKET"] = os.path.join(tmp, "admin.sock")
+        run_env["SHIPCTL_HAPROXY_STATS"] = os.path.join(tmp, "admin.sock")
         cmd = [haproxy, "-c", "-f", cfg] + (["-dW"] if zero_warnings else [])
         r = subprocess.run(cmd, capture_output=True, text=True, env=run_env, timeout=60)
         if r.returncode != 0:
@@ -266,15 +266,19 @@ def check_compose(src, known, haproxy, cfg_text):
         env = compose_env(hsvc)
         layout = haproxy_layout(cfg_text, env)
         for entry in hsvc.get("ports") or []:
-            if compose_container_port(entry) not in (layout["bind"], layout["stats"]):
+            if compose_container_port(entry) not in (layout["bind"], layout["monitor"]):
                 P.add(f"docker-compose.yml: {hname} publishes {entry}: haproxy.cfg binds "
-                      f"{layout['bind']} and {layout['stats']}")
+                      f"{layout['bind']} and {layout['monitor']}")
         ring = set()
-        for sname, host, port, check in layout["servers"]:
+        for sname, host, port, check, disabled in layout["servers"]:
             if host not in servers:
-                P.add(f"docker-compose.yml: haproxy server {sname} -> {host}:{port}: no ship_server service {host}")
+                if not disabled:   # a disabled server is a spare slot for scaling out
+                    P.add(f"docker-compose.yml: haproxy server {sname} -> {host}:{port}: no ship_server service {host}")
                 continue
-            ring.add(host)
+            if host in ring:
+                P.add(f"docker-compose.yml: haproxy server {sname} -> {host}: {host} is in two server lines")
+            if not disabled:
+                ring.add(host)
             grpc, metrics = servers[host]
             if port != grpc:
                 P.add(f"docker-compose.yml: haproxy server {sname} -> {host}:{port}, but {host} --listen port is {grpc}")
@@ -498,11 +502,12 @@ def check_k8s(src, known, haproxy, cfg_text):
         c = i["containers"][0]
         env = i["env"][c["name"]]
         layout = haproxy_layout(cfg_text, env)
-        for port, what in ((layout["bind"], "frontend"), (layout["stats"], "stats")):
+        for port, what in ((layout["bind"], "frontend"), (layout["monitor"], "monitor")):
             if resolve_port(port, [c]) is None:
                 P.add(f"{where}: haproxy.cfg {what} port {port} is no containerPort")
         replicas = {}   # (statefulset, ordinal) -> server name
-        for sname, host, port, check in layout["servers"]:
+        enabled = set()
+        for sname, host, port, check, disabled in layout["servers"]:
             labels = host.split(".")
             m = re.fullmatch(r"(.+)-(\d+)", labels[0])
             sts = [x for x in info.values() if m and x["doc"]["kind"] == "StatefulSet"
@@ -516,12 +521,17 @@ def check_k8s(src, known, haproxy, cfg_text):
             s = sts[0]
             ordinal = int(m.group(2))
             grpc, metrics, _ = s["ship_server"]
-            if ordinal >= s["doc"]["spec"].get("replicas", 1):
+            if ordinal >= s["doc"]["spec"].get("replicas", 1) and not disabled:
                 P.add(f"{where}: haproxy server {sname} -> {host}: {s['doc']['metadata']['name']} has "
                       f"{s['doc']['spec'].get('replicas', 1)} replicas")
             if (m.group(1), ordinal) in replicas:
                 P.add(f"{where}: haproxy servers {replicas[(m.group(1), ordinal)]} and {sname} both -> {host}")
             replicas[(m.group(1), ordinal)] = sname
+            if not disabled:
+                enabled.add((m.group(1), ordinal))
+            elif ordinal < s["doc"]["spec"].get("replicas", 1):
+                P.add(f"{where}: haproxy server {sname} -> {host} is disabled, but "
+                      f"{s['doc']['metadata']['name']} runs that pod")
             if labels[2:3] != [namespace] and labels[2:3] != ["<metadata.namespace>"]:
                 P.add(f"{where}: haproxy server {sname} -> {host}: namespace label is not $(POD_NAMESPACE)")
             if port != grpc:
@@ -532,8 +542,9 @@ def check_k8s(src, known, haproxy, cfg_text):
             if x["doc"]["kind"] == "StatefulSet" and x["ship_server"]:
                 name = x["doc"]["metadata"]["name"]
                 for n in range(x["doc"]["spec"].get("replicas", 1)):
-                    if (name, n) not in replicas:
-                        P.add(f"{where}: pod {name}-{n} is in no haproxy server line (set SHIPCTL_R{n + 1}_ADDR)")
+                    if (name, n) not in enabled:
+                        P.add(f"{where}: pod {name}-{n} is in no enabled haproxy server line "
+                              f"(SHIPCTL_R{n + 1}_ADDR; r4 and r5 are disabled spare slots)")
         haproxy_check(haproxy, cfg_text, env, f"{where} environment")
     for x in info.values():
         if x["doc"]["kind"] != "StatefulSet" and x["ship_server"] and \
@@ -613,10 +624,10 @@ def main():
     n += check_k8s(src, known, haproxy, cfg_text)
     n += check_dockerfiles(src, known)
     # The cluster tests' layout: three replicas on loopback ports, no name to resolve.
-    loopback = {"SHIPCTL_HAPROXY_BIND": "127.0.0.1:50050", "SHIPCTL_HAPROXY_STATS_BIND": "127.0.0.1:8404"}
-    for r in (1, 2, 3):
+    loopback = {"SHIPCTL_HAPROXY_BIND": "127.0.0.1:50050", "SHIPCTL_HAPROXY_PID": "/dev/null"}
+    for r in range(1, 6):
         loopback[f"SHIPCTL_R{r}_ADDR"] = f"127.0.0.1:{50050 + r}"
-        loopback[f"SHIPCTL_R{r}_CHECK_PORT"] = str(9463 + r)
+        loopback[f"SHIPCTL_R{r}_METRICS_PORT"] = str(9463 + r)
     haproxy_check(haproxy, cfg_text, loopback, f"{HAPROXY_CFG} with loopback replicas", zero_warnings=True)
     if n < 5:
         P.add(f"only {n} ship_* command lines found in deploy/: the parser is broken")

@@ -50,7 +50,7 @@ plant compose-published-port "publishes 127.0.0.1:9466:9465" \
   sed -i 's/127.0.0.1:9466:9464/127.0.0.1:9466:9465/' "$d/docker-compose.yml"
 plant k8s-container-port "--listen port 50051 is no containerPort" \
   sed -i 's/containerPort: 50051/containerPort: 50052/' "$d/k8s/server.yaml"
-plant k8s-scale "pod shipctl-server-3 is in no haproxy server line" \
+plant k8s-scale "pod shipctl-server-3 is in no enabled haproxy server line" \
   sed -i 's/^  replicas: 3/  replicas: 4/' "$d/k8s/server.yaml"
 plant k8s-undefined-var "\$(SESSION_STOR) is defined neither in env nor in envFrom" \
   sed -i 's/\$(SESSION_STORE)/$(SESSION_STOR)/' "$d/k8s/server.yaml"

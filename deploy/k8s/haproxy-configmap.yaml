@@ -20,18 +20,25 @@ data:
     # (the compose service names); a set but empty one stays empty.
     #
     #   SHIPCTL_HAPROXY_BIND          where clients connect (h2c)                  default :50051
-    #   SHIPCTL_HAPROXY_STATS_BIND    HTTP: /stats page, /metrics (HAProxy's own   default :8404
+    #   SHIPCTL_HAPROXY_STATS         runtime API socket (admin level)             default /run/haproxy/admin.sock
+    #   SHIPCTL_HAPROXY_MONITOR_BIND  HTTP: /stats page, /metrics (HAProxy's own   no default: not served
     #                                 Prometheus exporter), /healthz (200 while HAProxy runs)
-    #   SHIPCTL_HAPROXY_STATS_SOCKET  runtime API (admin level): `set server       default /run/haproxy/admin.sock
-    #                                 shipctl/r2 state drain|maint|ready`, `show servers state`, ...
-    #   SHIPCTL_R1_ADDR .. R3_ADDR    replica gRPC address HOST:PORT (ship_server  default r1:50051 .. r3:50051
-    #                                 --listen); names are resolved again at run time
-    #   SHIPCTL_R1_CHECK_PORT .. R3   that replica's --metrics_listen port         default 9464
-    #   SHIPCTL_R4_ADDR .. R6_ADDR    optional extra replicas (scale out): each    no default: absent
-    #   SHIPCTL_R4_CHECK_PORT .. R6   server line exists only when its _ADDR is set
+    #   SHIPCTL_HAPROXY_PID           pid file                                     no default: none
+    #   SHIPCTL_R1_ADDR .. R5_ADDR    replica K's gRPC address HOST:PORT           default rK:50051
+    #                                 (ship_server --listen); names are resolved again at run time
+    #   SHIPCTL_R1_METRICS_PORT .. R5 replica K's --metrics_listen port, where     default 9464
+    #                                 the health check goes
+    #
+    # r1..r3 serve from the start; r4 and r5 are spare slots, declared disabled, for scaling out
+    # without a reload (the runtime API, e.g. socat - UNIX:/run/haproxy/admin.sock):
+    #   set server shipctl/r4 addr 10.0.0.14 port 50051    (when SHIPCTL_R4_ADDR is not right yet)
+    #   set server shipctl/r4 check-port 9464
+    #   set server shipctl/r4 state ready
+    # and for scaling in: `set server shipctl/rK state maint`, then stop the replica. A permanent
+    # change: edit the server lines here (drop "disabled").
     #
     # Validate: haproxy -c -f deploy/haproxy/haproxy.cfg   (tests/check_deploy.py does, with each
-    # deployment's variables). Runtime changes: socat - UNIX:/run/haproxy/admin.sock <<< "show stat".
+    # deployment's variables).
     #
     # Health: HAProxy sends HTTP/1.1 GET /metrics to each replica's metrics port every 500 ms; two
     # failures (about 1 s) take it out of the ring, one success puts it back. A replica out of the
@@ -39,8 +46,11 @@ data:
 
     global
         log stdout format raw local0 info
-        stats socket "${SHIPCTL_HAPROXY_STATS_SOCKET-/run/haproxy/admin.sock}" mode 600 level admin expose-fd listeners
+        stats socket "${SHIPCTL_HAPROXY_STATS-/run/haproxy/admin.sock}" mode 600 level admin expose-fd listeners
         stats timeout 30s
+    .if defined(SHIPCTL_HAPROXY_PID)
+        pidfile "${SHIPCTL_HAPROXY_PID}"
+    .endif
         # On a soft stop or a reload, the old process serves its open streams for at most this long
         # (below Kubernetes' 30 s grace period); a Control stream cut then reconnects and reaches the
         # same replica.
@@ -102,21 +112,15 @@ data:
         # init-addr last,libc,none: HAProxy starts even when a replica's name does not resolve yet;
         # the server stays out of the ring until it does.
         default-server proto h2 resolvers dns resolve-prefer ipv4 init-addr last,libc,none
-        server r1 "${SHIPCTL_R1_ADDR-r1:50051}" check port "${SHIPCTL_R1_CHECK_PORT-9464}" inter 500ms fall 2 rise 1
-        server r2 "${SHIPCTL_R2_ADDR-r2:50051}" check port "${SHIPCTL_R2_CHECK_PORT-9464}" inter 500ms fall 2 rise 1
-        server r3 "${SHIPCTL_R3_ADDR-r3:50051}" check port "${SHIPCTL_R3_CHECK_PORT-9464}" inter 500ms fall 2 rise 1
-    .if defined(SHIPCTL_R4_ADDR)
-        server r4 "${SHIPCTL_R4_ADDR}" check port "${SHIPCTL_R4_CHECK_PORT-9464}" inter 500ms fall 2 rise 1
-    .endif
-    .if defined(SHIPCTL_R5_ADDR)
-        server r5 "${SHIPCTL_R5_ADDR}" check port "${SHIPCTL_R5_CHECK_PORT-9464}" inter 500ms fall 2 rise 1
-    .endif
-    .if defined(SHIPCTL_R6_ADDR)
-        server r6 "${SHIPCTL_R6_ADDR}" check port "${SHIPCTL_R6_CHECK_PORT-9464}" inter 500ms fall 2 rise 1
-    .endif
+        server r1 "${SHIPCTL_R1_ADDR-r1:50051}" check port "${SHIPCTL_R1_METRICS_PORT-9464}" inter 500ms fall 2 rise 1
+        server r2 "${SHIPCTL_R2_ADDR-r2:50051}" check port "${SHIPCTL_R2_METRICS_PORT-9464}" inter 500ms fall 2 rise 1
+        server r3 "${SHIPCTL_R3_ADDR-r3:50051}" check port "${SHIPCTL_R3_METRICS_PORT-9464}" inter 500ms fall 2 rise 1
+        server r4 "${SHIPCTL_R4_ADDR-r4:50051}" check port "${SHIPCTL_R4_METRICS_PORT-9464}" inter 500ms fall 2 rise 1 disabled
+        server r5 "${SHIPCTL_R5_ADDR-r5:50051}" check port "${SHIPCTL_R5_METRICS_PORT-9464}" inter 500ms fall 2 rise 1 disabled
 
-    frontend stats
-        bind "${SHIPCTL_HAPROXY_STATS_BIND-:8404}"
+    .if defined(SHIPCTL_HAPROXY_MONITOR_BIND)
+    frontend monitor
+        bind "${SHIPCTL_HAPROXY_MONITOR_BIND}"
         mode http
         http-request set-log-level silent
         monitor-uri /healthz
@@ -124,3 +128,4 @@ data:
         stats enable
         stats uri /stats
         stats refresh 5s
+    .endif

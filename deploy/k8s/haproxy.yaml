@@ -59,11 +59,18 @@ spec:
               value: shipctl-server-1.shipctl-server-pods.$(POD_NAMESPACE).svc.cluster.local:50051
             - name: SHIPCTL_R3_ADDR
               value: shipctl-server-2.shipctl-server-pods.$(POD_NAMESPACE).svc.cluster.local:50051
+            # Spare slots (disabled in haproxy.cfg): after `kubectl scale statefulset
+            # shipctl-server --replicas=4`, `set server shipctl/r4 state ready` on each instance's
+            # runtime API takes the new pod into the ring without a restart.
+            - name: SHIPCTL_R4_ADDR
+              value: shipctl-server-3.shipctl-server-pods.$(POD_NAMESPACE).svc.cluster.local:50051
+            - name: SHIPCTL_R5_ADDR
+              value: shipctl-server-4.shipctl-server-pods.$(POD_NAMESPACE).svc.cluster.local:50051
             - name: SHIPCTL_HAPROXY_BIND
               value: ":50051"
-            - name: SHIPCTL_HAPROXY_STATS_BIND
+            - name: SHIPCTL_HAPROXY_MONITOR_BIND
               value: ":8404"
-            - name: SHIPCTL_HAPROXY_STATS_SOCKET
+            - name: SHIPCTL_HAPROXY_STATS
               value: /run/haproxy/admin.sock
           ports:
             - name: grpc
@@ -109,7 +116,7 @@ spec:
         - name: config
           configMap:
             name: shipctl-haproxy
-        - name: run  # the runtime API socket (SHIPCTL_HAPROXY_STATS_SOCKET)
+        - name: run  # the runtime API socket (SHIPCTL_HAPROXY_STATS)
           emptyDir:
             medium: Memory
 ---
