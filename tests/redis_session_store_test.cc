@@ -85,6 +85,7 @@ class RedisSessionStoreTest : public ::testing::Test {
     s.create_request = std::string("create\0bytes", 12);  // binary-safe
     s.state = "state-0";
     s.info = "info-0";
+    s.progress = "progress-0";
     return s;
   }
 
@@ -96,10 +97,10 @@ class RedisSessionStoreTest : public ::testing::Test {
 
 const absl::Duration kLong = absl::Minutes(10);
 
-StoredUpdate Upd(std::string state, std::string info) {
+StoredUpdate Upd(std::string state, std::string progress) {
   StoredUpdate u;
   u.state = std::move(state);
-  u.info = std::move(info);
+  u.progress = std::move(progress);
   return u;
 }
 
@@ -114,7 +115,8 @@ TEST_F(RedisSessionStoreTest, ClaimIncrementsTheEpochAndFencesTheFormerHolder) {
   ASSERT_TRUE(claimed.ok()) << claimed.status();
   EXPECT_EQ(claimed->epoch, 2u);
   EXPECT_EQ(claimed->state, "state-1");
-  EXPECT_EQ(claimed->info, "info-1");
+  EXPECT_EQ(claimed->info, "info-0");
+  EXPECT_EQ(claimed->progress, "info-1");
   EXPECT_EQ(claimed->owner, "alice");
   EXPECT_EQ(claimed->created_unix_ns, 100);
   EXPECT_EQ(claimed->create_request, std::string("create\0bytes", 12));
@@ -132,8 +134,11 @@ TEST_F(RedisSessionStoreTest, ClaimIncrementsTheEpochAndFencesTheFormerHolder) {
   // An update can replace the request too.
   StoredUpdate with_request = Upd("s3", "i3");
   with_request.create_request = "new";
+  with_request.info = "info-3";
   ASSERT_TRUE(store_->Save("a1", 2, with_request, kLong).ok());
   EXPECT_EQ(store_->Load("a1")->create_request, "new");
+  EXPECT_EQ(store_->Summary("a1")->info, "info-3");
+  EXPECT_EQ(store_->Summary("a1")->progress, "i3");
 }
 
 TEST_F(RedisSessionStoreTest, AStrangersClaimIsNotFoundAndTakesNothing) {
@@ -184,6 +189,7 @@ TEST_F(RedisSessionStoreTest, ListsInCreationOrderPageByPage) {
       order.push_back(s.id);
       EXPECT_EQ(s.owner, "alice");
       EXPECT_EQ(s.info, "info-0");
+      EXPECT_EQ(s.progress, "progress-0");
     }
     after_ns = listed->back().created_unix_ns;
     after_id = listed->back().id;

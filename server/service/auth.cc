@@ -87,8 +87,8 @@ absl::StatusOr<TokenTable> TokenTable::Parse(absl::string_view text, absl::strin
       } else if (key == "steps_per_s") {
         double r = 0;
         if (!absl::SimpleAtod(value, &r) || !(r >= 0) || r > kMaxQuotaStepsPerS) {
-          return error(absl::StrCat("steps_per_s= wants a number in [0, ", kMaxQuotaStepsPerS,
-                                    "]"));
+          return error(
+              absl::StrCat("steps_per_s= wants a number in [0, ", kMaxQuotaStepsPerS, "]"));
         }
         quota.max_steps_per_s = r;
       } else {

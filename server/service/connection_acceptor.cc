@@ -104,8 +104,7 @@ absl::StatusOr<std::unique_ptr<ConnectionAcceptor>> ConnectionAcceptor::Listen(
     setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
     // "[::]" serves IPv4 too, as gRPC's listener does.
     if (ai->ai_family == AF_INET6) setsockopt(fd, IPPROTO_IPV6, IPV6_V6ONLY, &zero, sizeof(zero));
-    if (bind(fd, ai->ai_addr, ai->ai_addrlen) != 0 ||
-        listen(fd, acceptor->options_.backlog) != 0) {
+    if (bind(fd, ai->ai_addr, ai->ai_addrlen) != 0 || listen(fd, acceptor->options_.backlog) != 0) {
       error = std::strerror(errno);
       close(fd);
       continue;
@@ -261,8 +260,7 @@ void ConnectionAcceptor::Loop() {
       failed = true;
       failure = "accept: the listening socket reports an error or hang-up";
     }
-    if ((refused_since_log > 0 || dropped_since_log > 0) &&
-        NowNs() - last_log_ns_ >= kLogEveryNs) {
+    if ((refused_since_log > 0 || dropped_since_log > 0) && NowNs() - last_log_ns_ >= kLogEveryNs) {
       last_log_ns_ = NowNs();
       Log(absl::StrCat("connections: ", refused_since_log, " refused at --max_connections=",
                        options_.max_connections, ", ", dropped_since_log,

@@ -32,17 +32,17 @@ return 1
 )lua";
 
 // KEYS: session. ARGV: ttl ms, holder, "1" to require the owner, owner.
-// Returns {epoch, owner, created, create, state, info}, or 0 when there is
-// no such session (or it has another owner).
+// Returns {epoch, owner, created, create, state, info, progress}, or 0 when
+// there is no such session (or it has another owner).
 constexpr char kClaimLua[] = R"lua(
 if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
 if ARGV[3] == '1' and redis.call('HGET', KEYS[1], 'owner') ~= ARGV[4] then return 0 end
 local e = redis.call('HINCRBY', KEYS[1], 'epoch', 1)
 redis.call('HSET', KEYS[1], 'holder', ARGV[2])
 if tonumber(ARGV[1]) > 0 then redis.call('PEXPIRE', KEYS[1], ARGV[1]) end
-local v = redis.call('HMGET', KEYS[1], 'owner', 'created', 'create', 'state', 'info')
-for i = 1, 5 do if not v[i] then v[i] = '' end end
-return {e, v[1], v[2], v[3], v[4], v[5]}
+local v = redis.call('HMGET', KEYS[1], 'owner', 'created', 'create', 'state', 'info', 'progress')
+for i = 1, 6 do if not v[i] then v[i] = '' end end
+return {e, v[1], v[2], v[3], v[4], v[5], v[6]}
 )lua";
 
 // KEYS: session. ARGV: epoch, ttl ms, field/value pairs. Returns 0 when
@@ -69,7 +69,8 @@ return 1
 )lua";
 
 // KEYS: index. ARGV: min (ZRANGEBYLEX syntax), limit, session key prefix.
-// Returns flat triples {member, owner, info}; drops the index entries of
+// Returns flat quadruples {member, owner, info, progress}; drops the index
+// entries of
 // sessions that have expired. Scans at most 4x `limit` entries so that a
 // page never costs more than a bounded amount of Redis time; the caller
 // asks again from the last member it saw.
@@ -81,17 +82,19 @@ local found = 0
 for _, m in ipairs(members) do
   if found >= limit then break end
   local colon = string.find(m, ':', 1, true)
-  local v = redis.call('HMGET', ARGV[3] .. string.sub(m, colon + 1), 'owner', 'info')
+  local v = redis.call('HMGET', ARGV[3] .. string.sub(m, colon + 1), 'owner', 'info', 'progress')
   if v[1] then
     out[#out + 1] = m
     out[#out + 1] = v[1]
     out[#out + 1] = v[2] or ''
+    out[#out + 1] = v[3] or ''
     found = found + 1
   else
     redis.call('ZREM', KEYS[1], m)
     out[#out + 1] = m
     out[#out + 1] = ''
     out[#out + 1] = false
+    out[#out + 1] = ''
   end
 end
 return out
@@ -403,6 +406,8 @@ absl::Status RedisSessionStore::Insert(const StoredSession& s, absl::Duration tt
       s.state,
       "info",
       s.info,
+      "progress",
+      s.progress,
   };
   absl::StatusOr<Reply> r = Run("insert", kInsert, args);
   if (!r.ok()) return r.status();
@@ -423,7 +428,7 @@ absl::StatusOr<StoredSession> RedisSessionStore::Claim(const std::string& id,
            required_owner != nullptr ? *required_owner : ""});
   if (!r.ok()) return r.status();
   if ((*r)->type == REDIS_REPLY_INTEGER) return NoSession(id);
-  if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements != 6 ||
+  if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements != 7 ||
       (*r)->element[0]->type != REDIS_REPLY_INTEGER) {
     return Malformed("claim");
   }
@@ -435,17 +440,21 @@ absl::StatusOr<StoredSession> RedisSessionStore::Claim(const std::string& id,
   s.create_request = std::string(Str(*(*r)->element[3]));
   s.state = std::string(Str(*(*r)->element[4]));
   s.info = std::string(Str(*(*r)->element[5]));
+  s.progress = std::string(Str(*(*r)->element[6]));
   return s;
 }
 
 absl::Status RedisSessionStore::Save(const std::string& id, uint64_t epoch,
                                      const StoredUpdate& update, absl::Duration ttl) {
-  std::vector<std::string> args = {
-      "1",          SessionKey(id), absl::StrCat(epoch), TtlMillis(ttl), "state",
-      update.state, "info",         update.info};
+  std::vector<std::string> args = {"1",     SessionKey(id), absl::StrCat(epoch), TtlMillis(ttl),
+                                   "state", update.state,   "progress",          update.progress};
   if (update.create_request.has_value()) {
     args.push_back("create");
     args.push_back(*update.create_request);
+  }
+  if (update.info.has_value()) {
+    args.push_back("info");
+    args.push_back(*update.info);
   }
   absl::StatusOr<Reply> r = Run("save", kSave, args);
   if (!r.ok()) return r.status();
@@ -460,11 +469,11 @@ absl::Status RedisSessionStore::Save(const std::string& id, uint64_t epoch,
 }
 
 absl::StatusOr<StoredSession> RedisSessionStore::Load(const std::string& id) {
-  absl::StatusOr<Reply> r =
-      Run("load", -1,
-          {"HMGET", SessionKey(id), "epoch", "owner", "created", "create", "state", "info"});
+  absl::StatusOr<Reply> r = Run("load", -1,
+                                {"HMGET", SessionKey(id), "epoch", "owner", "created", "create",
+                                 "state", "info", "progress"});
   if (!r.ok()) return r.status();
-  if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements != 6) return Malformed("load");
+  if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements != 7) return Malformed("load");
   if ((*r)->element[0]->type != REDIS_REPLY_STRING) return NoSession(id);
   StoredSession s;
   s.id = id;
@@ -476,20 +485,22 @@ absl::StatusOr<StoredSession> RedisSessionStore::Load(const std::string& id) {
   s.create_request = std::string(Str(*(*r)->element[3]));
   s.state = std::string(Str(*(*r)->element[4]));
   s.info = std::string(Str(*(*r)->element[5]));
+  s.progress = std::string(Str(*(*r)->element[6]));
   return s;
 }
 
 absl::StatusOr<StoredSummary> RedisSessionStore::Summary(const std::string& id) {
   absl::StatusOr<Reply> r =
-      Run("summary", -1, {"HMGET", SessionKey(id), "owner", "created", "info"});
+      Run("summary", -1, {"HMGET", SessionKey(id), "owner", "created", "info", "progress"});
   if (!r.ok()) return r.status();
-  if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements != 3) return Malformed("summary");
+  if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements != 4) return Malformed("summary");
   if ((*r)->element[0]->type != REDIS_REPLY_STRING) return NoSession(id);
   StoredSummary s;
   s.id = id;
   s.owner = std::string(Str(*(*r)->element[0]));
   if (!absl::SimpleAtoi(Str(*(*r)->element[1]), &s.created_unix_ns)) return Malformed("summary");
   s.info = std::string(Str(*(*r)->element[2]));
+  s.progress = std::string(Str(*(*r)->element[3]));
   return s;
 }
 
@@ -522,9 +533,9 @@ absl::StatusOr<std::vector<StoredSummary>> RedisSessionStore::List(int64_t after
         Run("list", kList,
             {"1", IndexKey(), min, absl::StrCat(want), absl::StrCat(options_.key_prefix, "s:")});
     if (!r.ok()) return r.status();
-    if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements % 3 != 0) return Malformed("list");
+    if ((*r)->type != REDIS_REPLY_ARRAY || (*r)->elements % 4 != 0) return Malformed("list");
     if ((*r)->elements == 0) break;
-    for (size_t i = 0; i < (*r)->elements; i += 3) {
+    for (size_t i = 0; i < (*r)->elements; i += 4) {
       const absl::string_view member = Str(*(*r)->element[i]);
       min = absl::StrCat("(", member);
       if ((*r)->element[i + 2]->type != REDIS_REPLY_STRING) continue;  // expired
@@ -532,6 +543,7 @@ absl::StatusOr<std::vector<StoredSummary>> RedisSessionStore::List(int64_t after
       if (!ParseMember(member, &s.created_unix_ns, &s.id)) return Malformed("list");
       s.owner = std::string(Str(*(*r)->element[i + 1]));
       s.info = std::string(Str(*(*r)->element[i + 2]));
+      s.progress = std::string(Str(*(*r)->element[i + 3]));
       out.push_back(std::move(s));
     }
   }

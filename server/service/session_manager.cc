@@ -111,6 +111,25 @@ v1::SessionInfo MakeInfo(const std::string& id, const std::string& owner, absl::
   return info;
 }
 
+// What a step changes of a session's SessionInfo (StoredSession::progress).
+std::string ProgressBytes(const v1::SessionSnapshot& state, absl::Time last_active) {
+  v1::SessionInfo progress;
+  progress.set_last_seq(state.last_seq());
+  progress.set_last_t_s(state.last_t_s());
+  progress.set_steps(state.steps());
+  progress.set_last_active_unix_s(UnixSeconds(last_active));
+  return progress.SerializeAsString();
+}
+
+// The rest (StoredSession::info): what changes only at create and update.
+std::string StaticInfoBytes(v1::SessionInfo info) {
+  info.clear_last_seq();
+  info.clear_last_t_s();
+  info.clear_steps();
+  info.clear_last_active_unix_s();
+  return info.SerializeAsString();
+}
+
 // A snapshot (as Export returns it) from the store's parts.
 absl::StatusOr<v1::SessionSnapshot> SnapshotOf(const StoredSession& stored) {
   v1::SessionSnapshot snap;
@@ -214,10 +233,11 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     stored.create_request = full.create_request().SerializeAsString();
     const v1::SessionSnapshot state = (*session)->StateSnapshot();
     stored.state = state.SerializeAsString();
+    stored.progress = ProgressBytes(state, now);
     for (int attempt = 0;; ++attempt) {
       stored.id = NewSessionId();
       stored.info =
-          MakeInfo(stored.id, owner, now, full.create_request(), state, now).SerializeAsString();
+          StaticInfoBytes(MakeInfo(stored.id, owner, now, full.create_request(), state, now));
       const absl::Status s = store->Insert(stored, StoreTtl());
       if (s.ok()) break;
       if (s.code() != absl::StatusCode::kAlreadyExists || attempt >= 3) return s;
@@ -752,7 +772,8 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     stored.state = state.SerializeAsString();
     v1::SessionInfo info =
         MakeInfo(id, snapshot.owner(), created, (*session)->create_request(), state, now);
-    stored.info = info.SerializeAsString();
+    stored.info = StaticInfoBytes(info);
+    stored.progress = ProgressBytes(state, now);
     if (absl::Status s = store->Insert(stored, StoreTtl()); !s.ok()) {
       if (s.code() == absl::StatusCode::kAlreadyExists) {
         return absl::AlreadyExistsError(absl::StrCat("session ", QuoteId(id), " already exists"));
@@ -906,10 +927,11 @@ absl::Status SessionManager::SaveLocked(Entry& entry, const v1::SessionSnapshot&
                                         bool request_changed, absl::Time now) {
   StoredUpdate update;
   update.state = state.SerializeAsString();
-  const v1::CreateSessionRequest& request = entry.session->create_request();
-  update.info =
-      MakeInfo(entry.id, entry.owner, entry.created, request, state, now).SerializeAsString();
+  update.progress = ProgressBytes(state, now);
   if (request_changed) {
+    const v1::CreateSessionRequest& request = entry.session->create_request();
+    update.info =
+        StaticInfoBytes(MakeInfo(entry.id, entry.owner, entry.created, request, state, now));
     v1::CreateSessionRequest full = request;
     FillPathElements(entry.session->reference().get(), full.mutable_path());
     update.create_request = full.SerializeAsString();
@@ -942,10 +964,12 @@ absl::Status SessionManager::DropAfterStoreFailure(const std::shared_ptr<Entry>&
 
 absl::StatusOr<v1::SessionInfo> SessionManager::StoredInfo(const StoredSummary& summary) const {
   v1::SessionInfo info;
-  if (!info.ParseFromString(summary.info)) {
+  v1::SessionInfo progress;
+  if (!info.ParseFromString(summary.info) || !progress.ParseFromString(summary.progress)) {
     return absl::DataLossError(absl::StrCat("session ", QuoteId(summary.id),
                                             ": its info in the session store does not parse"));
   }
+  info.MergeFrom(progress);
   return info;
 }
 

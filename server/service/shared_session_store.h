@@ -44,7 +44,12 @@ struct StoredSession {
   uint64_t epoch = 0;           // the fencing epoch (1 at creation)
   std::string create_request;   // CreateSessionRequest, path included
   std::string state;            // SessionSnapshot without create_request (Session::StateSnapshot)
-  std::string info;             // SessionInfo as of the last write
+  // SessionInfo in two parts, so that a step writes only what it changes:
+  // `info` has what changes at create and update (id, owner, configuration,
+  // label, creation time), `progress` what a step changes (last seq and
+  // time, steps, last activity). A reader merges progress into info.
+  std::string info;
+  std::string progress;
 };
 
 // What ListSessions needs of a session.
@@ -52,15 +57,17 @@ struct StoredSummary {
   std::string id;
   std::string owner;
   int64_t created_unix_ns = 0;
-  std::string info;  // SessionInfo
+  std::string info;      // as StoredSession
+  std::string progress;  // as StoredSession
 };
 
 // A write after a step or an update.
 struct StoredUpdate {
   std::string state;
-  std::string info;
+  std::string progress;
   // Set when the session's request changed (UpdateSession): written too.
   std::optional<std::string> create_request;
+  std::optional<std::string> info;
 };
 
 class SharedSessionStore {
@@ -89,7 +96,7 @@ class SharedSessionStore {
 
   // The session as stored, without claiming it (Export).
   virtual absl::StatusOr<StoredSession> Load(const std::string& id) = 0;
-  // Owner and info only (GetSession, and ownership checks).
+  // Owner, info and progress only (GetSession, and ownership checks).
   virtual absl::StatusOr<StoredSummary> Summary(const std::string& id) = 0;
 
   // Deletes the session. NotFound when there is none; with `epoch`, Aborted
