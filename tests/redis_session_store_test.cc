@@ -234,6 +234,18 @@ TEST_F(RedisSessionStoreTest, ARedisThatIsGoneIsUnavailableAndARestartLosesNothi
   EXPECT_EQ(loaded->state, "acknowledged");
 }
 
+TEST_F(RedisSessionStoreTest, AnIdleRestartCostsNoCall) {
+  // The pool holds connections to the Redis that is about to go away.
+  ASSERT_TRUE(store_->Insert(Session("i1", 1), kLong).ok());
+  ASSERT_TRUE(redis_->Restart().ok());
+  // The first calls after it find those connections closed and open fresh
+  // ones instead of failing.
+  const int failed_before = failed_ops_.load();
+  EXPECT_TRUE(store_->Load("i1").ok());
+  EXPECT_TRUE(store_->Save("i1", 1, Upd("s", "p"), kLong).ok());
+  EXPECT_EQ(failed_ops_.load(), failed_before);
+}
+
 TEST_F(RedisSessionStoreTest, ARedisThatHangsTimesOut) {
   ASSERT_TRUE(store_->Insert(Session("h1", 1), kLong).ok());
   redis_->Pause();

@@ -1,9 +1,11 @@
 #include "server/service/redis_session_store.h"
 
 #include <hiredis/hiredis.h>
+#include <sys/socket.h>
 #include <sys/time.h>
 
 #include <array>
+#include <cerrno>
 #include <chrono>
 #include <cstdlib>
 #include <utility>
@@ -109,6 +111,14 @@ timeval TimevalOf(absl::Duration d) {
   tv.tv_sec = us / 1000000;
   tv.tv_usec = us % 1000000;
   return tv;
+}
+
+// Whether a socket with nothing to read is still connected: recv() peeks
+// without blocking; 0 is the peer's close, EAGAIN an open, idle socket.
+bool IsOpen(int fd) {
+  char byte;
+  const ssize_t n = recv(fd, &byte, 1, MSG_PEEK | MSG_DONTWAIT);
+  return n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK);
 }
 
 std::string TtlMillis(absl::Duration ttl) {
@@ -275,13 +285,18 @@ std::string RedisSessionStore::IndexKey() const {
 }
 
 absl::StatusOr<std::unique_ptr<RedisSessionStore::Connection>> RedisSessionStore::Acquire() {
-  {
-    std::lock_guard<std::mutex> lock(pool_mu_);
-    if (!idle_.empty()) {
-      std::unique_ptr<Connection> c = std::move(idle_.back());
+  for (;;) {
+    std::unique_ptr<Connection> c;
+    {
+      std::lock_guard<std::mutex> lock(pool_mu_);
+      if (idle_.empty()) break;
+      c = std::move(idle_.back());
       idle_.pop_back();
-      return c;
     }
+    // A pooled connection whose Redis went away (a restart, a crash: the
+    // kernel closed the socket) reads as end of file: drop it here rather
+    // than fail the call that would have used it.
+    if (IsOpen(c->context->fd)) return c;
   }
   const RedisAddress& a = options_.address;
   const timeval tv = TimevalOf(options_.timeout);
