@@ -51,20 +51,18 @@ TEST(ParseRedisUrlTest, RefusesWhatItCannotUse) {
       std::string::npos);
 }
 
-class RedisSessionStoreTest : public ::testing::Test {
+class RedisSessionStoreTest : public test_support::RedisTest {
  protected:
   void SetUp() override {
-    absl::StatusOr<std::unique_ptr<RedisServer>> redis = RedisServer::Start();
-    if (redis.status().code() == absl::StatusCode::kNotFound) GTEST_SKIP() << redis.status();
-    ASSERT_TRUE(redis.ok()) << redis.status();
-    redis_ = *std::move(redis);
+    test_support::RedisTest::SetUp();
+    if (IsSkipped() || HasFatalFailure()) return;
     store_ = MakeStore();
   }
 
   std::unique_ptr<RedisSessionStore> MakeStore(const std::string& prefix = "test:") {
     RedisStoreOptions options;
     options.address.host = "127.0.0.1";
-    options.address.port = redis_->port();
+    options.address.port = redis().port();
     options.key_prefix = prefix;
     options.on_op = [this](absl::string_view, const absl::Status& s, absl::Duration) {
       (s.ok() ? ok_ops_ : failed_ops_).fetch_add(1);
@@ -89,7 +87,6 @@ class RedisSessionStoreTest : public ::testing::Test {
     return s;
   }
 
-  std::unique_ptr<RedisServer> redis_;
   std::unique_ptr<RedisSessionStore> store_;
   std::atomic<int> ok_ops_{0};
   std::atomic<int> failed_ops_{0};
@@ -218,7 +215,7 @@ TEST_F(RedisSessionStoreTest, ASessionNobodyWritesExpiresEverywhere) {
 TEST_F(RedisSessionStoreTest, ARedisThatIsGoneIsUnavailableAndARestartLosesNothing) {
   ASSERT_TRUE(store_->Insert(Session("r1", 1), kLong).ok());
   ASSERT_TRUE(store_->Save("r1", 1, Upd("acknowledged", "i"), kLong).ok());
-  ASSERT_TRUE(redis_->Stop().ok());
+  ASSERT_TRUE(redis().Stop().ok());
   const int failed_before = failed_ops_.load();
   absl::Status down = store_->Save("r1", 1, Upd("lost", "i"), kLong);
   EXPECT_EQ(down.code(), absl::StatusCode::kUnavailable) << down;
@@ -227,7 +224,7 @@ TEST_F(RedisSessionStoreTest, ARedisThatIsGoneIsUnavailableAndARestartLosesNothi
 
   // Back (AOF reloaded): the acknowledged write is there; the pool
   // reconnects by itself.
-  ASSERT_TRUE(redis_->Restart().ok());
+  ASSERT_TRUE(redis().Restart().ok());
   EXPECT_TRUE(store_->Ping().ok());
   absl::StatusOr<StoredSession> loaded = store_->Load("r1");
   ASSERT_TRUE(loaded.ok()) << loaded.status();
@@ -237,7 +234,7 @@ TEST_F(RedisSessionStoreTest, ARedisThatIsGoneIsUnavailableAndARestartLosesNothi
 TEST_F(RedisSessionStoreTest, AnIdleRestartCostsNoCall) {
   // The pool holds connections to the Redis that is about to go away.
   ASSERT_TRUE(store_->Insert(Session("i1", 1), kLong).ok());
-  ASSERT_TRUE(redis_->Restart().ok());
+  ASSERT_TRUE(redis().Restart().ok());
   // The first calls after it find those connections closed and open fresh
   // ones instead of failing.
   const int failed_before = failed_ops_.load();
@@ -248,9 +245,9 @@ TEST_F(RedisSessionStoreTest, AnIdleRestartCostsNoCall) {
 
 TEST_F(RedisSessionStoreTest, ARedisThatHangsTimesOut) {
   ASSERT_TRUE(store_->Insert(Session("h1", 1), kLong).ok());
-  redis_->Pause();
+  redis().Pause();
   absl::Status hung = store_->Save("h1", 1, Upd("s", "i"), kLong);
-  redis_->Resume();
+  redis().Resume();
   EXPECT_EQ(hung.code(), absl::StatusCode::kUnavailable) << hung;
   EXPECT_TRUE(store_->Ping().ok());
 }

@@ -15,6 +15,7 @@
 #include "server/service/redis_session_store.h"
 #include "server/service/session_manager.h"
 #include "tests/testing/redis_server.h"
+#include "tests/testing/replies.h"
 #include "tests/testing/requests.h"
 
 namespace shipctl {
@@ -22,22 +23,9 @@ namespace {
 
 using google::protobuf::util::MessageDifferencer;
 using test_support::RedisServer;
+using test_support::SameReplyButIdAndTiming;
 using test_support::StepOnLine;
 using test_support::StraightLineCreate;
-
-// Equal but for the server's own timing and the session's id (the
-// reference runs under another).
-::testing::AssertionResult SameReply(v1::StepReply a, v1::StepReply b) {
-  for (v1::StepReply* r : {&a, &b}) {
-    r->clear_compute_time_us();
-    r->clear_session_id();
-  }
-  std::string diff;
-  MessageDifferencer differencer;
-  differencer.ReportDifferencesToString(&diff);
-  if (differencer.Compare(a, b)) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << diff;
-}
 
 // The pose of step k: off the line, so that the controller has work to do.
 v1::StepRequest StepK(const std::string& id, uint64_t k) {
@@ -56,21 +44,14 @@ struct Replica {
   }
 };
 
-class SharedStoreTest : public ::testing::Test {
+class SharedStoreTest : public test_support::RedisTest {
  protected:
-  void SetUp() override {
-    absl::StatusOr<std::unique_ptr<RedisServer>> redis = RedisServer::Start();
-    if (redis.status().code() == absl::StatusCode::kNotFound) GTEST_SKIP() << redis.status();
-    ASSERT_TRUE(redis.ok()) << redis.status();
-    redis_ = *std::move(redis);
-  }
-
   std::unique_ptr<Replica> MakeReplica(const std::string& name,
                                        absl::Duration idle_timeout = absl::Seconds(600)) {
     auto replica = std::make_unique<Replica>();
     RedisStoreOptions store_options;
     store_options.address.host = "127.0.0.1";
-    store_options.address.port = redis_->port();
+    store_options.address.port = redis().port();
     replica->store = *RedisSessionStore::Create(std::move(store_options));
     SessionManagerOptions options;
     options.shared_store = replica->store.get();
@@ -96,8 +77,6 @@ class SharedStoreTest : public ::testing::Test {
     }
     return replies;
   }
-
-  std::unique_ptr<RedisServer> redis_;
 };
 
 TEST_F(SharedStoreTest, ASessionContinuesExactlyOnWhicheverReplicaItsStepsReach) {
@@ -123,7 +102,7 @@ TEST_F(SharedStoreTest, ASessionContinuesExactlyOnWhicheverReplicaItsStepsReach)
     }
     ASSERT_TRUE(reply.ok()) << "step " << k << ": " << reply.status();
     EXPECT_EQ(reply->session_id(), id);
-    EXPECT_TRUE(SameReply(*reply, reference[k - 1])) << "step " << k;
+    EXPECT_TRUE(SameReplyButIdAndTiming(*reply, reference[k - 1])) << "step " << k;
   }
   int takeovers = 0;
   int fenced = 0;
@@ -164,7 +143,7 @@ TEST_F(SharedStoreTest, AReplicaThatLostTheSessionNeverAnswersFromItsCopy) {
   absl::StatusOr<v1::StepReply> retry_on_a = a->sessions->Step(StepK(id, 4));
   absl::StatusOr<v1::StepReply> retry_on_b = b->sessions->Step(StepK(id, 4));
   ASSERT_TRUE(retry_on_a.ok() && retry_on_b.ok());
-  EXPECT_TRUE(SameReply(*retry_on_a, *retry_on_b));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*retry_on_a, *retry_on_b));
 }
 
 TEST_F(SharedStoreTest, ARetryOfTheLastStepOnANewReplicaGetsTheCachedReply) {
@@ -259,10 +238,10 @@ TEST_F(SharedStoreTest, ExportWithCloseAndImportMoveASessionThroughTheStore) {
   EXPECT_EQ(b->sessions->Import(*exported).status().code(), absl::StatusCode::kAlreadyExists);
   absl::StatusOr<v1::StepReply> third = b->sessions->Step(StepK(id, 3));
   ASSERT_TRUE(third.ok()) << third.status();
-  EXPECT_TRUE(SameReply(*third, reference[2]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*third, reference[2]));
   absl::StatusOr<v1::StepReply> fourth = a->sessions->Step(StepK(id, 4));
   ASSERT_TRUE(fourth.ok()) << fourth.status();
-  EXPECT_TRUE(SameReply(*fourth, reference[3]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*fourth, reference[3]));
 }
 
 TEST_F(SharedStoreTest, UpdatesAreStoredAndReachTheNextReplica) {
@@ -286,7 +265,7 @@ TEST_F(SharedStoreTest, AStoreThatIsGoneIsAnErrorAndNothingIsAnsweredWrong) {
   std::unique_ptr<Replica> a = MakeReplica("a");
   const std::string id = a->sessions->Create(StraightLineCreate())->session_id();
   ASSERT_TRUE(a->sessions->Step(StepK(id, 1)).ok());
-  ASSERT_TRUE(redis_->Stop().ok());
+  ASSERT_TRUE(redis().Stop().ok());
   // The step is computed but cannot be stored: not answered, not kept.
   absl::StatusOr<v1::StepReply> down = a->sessions->Step(StepK(id, 2));
   EXPECT_EQ(down.status().code(), absl::StatusCode::kUnavailable) << down.status();
@@ -295,13 +274,13 @@ TEST_F(SharedStoreTest, AStoreThatIsGoneIsAnErrorAndNothingIsAnsweredWrong) {
             absl::StatusCode::kUnavailable);
   EXPECT_EQ(a->sessions->Get(id).status().code(), absl::StatusCode::kUnavailable);
   // Redis back (AOF): the retried step continues from the acknowledged one.
-  ASSERT_TRUE(redis_->Restart().ok());
+  ASSERT_TRUE(redis().Restart().ok());
   absl::StatusOr<v1::StepReply> second = a->sessions->Step(StepK(id, 2));
   ASSERT_TRUE(second.ok()) << second.status();
-  EXPECT_TRUE(SameReply(*second, reference[1]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*second, reference[1]));
   absl::StatusOr<v1::StepReply> third = a->sessions->Step(StepK(id, 3));
   ASSERT_TRUE(third.ok());
-  EXPECT_TRUE(SameReply(*third, reference[2]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*third, reference[2]));
 }
 
 TEST_F(SharedStoreTest, IdleSessionsExpireInTheStoreAndCopiesAreForgotten) {

@@ -9,19 +9,19 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
-#include <google/protobuf/util/message_differencer.h>
 
 #include "client/ship_control_client.h"
 #include "server/service/ship_server.h"
 #include "tests/testing/redis_server.h"
+#include "tests/testing/replies.h"
 #include "tests/testing/requests.h"
 #include "tests/testing/temp_dir.h"
 
 namespace shipctl {
 namespace {
 
-using google::protobuf::util::MessageDifferencer;
 using test_support::RedisServer;
+using test_support::SameReplyButIdAndTiming;
 using test_support::StepOnLine;
 using test_support::StraightLineCreate;
 
@@ -31,31 +31,12 @@ v1::StepRequest StepK(const std::string& id, uint64_t k) {
   return StepOnLine(id, k, at);
 }
 
-::testing::AssertionResult SameReply(v1::StepReply a, v1::StepReply b) {
-  for (v1::StepReply* r : {&a, &b}) {
-    r->clear_compute_time_us();
-    r->clear_session_id();
-  }
-  std::string diff;
-  MessageDifferencer differencer;
-  differencer.ReportDifferencesToString(&diff);
-  if (differencer.Compare(a, b)) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << diff;
-}
-
-class SharedStoreServiceTest : public ::testing::Test {
+class SharedStoreServiceTest : public test_support::RedisTest {
  protected:
-  void SetUp() override {
-    absl::StatusOr<std::unique_ptr<RedisServer>> redis = RedisServer::Start();
-    if (redis.status().code() == absl::StatusCode::kNotFound) GTEST_SKIP() << redis.status();
-    ASSERT_TRUE(redis.ok()) << redis.status();
-    redis_ = *std::move(redis);
-  }
-
   std::unique_ptr<ShipServer> Start(const std::string& replica, bool with_store = true) {
     ShipServerOptions options;
     options.listen = "127.0.0.1:0";
-    if (with_store) options.session_store = redis_->url();
+    if (with_store) options.session_store = redis().url();
     options.replica_id = replica;
     absl::StatusOr<std::unique_ptr<ShipServer>> server = ShipServer::Start(options);
     EXPECT_TRUE(server.ok()) << server.status();
@@ -71,8 +52,6 @@ class SharedStoreServiceTest : public ::testing::Test {
     EXPECT_TRUE(client.ok()) << client.status();
     return client.ok() ? *std::move(client) : nullptr;
   }
-
-  std::unique_ptr<RedisServer> redis_;
 };
 
 TEST_F(SharedStoreServiceTest, AStaleReplicaAnswersUnavailableAndTheRetryContinuesExactly) {
@@ -92,7 +71,7 @@ TEST_F(SharedStoreServiceTest, AStaleReplicaAnswersUnavailableAndTheRetryContinu
   // Created on a, stepped on b (a takeover), as a proxy hashing the id does.
   absl::StatusOr<v1::StepReply> first = on_b->Step(StepK(id, 1));
   ASSERT_TRUE(first.ok()) << first.status();
-  EXPECT_TRUE(SameReply(*first, reference[0]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*first, reference[0]));
   ASSERT_TRUE(on_b->Step(StepK(id, 2)).ok());
   // a still has its copy from the create: its step is refused at the write.
   absl::StatusOr<v1::StepReply> stale = on_a->Step(StepK(id, 3));
@@ -103,13 +82,13 @@ TEST_F(SharedStoreServiceTest, AStaleReplicaAnswersUnavailableAndTheRetryContinu
   // The retry (here to the same replica) reloads it from the store.
   absl::StatusOr<v1::StepReply> third = on_a->Step(StepK(id, 3));
   ASSERT_TRUE(third.ok()) << third.status();
-  EXPECT_TRUE(SameReply(*third, reference[2]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*third, reference[2]));
   // And back on b, whose copy is now the stale one, through the retrying
   // client as ship_sim uses it.
   std::unique_ptr<ShipControlClient> retrying = Client(*b, 5);
   absl::StatusOr<v1::StepReply> fourth = retrying->Step(StepK(id, 4));
   ASSERT_TRUE(fourth.ok()) << fourth.status();
-  EXPECT_TRUE(SameReply(*fourth, reference[3]));
+  EXPECT_TRUE(SameReplyButIdAndTiming(*fourth, reference[3]));
   const std::string b_metrics = b->metrics().TextFormat();
   EXPECT_TRUE(absl::StrContains(b_metrics, "shipctl_store_takeovers_total 2")) << b_metrics;
   EXPECT_TRUE(absl::StrContains(b_metrics, "shipctl_store_up 1"));
@@ -129,7 +108,7 @@ TEST_F(SharedStoreServiceTest, WithRedisGoneCallsAreUnavailableAndServingResumes
   std::unique_ptr<ShipControlClient> client = Client(*a, 0);
   const std::string id = client->CreateSession(StraightLineCreate())->session_id();
   ASSERT_TRUE(client->Step(StepK(id, 1)).ok());
-  ASSERT_TRUE(redis_->Stop().ok());
+  ASSERT_TRUE(redis().Stop().ok());
   EXPECT_EQ(client->Step(StepK(id, 2)).status().code(), absl::StatusCode::kUnavailable);
   EXPECT_EQ(client->CreateSession(StraightLineCreate()).status().code(),
             absl::StatusCode::kUnavailable);
@@ -143,7 +122,7 @@ TEST_F(SharedStoreServiceTest, WithRedisGoneCallsAreUnavailableAndServingResumes
   EXPECT_TRUE(
       absl::StrContains(down, "shipctl_store_dropped_copies_total{reason=\"store_error\"} 1"))
       << down;
-  ASSERT_TRUE(redis_->Restart().ok());
+  ASSERT_TRUE(redis().Restart().ok());
   absl::StatusOr<v1::StepReply> second = Client(*a, 5)->Step(StepK(id, 2));
   ASSERT_TRUE(second.ok()) << second.status();
   EXPECT_EQ(second->seq(), 2u);
@@ -155,7 +134,7 @@ TEST_F(SharedStoreServiceTest, StartChecksTheStoreOptions) {
   options.session_store = "redis://127.0.0.1:6379:7";
   EXPECT_EQ(ShipServer::Start(options).status().code(), absl::StatusCode::kInvalidArgument);
   test_support::TempDir dir("shipctl_store_state");
-  options.session_store = redis_->url();
+  options.session_store = redis().url();
   options.state_dir = dir.path();
   absl::StatusOr<std::unique_ptr<ShipServer>> both = ShipServer::Start(options);
   EXPECT_EQ(both.status().code(), absl::StatusCode::kInvalidArgument);

@@ -428,7 +428,7 @@ std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
     std::vector<v1::SessionInfo> infos;
     v1::ListSessionsRequest request;
     do {
-      absl::StatusOr<v1::ListSessionsResponse> page = ListPageFromStore(request, caller);
+      absl::StatusOr<v1::ListSessionsResponse> page = ListPage(request, caller);
       if (!page.ok()) break;
       for (v1::SessionInfo& info : *page->mutable_sessions()) infos.push_back(std::move(info));
       request.set_page_token(page->next_page_token());
@@ -456,21 +456,30 @@ std::vector<v1::SessionInfo> SessionManager::List(const Caller* caller) {
   return infos;
 }
 
+absl::StatusOr<SessionManager::PageRequest> SessionManager::ParsePageRequest(
+    const v1::ListSessionsRequest& request) {
+  if (request.page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
+  PageRequest page;
+  page.size = request.page_size() == 0 || request.page_size() > kMaxPageSize ? kMaxPageSize
+                                                                             : request.page_size();
+  page.resume = !request.page_token().empty();
+  if (page.resume && !ParsePageToken(request.page_token(), &page.after_created, &page.after_id)) {
+    return absl::InvalidArgumentError("page_token is not one ListSessions returned");
+  }
+  return page;
+}
+
 absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPage(
     const v1::ListSessionsRequest& request, const Caller* caller) {
   const size_t max_bytes =
       static_cast<size_t>(std::max<int64_t>(options_.limits.max_message_bytes, 0));
-  if (request.page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
-  const int page_size = request.page_size() == 0 || request.page_size() > kMaxPageSize
-                            ? kMaxPageSize
-                            : request.page_size();
-  absl::Time after_created = absl::InfinitePast();
-  std::string after_id;
-  const bool resume = !request.page_token().empty();
-  if (resume && !ParsePageToken(request.page_token(), &after_created, &after_id)) {
-    return absl::InvalidArgumentError("page_token is not one ListSessions returned");
-  }
-  if (options_.shared_store != nullptr) return ListPageFromStore(request, caller);
+  absl::StatusOr<PageRequest> parsed = ParsePageRequest(request);
+  if (!parsed.ok()) return parsed.status();
+  if (options_.shared_store != nullptr) return ListPageFromStore(*parsed, caller);
+  const int page_size = parsed->size;
+  const bool resume = parsed->resume;
+  const absl::Time after_created = parsed->after_created;
+  const std::string& after_id = parsed->after_id;
   std::vector<std::shared_ptr<Entry>> entries;
   {
     std::lock_guard<std::mutex> lock(map_mu_);
@@ -973,22 +982,13 @@ absl::StatusOr<v1::SessionInfo> SessionManager::StoredInfo(const StoredSummary& 
   return info;
 }
 
-absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPageFromStore(
-    const v1::ListSessionsRequest& request, const Caller* caller) {
+absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPageFromStore(const PageRequest& page,
+                                                                           const Caller* caller) {
   const size_t max_bytes =
       static_cast<size_t>(std::max<int64_t>(options_.limits.max_message_bytes, 0));
-  if (request.page_size() < 0) return absl::InvalidArgumentError("page_size must be >= 0");
-  const int page_size = request.page_size() == 0 || request.page_size() > kMaxPageSize
-                            ? kMaxPageSize
-                            : request.page_size();
-  absl::Time after_created = absl::UnixEpoch();
-  std::string after_id;
-  if (!request.page_token().empty() &&
-      !ParsePageToken(request.page_token(), &after_created, &after_id)) {
-    return absl::InvalidArgumentError("page_token is not one ListSessions returned");
-  }
-  int64_t cursor_ns = absl::ToUnixNanos(after_created);
-  std::string cursor_id = after_id;
+  const int page_size = page.size;
+  int64_t cursor_ns = page.resume ? absl::ToUnixNanos(page.after_created) : 0;
+  std::string cursor_id = page.resume ? page.after_id : "";
   v1::ListSessionsResponse response;
   constexpr size_t kTokenRoom = 160;  // as ListPage
   size_t bytes = kTokenRoom;

@@ -340,7 +340,15 @@ class SessionManager {
                                           absl::Status* store_failure);
   absl::StatusOr<v1::SessionInfo> UpdateEntry(Entry& entry, const v1::UpdateSessionRequest& request,
                                               bool* dropped, absl::Status* store_failure);
-  absl::StatusOr<v1::ListSessionsResponse> ListPageFromStore(const v1::ListSessionsRequest& request,
+  // A ListSessionsRequest's page, validated (ListPage's INVALID_ARGUMENTs).
+  struct PageRequest {
+    int size = kMaxPageSize;
+    bool resume = false;  // after (after_created, after_id)
+    absl::Time after_created;
+    std::string after_id;
+  };
+  static absl::StatusOr<PageRequest> ParsePageRequest(const v1::ListSessionsRequest& request);
+  absl::StatusOr<v1::ListSessionsResponse> ListPageFromStore(const PageRequest& page,
                                                              const Caller* caller);
   absl::StatusOr<v1::SessionSnapshot> ExportFromStore(const std::string& session_id,
                                                       bool close_after, const Caller* caller);

@@ -11,6 +11,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "gtest/gtest.h"
 
 namespace shipctl::test_support {
 
@@ -46,6 +47,22 @@ class RedisServer {
 
 // A free TCP port on 127.0.0.1 (bound to port 0 and released).
 int FreeLoopbackPort();
+
+// A fixture with a fresh redis-server per test (redis()); the test is
+// skipped, saying why, where redis-server is not installed.
+class RedisTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    absl::StatusOr<std::unique_ptr<RedisServer>> redis = RedisServer::Start();
+    if (redis.status().code() == absl::StatusCode::kNotFound) GTEST_SKIP() << redis.status();
+    ASSERT_TRUE(redis.ok()) << redis.status();
+    redis_ = *std::move(redis);
+  }
+  RedisServer& redis() { return *redis_; }
+
+ private:
+  std::unique_ptr<RedisServer> redis_;
+};
 
 }  // namespace shipctl::test_support
 
