@@ -1029,26 +1029,31 @@ absl::StatusOr<v1::ListSessionsResponse> SessionManager::ListPageFromStore(const
   return response;
 }
 
+absl::Status SessionManager::CheckManagedInStore(const std::string& session_id,
+                                                 const Caller* caller) {
+  if (caller == nullptr) return absl::OkStatus();
+  absl::StatusOr<StoredSummary> summary = options_.shared_store->Summary(session_id);
+  if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
+  if (!summary.ok()) return summary.status();
+  if (!caller->CanManage(summary->owner)) return NotFound(session_id);
+  return absl::OkStatus();
+}
+
+void SessionManager::ForgetLocalCopy(const std::string& session_id) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id);
+  if (!entry.ok() || !Erase(*entry)) return;
+  std::lock_guard<std::mutex> lock((*entry)->mu);
+  CloseLocked(**entry);
+}
+
 absl::Status SessionManager::CloseInStore(const std::string& session_id, const Caller* caller) {
   if (!IsValidSessionId(session_id)) return NotFound(session_id);
   SharedSessionStore* store = options_.shared_store;
-  if (caller != nullptr) {
-    absl::StatusOr<StoredSummary> summary = store->Summary(session_id);
-    if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
-    if (!summary.ok()) return summary.status();
-    if (!caller->CanManage(summary->owner)) return NotFound(session_id);
-  }
+  if (absl::Status s = CheckManagedInStore(session_id, caller); !s.ok()) return s;
   absl::Status removed = store->Remove(session_id, std::nullopt);
   if (removed.code() == absl::StatusCode::kNotFound) return NotFound(session_id);
   if (!removed.ok()) return removed;
-  // This replica's copy, if it has one (another replica's goes at its next
-  // write, which finds the session gone).
-  if (absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id); entry.ok()) {
-    if (Erase(*entry)) {
-      std::lock_guard<std::mutex> lock((*entry)->mu);
-      CloseLocked(**entry);
-    }
-  }
+  ForgetLocalCopy(session_id);
   return absl::OkStatus();
 }
 
@@ -1064,12 +1069,7 @@ absl::StatusOr<v1::SessionSnapshot> SessionManager::ExportFromStore(const std::s
     if (caller != nullptr && !caller->CanManage(stored->owner)) return NotFound(session_id);
     return SnapshotOf(*stored);
   }
-  if (caller != nullptr) {
-    absl::StatusOr<StoredSummary> summary = store->Summary(session_id);
-    if (summary.status().code() == absl::StatusCode::kNotFound) return NotFound(session_id);
-    if (!summary.ok()) return summary.status();
-    if (!caller->CanManage(summary->owner)) return NotFound(session_id);
-  }
+  if (absl::Status s = CheckManagedInStore(session_id, caller); !s.ok()) return s;
   // Taken over (so that whoever holds it can no longer write), then removed
   // at that epoch: no step lands between the snapshot and the close. A
   // replica that takes it over in between makes the removal fail; then try
@@ -1083,12 +1083,7 @@ absl::StatusOr<v1::SessionSnapshot> SessionManager::ExportFromStore(const std::s
     if (removed.code() == absl::StatusCode::kAborted && attempt < 3) continue;
     if (removed.code() == absl::StatusCode::kNotFound) return NotFound(session_id);
     if (!removed.ok()) return removed;
-    if (absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id); entry.ok()) {
-      if (Erase(*entry)) {
-        std::lock_guard<std::mutex> lock((*entry)->mu);
-        CloseLocked(**entry);
-      }
-    }
+    ForgetLocalCopy(session_id);
     return SnapshotOf(*stored);
   }
 }

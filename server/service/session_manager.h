@@ -353,6 +353,11 @@ class SessionManager {
   absl::StatusOr<v1::SessionSnapshot> ExportFromStore(const std::string& session_id,
                                                       bool close_after, const Caller* caller);
   absl::Status CloseInStore(const std::string& session_id, const Caller* caller);
+  // NOT_FOUND unless `caller` (null: anyone) may manage the stored session.
+  absl::Status CheckManagedInStore(const std::string& session_id, const Caller* caller);
+  // Drops this replica's copy of a session removed from the store (if any;
+  // another replica's goes at its next write, which finds the session gone).
+  void ForgetLocalCopy(const std::string& session_id);
   void StoreEvent(SessionManagerOptions::StoreEvent event) const {
     if (options_.on_store_event) options_.on_store_event(event);
   }
