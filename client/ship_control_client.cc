@@ -418,8 +418,12 @@ absl::StatusOr<v1::StepReply> ControlStream::Attempt(const v1::StepRequest& requ
     return absl::UnavailableError("the server ended the Control stream without a reply");
   }
   // Shed (overload, the principal's step rate): nothing was applied, and
-  // the same seq may be sent again once the server has room.
-  *broken = IsRetriable(status) || shed.has_value();
+  // the same seq may be sent again once the server has room. UNKNOWN: the
+  // stream ended without a gRPC status, which ship_server never does; a
+  // proxy (HAProxy) ends the client's stream so when the replica behind it
+  // dies or drains mid-stream. Re-sending the seq is safe (Step is idempotent).
+  *broken = IsRetriable(status) || shed.has_value() ||
+            status.code() == absl::StatusCode::kUnknown;
   retry_hint_ = shed.value_or(absl::ZeroDuration());
   return status;
 }

@@ -169,7 +169,8 @@ class ControlStream {
   //    call the server cancelled (CANCELLED), a step or stream the server
   //    shed (RESOURCE_EXHAUSTED with kRetryAfterHeader: overload, the
   //    principal's step rate; waiting at least the server's hint), the
-  //    server ending the stream without a reply) re-opens the stream with
+  //    server ending the stream without a reply, or without a status
+  //    (UNKNOWN: a proxy whose replica died mid-stream)) re-opens the stream with
   //    back-off and re-sends the same request (Step is idempotent on seq)
   //    until reconnect_window elapses (an attempt under way then finishes:
   //    up to call_timeout + 1 s later); then the last error.
