@@ -17,6 +17,7 @@ test_pkgs=(
   clang libclang-rt-dev
   python3 python3-grpcio python3-protobuf python3-numpy python3-matplotlib
   mmdebstrap tini openssl
+  redis-server haproxy
 )
 
 pkgs=("${build_pkgs[@]}")

@@ -307,6 +307,41 @@ def _read_resp(reader):
     raise RedisError("bad reply %r" % line)
 
 
+def proto_varint(data, field):
+    """The last value of varint field `field` in a serialised protobuf message (0 if absent)."""
+    def varint(i):
+        shift = value = 0
+        while True:
+            b = data[i]
+            i += 1
+            value |= (b & 0x7F) << shift
+            shift += 7
+            if not b & 0x80:
+                return value, i
+    i, out = 0, 0
+    while i < len(data):
+        key, i = varint(i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value, i = varint(i)
+            if number == field:
+                out = value
+        elif wire == 2:
+            n, i = varint(i)
+            i += n
+        elif wire == 1:
+            i += 8
+        elif wire == 5:
+            i += 4
+        else:
+            raise ValueError("malformed message")
+    return out
+
+
+STORE_PREFIX = "shipctl:"  # RedisStoreOptions::key_prefix (server/service/redis_session_store.h)
+SESSION_INFO_LAST_SEQ = 4  # shipctl.v1.SessionInfo.last_seq
+
+
 class Replica:
     """One ship_server replica, in haproxy slot `index` (1-based) as server r<index>."""
 
@@ -565,6 +600,12 @@ class Cluster:
     def total(self, name):
         return {r.name: r.metric(name) for r in self.running()}
 
+    def store_errors(self):
+        """{replica: store round trips that failed} (shipctl_store_ops_total{result="error"})."""
+        return {r.name: sum(v for k, v in r.metrics().items()
+                            if k.startswith("shipctl_store_ops_total{") and 'result="error"' in k)
+                for r in self.running()}
+
     def owner(self, sim=None, window_s=0.3):
         """The replica that is answering the steps now: the one whose step counter grows."""
         before = self.total("shipctl_steps_total")
@@ -573,6 +614,36 @@ class Cluster:
         grown = [n for n in after if after[n] > before.get(n, 0)]
         check(len(grown) == 1, "expected one replica answering steps, got %s" % grown)
         return self.replicas[int(grown[0][1:]) - 1]
+
+    # --- the session store ----------------------------------------------------------------------
+
+    def store_sessions(self):
+        """The ids of the sessions in Redis."""
+        keys = self.redis.command("KEYS", STORE_PREFIX + "s:*") or []
+        return sorted(k.decode()[len(STORE_PREFIX) + 2:] for k in keys)
+
+    def store_record(self, session_id):
+        """The session's hash in Redis: {'epoch': int, 'holder': str, 'last_seq': int, ...}."""
+        flat = self.redis.command("HGETALL", STORE_PREFIX + "s:" + session_id) or []
+        record = {flat[i].decode(): flat[i + 1] for i in range(0, len(flat), 2)}
+        check(record, "session %s is not in the store" % session_id)
+        out = {"epoch": int(record["epoch"]),
+               "holder": record.get("holder", b"").decode(),
+               "last_seq": proto_varint(record.get("info", b""), SESSION_INFO_LAST_SEQ)}
+        return out
+
+    def restart_redis(self, sig=signal.SIGTERM):
+        """Stops redis-server with `sig` (SIGTERM: a clean shutdown; SIGKILL: a crash), waits for
+        the exit, and starts it again on the same port and directory: it reloads the AOF."""
+        t0 = time.monotonic()
+        rc = self.redis.stop(sig)
+        expected = 0 if sig == signal.SIGTERM else -sig
+        check(rc == expected, "redis-server exited with %s on signal %d:\n%s"
+              % (rc, sig, self.redis.proc.tail()))
+        self.redis.start()
+        self.all_procs.append(self.redis.proc)
+        log("redis-server restarted after %s on port %d (down %.3f s)"
+            % (signal.Signals(sig).name, self.redis.port, time.monotonic() - t0))
 
     # --- ship_sim ------------------------------------------------------------------------------
 
@@ -655,13 +726,11 @@ def compare_with_baseline(tools, report_path, baseline_path):
     return worst
 
 
-def main(scenario, description, needs_store=True):
+def main(scenario, description):
     """Runs `scenario(tools, args)`; exit 0 pass, 1 fail, SKIP without redis-server/haproxy."""
     import argparse
     parser = argparse.ArgumentParser(description=description)
     Tools.add_arguments(parser)
-    parser.add_argument("--memory_only", action="store_true",
-                        help="replicas without the session store (to try the harness)")
     args = parser.parse_args()
     tools = Tools.from_args(args)
     missing = tools.missing_engines()
@@ -669,7 +738,7 @@ def main(scenario, description, needs_store=True):
         print("SKIP: %s not installed (scripts/install-deps.sh installs them)" % " and ".join(
             missing), flush=True)
         return SKIP
-    if needs_store and not args.memory_only and not tools.server_has_store():
+    if not tools.server_has_store():
         print("FAIL: %s has no --session_store flag: the replicas cannot share sessions"
               % tools.ship_server, flush=True)
         return 1
