@@ -298,8 +298,10 @@ class ShipControlClient:
 class ControlStream:
     """A Control stream used in lock step (one request, then its reply).
 
-    On a broken stream (UNAVAILABLE, CANCELLED by the server, or the server
-    ending the stream without a reply) it re-opens the stream with back-off
+    On a broken stream (UNAVAILABLE, CANCELLED by the server, the server
+    ending the stream without a reply, or without a status: UNKNOWN, what a
+    proxy gives when the replica behind it dies mid-stream) it re-opens the
+    stream with back-off
     and re-sends the same request (Step is idempotent on seq) until
     ``reconnect_window_s`` elapses. Other
     errors are raised as grpc.RpcError; the next step() opens a new stream.
@@ -354,7 +356,8 @@ class ControlStream:
             except StopIteration:
                 error = None  # the server ended the stream without a reply
             except grpc.RpcError as e:
-                if not self._client._retriable(e):
+                # ship_server never answers UNKNOWN: the stream ended without a status.
+                if not (self._client._retriable(e) or e.code() == grpc.StatusCode.UNKNOWN):
                     self._abandon()
                     raise
                 error = e

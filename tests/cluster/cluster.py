@@ -39,6 +39,7 @@ import ctypes
 import http.client
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -614,6 +615,23 @@ class Cluster:
         grown = [n for n in after if after[n] > before.get(n, 0)]
         check(len(grown) == 1, "expected one replica answering steps, got %s" % grown)
         return self.replicas[int(grown[0][1:]) - 1]
+
+    # --- calls with ship_client ------------------------------------------------------------------
+
+    def ship_client(self, addr, *command):
+        """ship_client --server=addr COMMAND...; returns (exit status, stdout, stderr)."""
+        check(self.tools.ship_client, "--ship_client is needed")
+        out = subprocess.run([self.tools.ship_client, "--server=" + addr] + list(command),
+                             capture_output=True, text=True)
+        return out.returncode, out.stdout, out.stderr
+
+    def create_session(self, addr):
+        """CreateSession on `addr` from the paper scenario; returns the session id."""
+        rc, out, err = self.ship_client(addr, "create", "--scenario=" + self.tools.scenario())
+        check(rc == 0, "ship_client create on %s failed: %s" % (addr, err))
+        m = re.search(r'session_id: "([^"]+)"', out)
+        check(m, "no session_id in: " + out)
+        return m.group(1)
 
     # --- the session store ----------------------------------------------------------------------
 

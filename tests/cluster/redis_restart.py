@@ -9,7 +9,8 @@ with appendfsync always even a crash keeps every acknowledged write) and started
 give back the same last_seq and epoch (what the AOF kept), ship_sim continues (SIGCONT),
 and at t = 600 s the replica holding the session is killed (kill -9), so that the rest of the run
 continues from the state the restarted Redis kept. The report must equal an undisturbed run's
-and no step may take longer than 1 s.
+and no step may take longer than 1 s. At last, with the replicas idle, Redis is restarted once
+more and a CloseSession (a call no client retries) on each replica must succeed.
 """
 import signal
 import sys
@@ -52,6 +53,20 @@ def scenario(tools, args):
         c.owner().kill()
         c.finish_sim(sim)
         C.compare_with_baseline(tools, sim.report, baseline)
+
+        # Calls that no client retries (CloseSession here) must not fail for a restart that
+        # happened while the replicas were idle: the store's pooled connections to the old
+        # redis-server are dead, and a replica must notice that without failing the call.
+        ids = {r.name: c.create_session(r.addr) for r in c.running()}
+        c.restart_redis()
+        failed = []
+        for r in c.running():
+            rc, _, err = c.ship_client(r.addr, "close", "--session=" + ids[r.name])
+            if rc != 0:
+                failed.append("%s: %s" % (r.name, err.strip()))
+        C.check(not failed, "CloseSession after a restart of redis-server failed on "
+                + "; ".join(failed))
+        C.log("CloseSession after an idle restart of redis-server: OK on every replica")
         C.log("store round trips in error, by replica:", c.store_errors())
 
 

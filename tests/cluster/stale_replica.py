@@ -14,9 +14,7 @@ the paper scenario runs through haproxy on another session:
 The ship_sim report must equal an undisturbed run's and no step may take longer than 1 s.
 """
 import math
-import re
 import signal
-import subprocess
 import sys
 import time
 
@@ -33,16 +31,6 @@ def load_stubs(py_stubs):
     import grpc  # python3-grpcio
     from shipctl.v1 import control_service_pb2, control_service_pb2_grpc, types_pb2
     return grpc, control_service_pb2, control_service_pb2_grpc, types_pb2
-
-
-def create_session(tools, addr):
-    """CreateSession from the paper scenario (ship_client create); returns the id."""
-    out = subprocess.run([tools.ship_client, "--server=" + addr, "create",
-                          "--scenario=" + tools.scenario()], capture_output=True, text=True)
-    C.check(out.returncode == 0, "ship_client create on %s failed: %s" % (addr, out.stderr))
-    m = re.search(r'session_id: "([^"]+)"', out.stdout)
-    C.check(m, "no session_id in: " + out.stdout)
-    return m.group(1)
 
 
 def same(a, b, path="reply"):
@@ -74,7 +62,6 @@ def same(a, b, path="reply"):
 
 def scenario(tools, args):
     grpc, pb, rpc, types = load_stubs(args.py_stubs)
-    C.check(tools.ship_client, "--ship_client is needed")
 
     def request(sid, seq):
         t = seq * SAMPLE_TIME_S
@@ -98,8 +85,8 @@ def scenario(tools, args):
                                    metadata=[("x-shipctl-session", sid)])
 
         c.wait_sim_time(sim, 100)
-        ref = create_session(tools, r3.addr)
-        sid = create_session(tools, r1.addr)
+        ref = c.create_session(r3.addr)
+        sid = c.create_session(r1.addr)
         C.log("session %s on r1, reference %s on r3" % (sid, ref))
         expected = [step(r3.addr, ref, seq) for seq in range(STEPS)]
         got = {}
