@@ -14,22 +14,22 @@ What runs:
     directory, so that it reloads the AOF.
   - N ship_server replicas r1..rN: --listen, --metrics_listen on free ports, --replica_id=rK,
     --session_store=redis://127.0.0.1:PORT (unless store=False: memory only).
-  - haproxy in front, with the shipped deploy/haproxy/haproxy.cfg (tests/cluster/haproxy.cfg
-    while that file is not there, or $SHIPCTL_HAPROXY_CFG). The configuration takes its addresses
-    from environment variables (see ENVIRONMENT below); server slots beyond the replicas started
-    (up to `slots`) are declared `disabled` and filled in at run time through the stats socket
-    (`set server ... addr/check-port/state`), which is how scale_out()/scale_in() work without a
-    reload.
+  - haproxy in front, with the shipped deploy/haproxy/haproxy.cfg (or $SHIPCTL_HAPROXY_CFG).
+    The configuration takes its addresses from environment variables (see ENVIRONMENT below);
+    its server slots r4 and r5 are declared `disabled` and filled in at run time through the
+    stats socket (`set server ... addr/check-port/state`), which is how scale_out()/scale_in()
+    work without a reload.
 
 Every process is started in its own process group, with PR_SET_PDEATHSIG, and killed (SIGKILL,
 the whole group) by close(): at the end of a `with`, at exit (atexit), on SIGTERM/SIGINT/SIGHUP
 of this process, and by the kernel if this process dies any other way. The temporary directory
 is removed unless SHIPCTL_CLUSTER_KEEP=1 (then its path is printed).
 
-The configuration's environment (ENVIRONMENT): SHIPCTL_HAPROXY_BIND (HOST:PORT of the gRPC
-frontend), SHIPCTL_HAPROXY_STATS (path of the admin stats socket), SHIPCTL_HAPROXY_PID (pid
-file), and for each slot K = 1..5: SHIPCTL_R<K>_ADDR (HOST:PORT of its gRPC listener) and
-SHIPCTL_R<K>_METRICS_PORT (the port of its /metrics, where haproxy's health check goes).
+The configuration's environment (ENVIRONMENT, documented at the top of the file):
+SHIPCTL_HAPROXY_BIND (HOST:PORT of the gRPC frontend), SHIPCTL_HAPROXY_STATS (path of the admin
+stats socket), SHIPCTL_HAPROXY_PID (pid file), and for each slot K = 1..5: SHIPCTL_R<K>_ADDR
+(HOST:PORT of its gRPC listener) and SHIPCTL_R<K>_METRICS_PORT (the port of its /metrics, where
+haproxy's health check goes). The backend is `shipctl`, its servers r1..r5.
 
 Standard library only (plus the generated shipctl Python stubs for the direct calls of
 stale_replica.py, which imports them itself).
@@ -148,13 +148,8 @@ class Tools:
         return "--session_store" in out or "session_store" in out
 
     def haproxy_cfg(self):
-        env = os.environ.get("SHIPCTL_HAPROXY_CFG")
-        if env:
-            return env
-        shipped = os.path.join(self.source_dir, "deploy", "haproxy", "haproxy.cfg")
-        if os.path.exists(shipped):
-            return shipped
-        return os.path.join(self.source_dir, "tests", "cluster", "haproxy.cfg")
+        return os.environ.get("SHIPCTL_HAPROXY_CFG") or os.path.join(
+            self.source_dir, "deploy", "haproxy", "haproxy.cfg")
 
     def scenario(self):
         return os.path.join(self.source_dir, SCENARIO)
