@@ -733,7 +733,9 @@ def compare_with_baseline(tools, report_path, baseline_path):
     rtts = {k: v["max"] for k, v in report.items() if k.startswith("rtt_us")}
     check(rtts, "the report has no rtt_us")
     worst = max(rtts.values())
-    log("round trip max: %.0f us (%s)" % (worst, ", ".join("%s %.0f" % kv for kv in rtts.items())))
+    log("round trip max: %.0f us (%s)" % (worst, "; ".join(
+        "%s p50 %.0f p99 %.0f max %.0f" % (k, report[k]["p50"], report[k]["p99"], report[k]["max"])
+        for k in rtts)))
     check(worst <= RTT_LIMIT_US, "a step was answered %.3f s after it was sent (limit %g s)"
           % (worst / 1e6, RTT_LIMIT_US / 1e6))
     return worst
