@@ -642,7 +642,10 @@ class Cluster:
         check(record, "session %s is not in the store" % session_id)
         out = {"epoch": int(record["epoch"]),
                "holder": record.get("holder", b"").decode(),
-               "last_seq": proto_varint(record.get("info", b""), SESSION_INFO_LAST_SEQ)}
+               # SessionInfo in two parts, `progress` (what a step changes) merged into `info`:
+               # concatenated, the later field wins, as protobuf parsing merges.
+               "last_seq": proto_varint(record.get("info", b"") + record.get("progress", b""),
+                                        SESSION_INFO_LAST_SEQ)}
         return out
 
     def restart_redis(self, sig=signal.SIGTERM):
