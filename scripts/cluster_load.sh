@@ -4,6 +4,9 @@
 # errors and p50/p99, and server CPU per step. Not part of CI (heavy).
 #   scripts/cluster_load.sh                    # 1000 sessions x 10 Hz, 30 s each, on build/
 #   BUILD_DIR=build-x scripts/cluster_load.sh --sessions=200 --mode=unary
+#   scripts/cluster_load.sh --server_flags=--threads=16
+# With the store a step waits for Redis's fsync (appendfsync always): without --threads, stream
+# steps run on gRPC's few threads and a replica tops out near 1/fsync-time steps a second.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD_DIR=${BUILD_DIR:-build}
