@@ -55,7 +55,8 @@ ABSL_FLAG(int, threads, 0,
           "Worker threads for the work of every RPC, unary calls and stream steps: at most "
           "this many run at once; a unary call that finds all busy gets RESOURCE_EXHAUSTED, a "
           "stream's step waits for one (idle streams hold none; --max_streams bounds them); "
-          "0: no cap (a thread per unary call as needed; stream steps on gRPC's threads)");
+          "0: no cap (a thread per unary call as needed; stream steps on gRPC's threads), "
+          "except with --session_store, where 0 means 16 (a step waits for its Redis write)");
 ABSL_FLAG(int, max_message_bytes, 4 << 20,
           "Maximum request and reply size, bytes; a session whose largest Step reply or "
           "ExportSession reply would not fit is refused at CreateSession");

@@ -248,7 +248,9 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   server->service_ = std::make_unique<ShipControlService>(server->sessions_.get(), metrics);
   server->service_->set_authenticator(options.authenticator);
   OverloadLimits limits;
-  limits.threads = options.threads;
+  limits.threads = options.threads == 0 && server->shared_store_ != nullptr
+                       ? ShipServerOptions::kStoreDefaultThreads
+                       : options.threads;
   limits.max_streams = options.max_streams;
   limits.max_inflight_steps = options.max_inflight_steps;
   if (options.deadline_clock) limits.clock = options.deadline_clock;

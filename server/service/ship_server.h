@@ -50,8 +50,12 @@ struct ShipServerOptions {
   // step waits for one. No call holds a thread while it waits for the
   // network, so max_streams bounds the streams. 0: no cap (a unary call's
   // work gets a thread of its own, a stream's step runs on the gRPC callback
-  // thread that received it).
+  // thread that received it). With a session_store, 0 means
+  // kStoreDefaultThreads workers: a step then waits for its write to Redis,
+  // and on gRPC's few callback threads that wait would cap a replica at
+  // about one step per store round trip per thread.
   int threads = 0;
+  static constexpr int kStoreDefaultThreads = 16;
   int max_message_bytes = 4 << 20;
   // Per-session caps (SessionLimits): segments + waypoints of a path and
   // bytes of a label; beyond them INVALID_ARGUMENT. A session whose largest
