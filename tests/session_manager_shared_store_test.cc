@@ -283,6 +283,21 @@ TEST_F(SharedStoreTest, AStoreThatIsGoneIsAnErrorAndNothingIsAnsweredWrong) {
   EXPECT_TRUE(SameReplyButIdAndTiming(*third, reference[2]));
 }
 
+TEST_F(SharedStoreTest, AStoreThatLostItsDataAnswersNotFoundAndNewSessionsWork) {
+  std::unique_ptr<Replica> a = MakeReplica("a");
+  const std::string id = a->sessions->Create(StraightLineCreate())->session_id();
+  ASSERT_TRUE(a->sessions->Step(StepK(id, 1)).ok());
+  ASSERT_TRUE(redis().RestartEmpty().ok());
+  // a's copy cannot be written: the session is gone (the client creates it
+  // again), not silently continued from memory.
+  EXPECT_EQ(a->sessions->Step(StepK(id, 2)).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(a->count(SessionManagerOptions::StoreEvent::kGone), 1);
+  EXPECT_FALSE(a->sessions->Contains(id));
+  absl::StatusOr<v1::CreateSessionResponse> again = a->sessions->Create(StraightLineCreate());
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_TRUE(a->sessions->Step(StepK(again->session_id(), 1)).ok());
+}
+
 TEST_F(SharedStoreTest, IdleSessionsExpireInTheStoreAndCopiesAreForgotten) {
   std::unique_ptr<Replica> a = MakeReplica("a", absl::Milliseconds(400));
   std::unique_ptr<Replica> b = MakeReplica("b", absl::Milliseconds(400));

@@ -14,7 +14,7 @@ data:
   SESSION_STORE_TIMEOUT_S: "0.25"
   MAX_SESSIONS: "1000"
   IDLE_TIMEOUT_S: "600"
-  THREADS: "0"          # RPC worker threads (unary calls and stream steps); 0: no cap, as --threads says
+  THREADS: "0"          # RPC worker threads (unary calls, stream steps); 0: 16 with --session_store (--threads)
   MAX_MESSAGE_BYTES: "4194304"
   # Must stay below terminationGracePeriodSeconds (30) in server.yaml.
   DRAIN_DEADLINE_S: "20"

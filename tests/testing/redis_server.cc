@@ -126,6 +126,15 @@ absl::Status RedisServer::Restart() {
   return Launch();
 }
 
+absl::Status RedisServer::RestartEmpty() {
+  if (absl::Status s = Stop(); !s.ok()) return s;
+  // Redis 7 keeps its AOF in a directory of its own.
+  std::system(
+      absl::StrCat("rm -rf '", dir_, "/appendonlydir' '", dir_, "'/*.aof '", dir_, "'/*.rdb")
+          .c_str());
+  return Launch();
+}
+
 void RedisServer::Pause() {
   if (pid_ > 0) kill(pid_, SIGSTOP);
 }

@@ -32,6 +32,9 @@ class RedisServer {
   absl::Status Stop();
   // Starts it again on the same port and directory (it reloads the AOF).
   absl::Status Restart();
+  // Starts it again on the same port with its data gone (a Redis lost with
+  // its disk, replaced by an empty one).
+  absl::Status RestartEmpty();
   // SIGSTOP / SIGCONT: a Redis that is there but does not answer.
   void Pause();
   void Resume();
