@@ -61,8 +61,9 @@ inline constexpr int kMaxHorizon = control::kMaxHorizon;
 // GA fitness evaluations per step (population x generations): a CPU bound.
 inline constexpr uint64_t kMaxGaEvaluations = 200000;
 
-// The table's defaults (paper Table 1) for fields left at 0; InvalidArgument
-// for negative or non-finite values. (The steppable ranges are
+// All six fields 0 take the table's defaults (paper Table 1); InvalidArgument
+// for negative or non-finite values, and for some fields 0 and others not
+// (naming the ones left 0). (The steppable ranges are
 // EffectiveControllerConfig's: a plant may be anything positive.)
 absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& p);
 v1::ShipParameters FromShipParams(const control::ShipParams& p);

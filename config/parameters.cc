@@ -7,6 +7,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_replace.h"
 #include "absl/strings/str_split.h"
 #include "config/config_convert.h"
@@ -32,6 +33,33 @@ double MaxAbs(const v1::Input& lo, const v1::Input& hi, bool surge) {
 }
 bool Ekf(const v1::ControllerConfig& c) { return c.observer() == v1::OBSERVER_KIND_EKF; }
 
+// The paper's ship (Table 1, and the notes' reading of its bounds): the
+// table's defaults of ship.* and bounds.*, and the vessel that the defaults
+// sized by the vessel are given for.
+constexpr double kPaperM11 = 120e3, kPaperM22 = 177.9e3, kPaperM33 = 636e5;
+constexpr double kPaperD11 = 215e2, kPaperD22 = 177e3, kPaperD33 = 802e4;
+constexpr double kPaperSurgeBound = 2e5, kPaperYawBound = 3e5;
+
+// The vessel's figures that scale the defaults (bounds and ship are above
+// every reader in the table, so they are filled and checked).
+double SurgeBound(const v1::ControllerConfig& c) {
+  return MaxAbs(c.bounds().min(), c.bounds().max(), true);
+}
+double YawBound(const v1::ControllerConfig& c) {
+  return MaxAbs(c.bounds().min(), c.bounds().max(), false);
+}
+// `paper_value` (the default at the paper's ship) scaled by the ratio of a
+// vessel figure to the paper ship's: the ratio of two identical expressions
+// is exactly 1, so the paper's ship gets exactly `paper_value`.
+double Scaled(double paper_value, double vessel, double paper) {
+  return paper_value * (vessel / paper);
+}
+// The square root of the ratio of a damping time constant (m / d) to the
+// paper ship's: a random walk's sigma per sqrt(s) scales with it.
+double RootTime(double m, double d, double paper_m, double paper_d) {
+  return std::sqrt((m / d) / (paper_m / paper_d));
+}
+
 // An EKF noise figure: with the EKF, within kMaxEkfSigmaFactor of its
 // default both ways (its square and the filter's covariance products stay
 // far from overflow and underflow).
@@ -40,10 +68,30 @@ constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit, dou
   return {.path = path,
           .unit = unit,
           .default_value = def,
-          .min = def / kMaxEkfSigmaFactor,
-          .max = def * kMaxEkfSigmaFactor,
+          .default_factor = kMaxEkfSigmaFactor,
           .range_with_ekf_only = true,
           .doc = doc};
+}
+// The same for a default sized by the vessel (the range follows it).
+constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit,
+                             double (*derive)(const v1::ControllerConfig&), absl::string_view rule,
+                             absl::string_view doc) {
+  return {.path = path,
+          .unit = unit,
+          .derive = derive,
+          .rule = rule,
+          .default_factor = kMaxEkfSigmaFactor,
+          .range_with_ekf_only = true,
+          .doc = doc};
+}
+
+// A position error weighs per the square of the vessel's size (its radius
+// of gyration sqrt(m33 / m11); 1 / m^2 at the paper's ship, 23 m): an error
+// of one radius weighs the same on any vessel.
+// (Capped at the range's 1e8: a radius that small is refused by the rules
+// across fields, which name the ship, after the table.)
+double PositionWeight(const v1::ControllerConfig& c) {
+  return std::min(1e8, Scaled(1.0, kPaperM33 / kPaperM11, c.ship().m33_kgm2() / c.ship().m11_kg()));
 }
 
 // The table. Enum defaults are their value numbers, bools 1/0.
@@ -56,39 +104,45 @@ const Parameter kParameters[] = {
     {.path = "ship.m11_kg",
      .symbol = "m11",
      .unit = "kg",
-     .default_value = 120e3,
+     .unset = Unset::kAllOrNone,
+     .default_value = kPaperM11,
      .min = kMinMassKg,
      .max = kMaxMassKg,
      .doc = "Surge mass, added mass included."},
     {.path = "ship.m22_kg",
      .symbol = "m22",
      .unit = "kg",
-     .default_value = 177.9e3,
+     .unset = Unset::kAllOrNone,
+     .default_value = kPaperM22,
      .min = kMinMassKg,
      .max = kMaxMassKg,
      .doc = "Sway mass, added mass included."},
     {.path = "ship.m33_kgm2",
      .symbol = "m33",
      .unit = "kg m^2",
-     .default_value = 636e5,
+     .unset = Unset::kAllOrNone,
+     .default_value = kPaperM33,
      .min_open = true,
      .doc = "Yaw moment of inertia, added inertia included."},
     {.path = "ship.d11_kgps",
      .symbol = "d11",
      .unit = "kg/s",
-     .default_value = 215e2,
+     .unset = Unset::kAllOrNone,
+     .default_value = kPaperD11,
      .min_open = true,
      .doc = "Linear surge damping."},
     {.path = "ship.d22_kgps",
      .symbol = "d22",
      .unit = "kg/s",
-     .default_value = 177e3,
+     .unset = Unset::kAllOrNone,
+     .default_value = kPaperD22,
      .min_open = true,
      .doc = "Linear sway damping."},
     {.path = "ship.d33_kgm2ps",
      .symbol = "d33",
      .unit = "kg m^2/s",
-     .default_value = 802e4,
+     .unset = Unset::kAllOrNone,
+     .default_value = kPaperD33,
      .min_open = true,
      .doc = "Linear yaw damping."},
     {.path = "sample_time_s",
@@ -111,25 +165,25 @@ const Parameter kParameters[] = {
     {.path = "bounds.min.surge_n",
      .unit = "N",
      .unset = Unset::kAllZero,
-     .default_value = -2e5,
+     .default_value = -kPaperSurgeBound,
      .min = -kUnbounded,
      .doc = "Lower bound of the surge force tau_u."},
     {.path = "bounds.min.yaw_nm",
      .unit = "N m",
      .unset = Unset::kAllZero,
-     .default_value = -3e5,
+     .default_value = -kPaperYawBound,
      .min = -kUnbounded,
      .doc = "Lower bound of the yaw moment tau_r."},
     {.path = "bounds.max.surge_n",
      .unit = "N",
      .unset = Unset::kAllZero,
-     .default_value = 2e5,
+     .default_value = kPaperSurgeBound,
      .min = -kUnbounded,
      .doc = "Upper bound of the surge force tau_u."},
     {.path = "bounds.max.yaw_nm",
      .unit = "N m",
      .unset = Unset::kAllZero,
-     .default_value = 3e5,
+     .default_value = kPaperYawBound,
      .min = -kUnbounded,
      .doc = "Upper bound of the yaw moment tau_r."},
     // MPC.
@@ -153,14 +207,16 @@ const Parameter kParameters[] = {
      .symbol = "Q",
      .unit = "1/m^2",
      .unset = Unset::kMessageAbsent,
-     .default_value = 1,
+     .derive = PositionWeight,
+     .rule = "1 x (636e5 / 120e3 m^2) / (ship.m33_kgm2 / ship.m11_kg)",
      .max = 1e8,
      .doc = "Output weight on the north error, per stage (eq. 18); Q not all zero."},
     {.path = "mpc.q.y",
      .symbol = "Q",
      .unit = "1/m^2",
      .unset = Unset::kMessageAbsent,
-     .default_value = 1,
+     .derive = PositionWeight,
+     .rule = "1 x (636e5 / 120e3 m^2) / (ship.m33_kgm2 / ship.m11_kg)",
      .max = 1e8,
      .doc = "Output weight on the east error, per stage."},
     {.path = "mpc.q.psi",
@@ -174,17 +230,31 @@ const Parameter kParameters[] = {
      .symbol = "R",
      .unit = "1/(1e5 N)^2",
      .unset = Unset::kMessageAbsent,
-     .default_value = 0.1,
-     .max = 1e8,
+     // Per the square of the vessel's own bound, so that the increments cost
+     // the same share of the objective on any vessel.
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           const double s = kPaperSurgeBound / SurgeBound(c);
+           return 0.1 * (s * s);
+         },
+     .rule = "0.1 x (2e5 N / max |surge bound|)^2",
      .min_open = true,
+     // 0.1 x [1e-9, 1e9] at the paper's ship, as the weight's share scales.
+     .default_factor = 1e9,
      .doc = "Input weight on the surge-force increments, per stage (eq. 18)."},
     {.path = "mpc.r.yaw",
      .symbol = "R",
      .unit = "1/(1e5 N m)^2",
      .unset = Unset::kMessageAbsent,
-     .default_value = 0.1,
-     .max = 1e8,
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           const double s = kPaperYawBound / YawBound(c);
+           return 0.1 * (s * s);
+         },
+     .rule = "0.1 x (3e5 N m / max |yaw bound|)^2",
      .min_open = true,
+     // 0.1 x [1e-9, 1e9] at the paper's ship, as the weight's share scales.
+     .default_factor = 1e9,
      .doc = "Input weight on the yaw-moment increments, per stage."},
     {.path = "mpc.terminal_weight",
      .default_value = 1,
@@ -249,25 +319,72 @@ const Parameter kParameters[] = {
             "its lag is what the estimator must undo, and noisy poses call for the EKF)."},
     EkfSigma("ekf.position_sigma_m", "m", 1.0, "Position measurement noise, per axis."),
     EkfSigma("ekf.heading_sigma_deg", "deg", 0.5, "Heading measurement noise."),
-    EkfSigma("ekf.velocity_process_sigma", "m/s per sqrt(s)", 0.01,
-             "Process noise on u and v (model mismatch in the kinetics)."),
-    EkfSigma("ekf.yaw_rate_process_sigma", "rad/s per sqrt(s)", 0.001, "Process noise on r."),
-    EkfSigma("ekf.disturbance_process_sigma", "N m per sqrt(s)", 2000,
-             "Random walk of the yaw-moment disturbance d_r."),
+    // The process and initial noises are sized by the vessel: its peak
+    // accelerations (bound / mass), steady speeds (bound / damping), bounds,
+    // and per sqrt(s) by its damping time constants (m / d).
+    EkfSigma(
+        "ekf.velocity_process_sigma", "m/s per sqrt(s)",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(0.01, SurgeBound(c) / c.ship().m11_kg(), kPaperSurgeBound / kPaperM11) *
+                 RootTime(c.ship().m11_kg(), c.ship().d11_kgps(), kPaperM11, kPaperD11);
+        },
+        "0.01 x (max |surge bound| / ship.m11_kg) / (2e5 N / 120e3 kg) x sqrt((ship.m11_kg / "
+        "ship.d11_kgps) / (120e3 / 215e2 s))",
+        "Process noise on u and v (model mismatch in the kinetics)."),
+    EkfSigma(
+        "ekf.yaw_rate_process_sigma", "rad/s per sqrt(s)",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(0.001, YawBound(c) / c.ship().m33_kgm2(), kPaperYawBound / kPaperM33) *
+                 RootTime(c.ship().m33_kgm2(), c.ship().d33_kgm2ps(), kPaperM33, kPaperD33);
+        },
+        "0.001 x (max |yaw bound| / ship.m33_kgm2) / (3e5 N m / 636e5 kg m^2) x "
+        "sqrt((ship.m33_kgm2 / ship.d33_kgm2ps) / (636e5 / 802e4 s))",
+        "Process noise on r."),
+    EkfSigma(
+        "ekf.disturbance_process_sigma", "N m per sqrt(s)",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(2000, YawBound(c), kPaperYawBound) /
+                 RootTime(c.ship().m33_kgm2(), c.ship().d33_kgm2ps(), kPaperM33, kPaperD33);
+        },
+        "2000 x (max |yaw bound| / 3e5 N m) / sqrt((ship.m33_kgm2 / ship.d33_kgm2ps) / (636e5 / "
+        "802e4 s))",
+        "Random walk of the yaw-moment disturbance d_r."),
     EkfSigma("ekf.current_process_sigma", "m/s per sqrt(s)", 0.003,
              "Random walk of each ocean-current component."),
     {.path = "ekf.estimate_current",
      .unset = Unset::kAbsent,
      .default_value = 1,
      .doc = "Whether the filter estimates an earth-fixed ocean current."},
-    EkfSigma("ekf.surge_disturbance_process_sigma", "N per sqrt(s)", 1500,
-             "Random walk of the surge-force disturbance d_u."),
-    EkfSigma("ekf.initial_velocity_sigma_mps", "m/s", 2.0,
-             "Initial uncertainty of u and v after a reset."),
-    EkfSigma("ekf.initial_yaw_rate_sigma_radps", "rad/s", 0.02,
-             "Initial uncertainty of r after a reset."),
-    EkfSigma("ekf.initial_disturbance_sigma", "N, N m", 3e4,
-             "Initial uncertainty of d_u and d_r after a reset."),
+    EkfSigma(
+        "ekf.surge_disturbance_process_sigma", "N per sqrt(s)",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(1500, SurgeBound(c), kPaperSurgeBound) /
+                 RootTime(c.ship().m11_kg(), c.ship().d11_kgps(), kPaperM11, kPaperD11);
+        },
+        "1500 x (max |surge bound| / 2e5 N) / sqrt((ship.m11_kg / ship.d11_kgps) / (120e3 / "
+        "215e2 s))",
+        "Random walk of the surge-force disturbance d_u."),
+    EkfSigma(
+        "ekf.initial_velocity_sigma_mps", "m/s",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(2.0, SurgeBound(c) / c.ship().d11_kgps(), kPaperSurgeBound / kPaperD11);
+        },
+        "2 x (max |surge bound| / ship.d11_kgps) / (2e5 N / 215e2 kg/s)",
+        "Initial uncertainty of u and v after a reset."),
+    EkfSigma(
+        "ekf.initial_yaw_rate_sigma_radps", "rad/s",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(0.02, YawBound(c) / c.ship().d33_kgm2ps(), kPaperYawBound / kPaperD33);
+        },
+        "0.02 x (max |yaw bound| / ship.d33_kgm2ps) / (3e5 N m / 802e4 kg m^2/s)",
+        "Initial uncertainty of r after a reset."),
+    EkfSigma(
+        "ekf.initial_disturbance_sigma", "N, N m",
+        [](const v1::ControllerConfig& c) {
+          return Scaled(3e4, std::max(SurgeBound(c), YawBound(c)), kPaperYawBound);
+        },
+        "3e4 x max(max |surge bound|, max |yaw bound|) / 3e5",
+        "Initial uncertainty of d_u and d_r after a reset."),
     {.path = "ekf.initial_current_sigma_mps",
      .unit = "m/s",
      .unset = Unset::kAbsent,
@@ -509,6 +626,8 @@ std::string UnsetText(const Parameter& p) {
       return absl::StrCat(p.path.substr(0, p.path.rfind('.')), " absent");
     case Unset::kAllZero:
       return absl::StrCat("all of ", p.path.substr(0, p.path.find('.')), " 0");
+    case Unset::kAllOrNone:
+      return absl::StrCat("all of ", p.path.substr(0, p.path.find('.')), " 0 (some 0: refused)");
     case Unset::kNever:
       return "-";
   }
@@ -579,13 +698,32 @@ absl::Status FillDefault(const Parameter& p, const v1::ControllerConfig& input,
     case Unset::kMessageAbsent:
       unset = !ParentPresent(input, p.path);
       break;
-    case Unset::kAllZero: {
+    case Unset::kAllZero:
+    case Unset::kAllOrNone: {
       const absl::string_view group = p.path.substr(0, p.path.find('.') + 1);
-      unset = true;
+      std::vector<absl::string_view> zero;
+      int members = 0;
       for (const Parameter& q : kParameters) {
-        if (q.unset == Unset::kAllZero && absl::StartsWith(q.path, group)) {
-          unset = unset && ParameterValue(input, q.path) == 0;
+        if (q.unset == p.unset && absl::StartsWith(q.path, group)) {
+          ++members;
+          const double w = ParameterValue(input, q.path);
+          // A bad figure is its own error, before the group's.
+          if (p.unset == Unset::kAllOrNone && !std::isfinite(w)) {
+            return absl::InvalidArgumentError(absl::StrCat(q.path, " is not finite"));
+          }
+          if (p.unset == Unset::kAllOrNone && w < 0) {
+            return absl::InvalidArgumentError(absl::StrCat(q.path, " must be >= 0, got ", w));
+          }
+          if (w == 0) zero.push_back(q.path);
         }
+      }
+      unset = static_cast<int>(zero.size()) == members;
+      if (p.unset == Unset::kAllOrNone && !unset && !zero.empty()) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            group.substr(0, group.size() - 1), ": give all of its fields or none; ",
+            absl::StrJoin(zero, ", "), zero.size() == 1 ? " is" : " are",
+            " 0 (unset) while others are set (the defaults are the paper's ship, whose "
+            "figures do not mix with another vessel's)"));
       }
       break;
     }
@@ -594,14 +732,27 @@ absl::Status FillDefault(const Parameter& p, const v1::ControllerConfig& input,
   }
   // Zero-defaulted fields (and bounds) are always written, so that the
   // effective configuration holds every message they live in.
-  if (unset || p.unset == Unset::kZero || p.unset == Unset::kAllZero) {
+  if (unset || p.unset == Unset::kZero || p.unset == Unset::kAllZero ||
+      p.unset == Unset::kAllOrNone) {
     Message* m = MutableParent(c, p.path, &f);
     if (unset) Set(m, f, p.derive != nullptr ? p.derive(*c) : p.default_value);
   }
   return absl::OkStatus();
 }
 
+ParameterRange RangeOf(const Parameter& p, const v1::ControllerConfig& c) {
+  if (p.default_factor > 0) {
+    const double def = p.derive != nullptr ? p.derive(c) : p.default_value;
+    return {def / p.default_factor, def * p.default_factor};
+  }
+  return {p.min_field.empty() ? p.min : ParameterValue(c, p.min_field), p.max};
+}
+
 std::string RangeText(const Parameter& p) {
+  if (p.default_factor > 0) {
+    return absl::StrCat("in ", p.min_open ? "(" : "[", "default / ", Number(p.default_factor),
+                        ", default x ", Number(p.default_factor), p.max_open ? ")" : "]");
+  }
   const std::string lo = p.min_field.empty() ? Number(p.min) : std::string(p.min_field);
   if (p.min == -kUnbounded && p.max == kUnbounded) return "finite";
   if (p.max == kUnbounded) return absl::StrCat(p.min_open ? "> " : ">= ", lo);
@@ -615,13 +766,18 @@ absl::Status CheckRange(const Parameter& p, const v1::ControllerConfig& c) {
   if (!IsNumber(f)) return absl::OkStatus();
   if (p.range_with_ekf_only && !Ekf(c)) return absl::OkStatus();
   const double v = Get(m, f);
-  const double lo = p.min_field.empty() ? p.min : ParameterValue(c, p.min_field);
-  const bool above = p.min_open ? v > lo : v >= lo;
-  const bool below = p.max_open ? v < p.max : v <= p.max;
+  const ParameterRange range = RangeOf(p, c);
+  const bool above = p.min_open ? v > range.lo : v >= range.lo;
+  const bool below = p.max_open ? v < range.hi : v <= range.hi;
   if (above && below && std::isfinite(v)) return absl::OkStatus();
-  return absl::InvalidArgumentError(
-      absl::StrCat(p.path, p.symbol.empty() ? "" : absl::StrCat(" (", p.symbol, ")"), " must be ",
-                   RangeText(p), p.unit.empty() ? "" : absl::StrCat(" ", p.unit), ", got ", v));
+  // A range relative to the default also says its numbers for this vessel.
+  const std::string numbers =
+      p.default_factor > 0 ? absl::StrCat(" (here ", p.min_open ? "(" : "[", Number(range.lo), ", ",
+                                          Number(range.hi), p.max_open ? ")" : "]", ")")
+                           : "";
+  return absl::InvalidArgumentError(absl::StrCat(
+      p.path, p.symbol.empty() ? "" : absl::StrCat(" (", p.symbol, ")"), " must be ", RangeText(p),
+      numbers, p.unit.empty() ? "" : absl::StrCat(" ", p.unit), ", got ", v));
 }
 
 std::string ConfigurationReferenceMarkdown() {

@@ -34,6 +34,10 @@ enum class Unset {
   // Every field of the enclosing top-level message 0 (bounds) takes the
   // defaults of all of them.
   kAllZero,
+  // As kAllZero, but a message with some of its fields 0 and others not is
+  // refused (InvalidArgument naming the fields left 0): the defaults describe
+  // one vessel, and mixing them with another's figures (ship) makes neither.
+  kAllOrNone,
   // No default: 0 is a value (mpc.rate_max: no rate bound).
   kNever,
 };
@@ -59,6 +63,9 @@ struct Parameter {
   bool max_open = false;
   // The lower bound is this field's value instead of `min`.
   absl::string_view min_field = {};
+  // > 0: the range is [default / f, default x f] instead of [min, max], with
+  // the default of this configuration (derived ones from its vessel).
+  double default_factor = 0;
   // The range applies only with observer = EKF (otherwise only finite, >= 0).
   bool range_with_ekf_only = false;
   absl::string_view doc = {};
@@ -81,6 +88,14 @@ absl::Status FillDefault(const Parameter& p, const v1::ControllerConfig& input,
 // InvalidArgument naming p.path (and its symbol, range and unit) unless the
 // value of `p` in `c` lies in its range.
 absl::Status CheckRange(const Parameter& p, const v1::ControllerConfig& c);
+
+// The bounds of `p`'s range in `c` (min_field and default_factor resolved;
+// the openness is p.min_open / p.max_open).
+struct ParameterRange {
+  double lo = 0;
+  double hi = kUnbounded;
+};
+ParameterRange RangeOf(const Parameter& p, const v1::ControllerConfig& c);
 
 // The value of `path` in `c` as a double (bools 0/1, enums their number).
 double ParameterValue(const v1::ControllerConfig& c, absl::string_view path);

@@ -8,7 +8,6 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-
 #include "control/angles.h"
 
 namespace shipctl::control {
@@ -23,8 +22,8 @@ absl::Status MpcTuning::Validate() const {
     return absl::InvalidArgumentError(
         "output weights Q must be finite, >= 0, not all zero, <= 1e8");
   }
-  if (!r.allFinite() || (r.array() <= 0).any() || r.maxCoeff() > 1e8) {
-    return absl::InvalidArgumentError("input weights R must be finite, > 0 and <= 1e8");
+  if (!r.allFinite() || (r.array() <= 0).any()) {
+    return absl::InvalidArgumentError("input weights R must be finite and > 0");
   }
   if (!std::isfinite(terminal_weight) || terminal_weight < 0 || terminal_weight > 1e6) {
     return absl::InvalidArgumentError("terminal weight must be in [0, 1e6]");
@@ -35,7 +34,19 @@ absl::Status MpcTuning::Validate() const {
   if (!rate_max.allFinite() || (rate_max.array() < 0).any()) {
     return absl::InvalidArgumentError("rate bounds must be finite and >= 0 (0 = none)");
   }
-  return bounds.Validate();
+  if (absl::Status st = bounds.Validate(); !st.ok()) return st;
+  // The cap is on the weight per the square of the channel's own bound (R is
+  // per kInputScale^2), so that a small boat's weights, large in those units,
+  // pass as the paper ship's do.
+  for (int i = 0; i < 2; ++i) {
+    const double b = std::max(std::abs(bounds.min[i]), std::abs(bounds.max[i])) / kInputScale;
+    if (!(r[i] * b * b <= kMaxInputWeightPerBound)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "input weight R (", i == 0 ? "surge" : "yaw", ") times (max |bound| / ", kInputScale,
+          ")^2 must be <= ", kMaxInputWeightPerBound, ", got ", r[i] * b * b));
+    }
+  }
+  return absl::OkStatus();
 }
 
 absl::Status MpcConfig::Validate() const {

@@ -56,7 +56,6 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-
 #include "control/controller.h"
 #include "control/delay_compensated_estimator.h"
 #include "control/disturbance_estimator.h"
@@ -74,6 +73,9 @@ enum class SolverKind { kQp, kGa };
 
 // |d_hat| is clamped to this multiple of the largest |bound| of its channel.
 inline constexpr double kDisturbanceEnvelope = 10.0;
+
+// Largest input weight R per the square of its channel's largest |bound|.
+inline constexpr double kMaxInputWeightPerBound = 1e9;
 
 // Weights and bounds that may change during a session (UpdateSession).
 struct MpcTuning {

@@ -8,12 +8,11 @@
 #include <numbers>
 #include <string>
 
-#include "google/protobuf/util/message_differencer.h"
-#include <gtest/gtest.h>
-
 #include "control/ekf_observer.h"
 #include "control/los_pid_controller.h"
+#include "google/protobuf/util/message_differencer.h"
 #include "session/session.h"
+#include <gtest/gtest.h>
 
 namespace shipctl {
 namespace {
@@ -195,7 +194,16 @@ TEST(ConfigConvertTest, ExplicitValuesAreKept) {
   c.mutable_bounds()->mutable_min()->set_yaw_nm(-1e5);
   c.mutable_bounds()->mutable_max()->set_surge_n(1.5e5);
   c.mutable_bounds()->mutable_max()->set_yaw_nm(2e5);
-  c.mutable_ship()->set_m11_kg(1e5);
+  {
+    // All six or none (a partial ship is refused: parameters_test).
+    v1::ShipParameters* s = c.mutable_ship();
+    s->set_m11_kg(1e5);
+    s->set_m22_kg(177.9e3);
+    s->set_m33_kgm2(636e5);
+    s->set_d11_kgps(215e2);
+    s->set_d22_kgps(177e3);
+    s->set_d33_kgm2ps(802e4);
+  }
   const v1::ControllerConfig e = Effective(c);
   EXPECT_EQ(e.sample_time_s(), 0.25);
   EXPECT_EQ(e.mpc().horizon(), 40u);
@@ -353,16 +361,25 @@ TEST(ConfigConvertTest, RejectsUnknownEnumValues) {
 
 TEST(ConfigConvertTest, ShipParamsAndBoundsConversions) {
   v1::ShipParameters sp;
-  sp.set_m22_kg(2e5);
   absl::StatusOr<control::ShipParams> p = ToShipParams(sp);
   ASSERT_TRUE(p.ok()) << p.status();
-  EXPECT_EQ(p->m22, 2e5);
+  EXPECT_EQ(p->m22, 177.9e3);
   EXPECT_EQ(p->m11, 120e3);
+  sp = FromShipParams(*p);
+  sp.set_m22_kg(2e5);
+  p = ToShipParams(sp);
+  ASSERT_TRUE(p.ok()) << p.status();
+  EXPECT_EQ(p->m22, 2e5);
   const v1::ShipParameters back = FromShipParams(*p);
   EXPECT_EQ(back.m22_kg(), 2e5);
   EXPECT_EQ(back.d33_kgm2ps(), 802e4);
   sp.set_d11_kgps(-1);
   EXPECT_EQ(ToShipParams(sp).status().code(), absl::StatusCode::kInvalidArgument);
+  // Some given, others 0: refused, naming the ones left 0.
+  sp = {};
+  sp.set_m22_kg(2e5);
+  EXPECT_EQ(ToShipParams(sp).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(ToShipParams(sp).status().message().find("ship.m11_kg"), std::string::npos);
 
   v1::InputBounds b;
   absl::StatusOr<control::InputBounds> ib = ToInputBounds(b);

@@ -14,12 +14,11 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include <gtest/gtest.h>
-
+#include "config/config_convert.h"
 #include "control/angles.h"
 #include "control/discretization.h"
-#include "config/config_convert.h"
 #include "session/session.h"
+#include <gtest/gtest.h>
 
 namespace shipctl {
 namespace {
@@ -42,6 +41,19 @@ struct Case {
   const char* field;  // named in the error
 };
 
+// The paper's ship, all six figures given (a partial ship is refused), to
+// change one of them.
+v1::ShipParameters* Ship(v1::ControllerConfig& c) {
+  v1::ShipParameters* s = c.mutable_ship();
+  s->set_m11_kg(120e3);
+  s->set_m22_kg(177.9e3);
+  s->set_m33_kgm2(636e5);
+  s->set_d11_kgps(215e2);
+  s->set_d22_kgps(177e3);
+  s->set_d33_kgm2ps(802e4);
+  return s;
+}
+
 v1::ControllerConfig& Ekf(v1::ControllerConfig& c) {
   c.set_observer(v1::OBSERVER_KIND_EKF);
   return c;
@@ -56,20 +68,19 @@ TEST(ConfigSteppabilityTest, ConfigurationsThatCannotStepAreRefusedAtCreation) {
          c.set_max_step_gap_s(1e-300);
        },
        "sample_time_s"},
-      {"m11 = 1e-300", [](auto& c) { c.mutable_ship()->set_m11_kg(1e-300); }, "m11"},
-      {"d11 = 1e300", [](auto& c) { c.mutable_ship()->set_d11_kgps(1e300); }, "d11"},
+      {"m11 = 1e-300", [](auto& c) { Ship(c)->set_m11_kg(1e-300); }, "m11"},
+      {"d11 = 1e300", [](auto& c) { Ship(c)->set_d11_kgps(1e300); }, "d11"},
       {"EKF position sigma 1e300",
        [](auto& c) { Ekf(c).mutable_ekf()->set_position_sigma_m(1e300); }, "position_sigma"},
       // A few more of the same kinds.
       {"Ta = 1e-9", [](auto& c) { c.set_sample_time_s(1e-9); }, "sample_time_s"},
-      {"m22 = 1e-300", [](auto& c) { c.mutable_ship()->set_m22_kg(1e-300); }, "m22"},
-      {"m33 = 1e-300", [](auto& c) { c.mutable_ship()->set_m33_kgm2(1e-300); }, "m33"},
-      {"m11 = 1e300", [](auto& c) { c.mutable_ship()->set_m11_kg(1e300); }, "m11"},
-      {"m11 = 5e9 (3e4 x m22)", [](auto& c) { c.mutable_ship()->set_m11_kg(5e9); }, "m22"},
-      {"d22 = 1e300", [](auto& c) { c.mutable_ship()->set_d22_kgps(1e300); }, "d22"},
-      {"d33 = 1e300", [](auto& c) { c.mutable_ship()->set_d33_kgm2ps(1e300); }, "d33"},
-      {"d11 = 1e12 (time constant 1e-7 s)", [](auto& c) { c.mutable_ship()->set_d11_kgps(1e12); },
-       "d11"},
+      {"m22 = 1e-300", [](auto& c) { Ship(c)->set_m22_kg(1e-300); }, "m22"},
+      {"m33 = 1e-300", [](auto& c) { Ship(c)->set_m33_kgm2(1e-300); }, "m33"},
+      {"m11 = 1e300", [](auto& c) { Ship(c)->set_m11_kg(1e300); }, "m11"},
+      {"m11 = 5e9 (3e4 x m22)", [](auto& c) { Ship(c)->set_m11_kg(5e9); }, "m22"},
+      {"d22 = 1e300", [](auto& c) { Ship(c)->set_d22_kgps(1e300); }, "d22"},
+      {"d33 = 1e300", [](auto& c) { Ship(c)->set_d33_kgm2ps(1e300); }, "d33"},
+      {"d11 = 1e12 (time constant 1e-7 s)", [](auto& c) { Ship(c)->set_d11_kgps(1e12); }, "d11"},
       {"a 25 kg model ship with the default bounds (7,750 m/s^2)",
        [](auto& c) {
          v1::ShipParameters* s = c.mutable_ship();
@@ -89,11 +100,11 @@ TEST(ConfigSteppabilityTest, ConfigurationsThatCannotStepAreRefusedAtCreation) {
       {"EKF initial disturbance sigma 1e300",
        [](auto& c) { Ekf(c).mutable_ekf()->set_initial_disturbance_sigma(1e300); },
        "initial_disturbance_sigma"},
-      {"EKF with m11 = 1e-300", [](auto& c) { Ekf(c).mutable_ship()->set_m11_kg(1e-300); }, "m11"},
+      {"EKF with m11 = 1e-300", [](auto& c) { Ship(Ekf(c))->set_m11_kg(1e-300); }, "m11"},
       {"LOS+PID with d11 = 1e300",
        [](auto& c) {
          c.set_kind(v1::CONTROLLER_KIND_LOS_PID);
-         c.mutable_ship()->set_d11_kgps(1e300);
+         Ship(c)->set_d11_kgps(1e300);
        },
        "d11"},
   };
@@ -115,13 +126,13 @@ TEST(ConfigSteppabilityTest, TheRangesAreInclusiveAndTheDefaultsLieInside) {
   c.set_sample_time_s(kMinSampleTimeS / 2);
   EXPECT_FALSE(EffectiveControllerConfig(c).ok());
   c = {};
-  c.mutable_ship()->set_d22_kgps(177.9e3 / kMinDampingTimeConstantS);
+  Ship(c)->set_d22_kgps(177.9e3 / kMinDampingTimeConstantS);
   EXPECT_TRUE(EffectiveControllerConfig(c).ok()) << EffectiveControllerConfig(c).status();
-  c.mutable_ship()->set_d22_kgps(2 * 177.9e3 / kMinDampingTimeConstantS);
+  Ship(c)->set_d22_kgps(2 * 177.9e3 / kMinDampingTimeConstantS);
   EXPECT_FALSE(EffectiveControllerConfig(c).ok());
   c = {};
   // No damping to speak of is fine (and steps: see below).
-  c.mutable_ship()->set_d11_kgps(1e-300);
+  Ship(c)->set_d11_kgps(1e-300);
   EXPECT_TRUE(EffectiveControllerConfig(c).ok()) << EffectiveControllerConfig(c).status();
   // An update is validated the same way: bounds that would accelerate the
   // model beyond the range are refused, and the session keeps stepping.
@@ -215,15 +226,18 @@ TEST(ConfigSteppabilityTest, RandomConfigurationsWithinTheRangesStep) {
     switch (i % 4) {
       case 1:
         c.set_observer(v1::OBSERVER_KIND_EKF);
-        for (auto [get, set, def] :
-             std::vector<std::tuple<double (v1::EkfConfig::*)() const,
-                                    void (v1::EkfConfig::*)(double), double>>{
-                 {&v1::EkfConfig::position_sigma_m, &v1::EkfConfig::set_position_sigma_m, 1.0},
-                 {&v1::EkfConfig::heading_sigma_deg, &v1::EkfConfig::set_heading_sigma_deg, 0.5},
-                 {&v1::EkfConfig::initial_disturbance_sigma,
-                  &v1::EkfConfig::set_initial_disturbance_sigma, 0.3e5}}) {
-          (c.mutable_ekf()->*set)(def * Draw(gen, 1e-2, 1e2));
-          (void)get;
+        {
+          // Around this vessel's defaults (some are sized by it).
+          absl::StatusOr<v1::ControllerConfig> e = EffectiveControllerConfig(c);
+          if (!e.ok()) break;  // refused below as well
+          for (auto [get, set] : std::vector<
+                   std::pair<double (v1::EkfConfig::*)() const, void (v1::EkfConfig::*)(double)>>{
+                   {&v1::EkfConfig::position_sigma_m, &v1::EkfConfig::set_position_sigma_m},
+                   {&v1::EkfConfig::heading_sigma_deg, &v1::EkfConfig::set_heading_sigma_deg},
+                   {&v1::EkfConfig::initial_disturbance_sigma,
+                    &v1::EkfConfig::set_initial_disturbance_sigma}}) {
+            (c.mutable_ekf()->*set)((e->ekf().*get)() * Draw(gen, 1e-2, 1e2));
+          }
         }
         break;
       case 2:

@@ -101,6 +101,139 @@ TEST(ParametersTest, TheDefaultsAreWhatEffectiveControllerConfigFills) {
   EXPECT_EQ(e->pose_gate().heading_gate_deg(), 30.0);
 }
 
+// The defaults sized by the vessel are the paper's numbers at the paper's
+// ship exactly (every figure in docs/ was run with them), and scale with
+// another vessel's bounds, masses and damping.
+TEST(ParametersTest, TheVesselSizedDefaultsAreThePapersNumbersAtThePapersShip) {
+  v1::ControllerConfig c;
+  c.set_observer(v1::OBSERVER_KIND_EKF);
+  for (const bool explicit_vessel : {false, true}) {
+    if (explicit_vessel) {
+      v1::ShipParameters* s = c.mutable_ship();
+      s->set_m11_kg(120e3);
+      s->set_m22_kg(177.9e3);
+      s->set_m33_kgm2(636e5);
+      s->set_d11_kgps(215e2);
+      s->set_d22_kgps(177e3);
+      s->set_d33_kgm2ps(802e4);
+      c.mutable_bounds()->mutable_min()->set_surge_n(-2e5);
+      c.mutable_bounds()->mutable_max()->set_surge_n(2e5);
+      c.mutable_bounds()->mutable_min()->set_yaw_nm(-3e5);
+      c.mutable_bounds()->mutable_max()->set_yaw_nm(3e5);
+    }
+    absl::StatusOr<v1::ControllerConfig> e = EffectiveControllerConfig(c);
+    ASSERT_TRUE(e.ok()) << e.status();
+    EXPECT_EQ(e->mpc().q().x(), 1.0);
+    EXPECT_EQ(e->mpc().q().y(), 1.0);
+    EXPECT_EQ(e->mpc().r().surge(), 0.1);
+    EXPECT_EQ(e->mpc().r().yaw(), 0.1);
+    EXPECT_EQ(e->ekf().velocity_process_sigma(), 0.01);
+    EXPECT_EQ(e->ekf().yaw_rate_process_sigma(), 0.001);
+    EXPECT_EQ(e->ekf().disturbance_process_sigma(), 2000.0);
+    EXPECT_EQ(e->ekf().surge_disturbance_process_sigma(), 1500.0);
+    EXPECT_EQ(e->ekf().initial_velocity_sigma_mps(), 2.0);
+    EXPECT_EQ(e->ekf().initial_yaw_rate_sigma_radps(), 0.02);
+    EXPECT_EQ(e->ekf().initial_disturbance_sigma(), 3e4);
+  }
+}
+
+// A 2 m, 80 kg twin-thruster boat (the figures of tests/vessel_defaults_test.cc).
+v1::ControllerConfig SmallBoat() {
+  v1::ControllerConfig c;
+  v1::ShipParameters* s = c.mutable_ship();
+  s->set_m11_kg(90);
+  s->set_m22_kg(130);
+  s->set_m33_kgm2(30);
+  s->set_d11_kgps(50);
+  s->set_d22_kgps(150);
+  s->set_d33_kgm2ps(20);
+  c.mutable_bounds()->mutable_min()->set_surge_n(-50);
+  c.mutable_bounds()->mutable_max()->set_surge_n(100);
+  c.mutable_bounds()->mutable_min()->set_yaw_nm(-20);
+  c.mutable_bounds()->mutable_max()->set_yaw_nm(20);
+  return c;
+}
+
+TEST(ParametersTest, TheVesselSizedDefaultsScaleWithTheVessel) {
+  v1::ControllerConfig c = SmallBoat();
+  c.set_observer(v1::OBSERVER_KIND_EKF);
+  absl::StatusOr<v1::ControllerConfig> e = EffectiveControllerConfig(c);
+  ASSERT_TRUE(e.ok()) << e.status();
+  // Per the square of the larger |bound|: 0.1 per (2e5 N)^2 -> per (100 N)^2.
+  EXPECT_DOUBLE_EQ(e->mpc().r().surge(), 0.1 * 2000 * 2000);
+  EXPECT_DOUBLE_EQ(e->mpc().r().yaw(), 0.1 * 15000 * 15000);
+  // Per the radius of gyration squared: 636e5 / 120e3 m^2 at the paper's ship, 1 m^2 here.
+  EXPECT_DOUBLE_EQ(e->mpc().q().x(), (636e5 / 120e3) / (30.0 / 90));
+  EXPECT_DOUBLE_EQ(e->mpc().q().y(), (636e5 / 120e3) / (30.0 / 90));
+  EXPECT_EQ(e->mpc().q().psi(), 100.0);
+  // Peak accelerations 100 / 90 m/s^2 and 20 / 30 rad/s^2; per sqrt(s), the
+  // damping time constants 90 / 50 s and 30 / 20 s.
+  const double surge_time = std::sqrt((90.0 / 50) / (120e3 / 215e2));
+  const double yaw_time = std::sqrt((30.0 / 20) / (636e5 / 802e4));
+  EXPECT_DOUBLE_EQ(e->ekf().velocity_process_sigma(),
+                   0.01 * (100.0 / 90) / (2e5 / 120e3) * surge_time);
+  EXPECT_DOUBLE_EQ(e->ekf().yaw_rate_process_sigma(),
+                   0.001 * (20.0 / 30) / (3e5 / 636e5) * yaw_time);
+  EXPECT_DOUBLE_EQ(e->ekf().disturbance_process_sigma(), 2000 * 20 / 3e5 / yaw_time);
+  EXPECT_DOUBLE_EQ(e->ekf().surge_disturbance_process_sigma(), 1500 * 100 / 2e5 / surge_time);
+  // Steady speeds at full input 2 m/s and 1 rad/s.
+  EXPECT_DOUBLE_EQ(e->ekf().initial_velocity_sigma_mps(), 2.0 * 2 / (2e5 / 215e2));
+  EXPECT_DOUBLE_EQ(e->ekf().initial_yaw_rate_sigma_radps(), 0.02 * 1 / (3e5 / 802e4));
+  EXPECT_DOUBLE_EQ(e->ekf().initial_disturbance_sigma(), 3e4 * 100 / 3e5);
+  // The ranges follow the defaults: 1000x the default is accepted, beyond
+  // it refused, with this vessel's numbers in the message.
+  const double def = e->ekf().disturbance_process_sigma();
+  c.mutable_ekf()->set_disturbance_process_sigma(def * 1000);
+  EXPECT_TRUE(EffectiveControllerConfig(c).ok()) << EffectiveControllerConfig(c).status();
+  c.mutable_ekf()->set_disturbance_process_sigma(2000);  // the paper's figure: 6,500x
+  absl::Status s = EffectiveControllerConfig(c).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(s.message(),
+            absl::StrCat("ekf.disturbance_process_sigma must be in [default / 1000, "
+                         "default x 1000] (here [",
+                         def / 1000, ", ", def * 1000, "]) N m per sqrt(s), got 2000"));
+  // Explicit values are kept.
+  c = SmallBoat();
+  c.mutable_mpc()->mutable_r()->set_surge(1e6);
+  c.mutable_mpc()->mutable_r()->set_yaw(2e6);
+  c.mutable_mpc()->mutable_q()->set_x(1);
+  c.mutable_mpc()->mutable_q()->set_y(1);
+  c.mutable_mpc()->mutable_q()->set_psi(100);
+  c.set_observer(v1::OBSERVER_KIND_EKF);
+  c.mutable_ekf()->set_yaw_rate_process_sigma(0.05);
+  e = EffectiveControllerConfig(c);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->mpc().r().surge(), 1e6);
+  EXPECT_EQ(e->mpc().r().yaw(), 2e6);
+  EXPECT_EQ(e->ekf().yaw_rate_process_sigma(), 0.05);
+}
+
+// Some of the six ShipParameters set and others 0 is refused, naming the
+// ones left 0: the defaults are the paper's ship (m33 = 6.36e7 kg m^2) and
+// would silently complete an 80 kg boat with it.
+TEST(ParametersTest, APartialShipIsRefusedNamingTheFieldsLeftZero) {
+  v1::ControllerConfig c;
+  c.mutable_ship()->set_m11_kg(80);
+  absl::Status s = EffectiveControllerConfig(c).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(s.message(),
+            "ship: give all of its fields or none; ship.m22_kg, ship.m33_kgm2, ship.d11_kgps, "
+            "ship.d22_kgps, ship.d33_kgm2ps are 0 (unset) while others are set (the defaults "
+            "are the paper's ship, whose figures do not mix with another vessel's)");
+  c = SmallBoat();
+  c.mutable_ship()->set_d33_kgm2ps(0);
+  s = EffectiveControllerConfig(c).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("ship.d33_kgm2ps is 0 (unset)"), std::string::npos) << s;
+  EXPECT_EQ(s.message().find("m11"), std::string::npos) << s;
+  // The same through ToShipParams (the simulator's plant).
+  EXPECT_EQ(ToShipParams(c.ship()).status().code(), absl::StatusCode::kInvalidArgument);
+  // All six or none are fine.
+  EXPECT_TRUE(EffectiveControllerConfig(SmallBoat()).ok());
+  EXPECT_TRUE(EffectiveControllerConfig(v1::ControllerConfig()).ok());
+  EXPECT_TRUE(ToShipParams(v1::ShipParameters()).ok());
+}
+
 // Sets `path` in `c` (an effective config) to `v`.
 void SetValue(v1::ControllerConfig* c, absl::string_view path, double v) {
   Message* m = c;
@@ -156,7 +289,8 @@ TEST(ParametersTest, AValueJustOutsideEachRangeIsRefusedNamingTheField) {
       if (p.min - 1 > 0) outside.push_back(p.min - 1);  // 0 takes the default
       if (p.max != kInf) outside.push_back(p.max + 1);
     } else {
-      const double lo = p.min_field.empty() ? p.min : ParameterValue(*base, p.min_field);
+      const ParameterRange range = RangeOf(p, *base);
+      const double lo = range.lo;
       if (lo == -kInf) {
         outside.push_back(std::nan(""));
       } else if (!p.min_open) {
@@ -166,7 +300,9 @@ TEST(ParametersTest, AValueJustOutsideEachRangeIsRefusedNamingTheField) {
       } else {
         outside.push_back(std::nextafter(0.0, -1.0));  // 0 takes the default
       }
-      if (p.max != kInf) outside.push_back(p.max_open ? p.max : std::nextafter(p.max, kInf));
+      if (range.hi != kInf) {
+        outside.push_back(p.max_open ? range.hi : std::nextafter(range.hi, kInf));
+      }
       outside.push_back(kInf);
     }
     for (double v : outside) {

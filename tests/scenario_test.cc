@@ -121,7 +121,15 @@ TEST(ScenarioTest, EffectiveScenarioFillsDefaults) {
   s.set_metrics_start_s(0);
   s.set_rk4_substeps(4);
   s.mutable_plant()->set_m11_kg(150e3);
-  s.mutable_controller()->mutable_ship()->set_d22_kgps(147e3);
+  {
+    shipctl::v1::ShipParameters* ship = s.mutable_controller()->mutable_ship();
+    ship->set_m11_kg(120e3);
+    ship->set_m22_kg(177.9e3);
+    ship->set_m33_kgm2(636e5);
+    ship->set_d11_kgps(215e2);
+    ship->set_d22_kgps(147e3);
+    ship->set_d33_kgm2ps(802e4);
+  }
   e = EffectiveScenario(s);
   ASSERT_TRUE(e.ok()) << e.status();
   EXPECT_EQ(e->metrics_start_s(), 0.0);
