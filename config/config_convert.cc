@@ -305,8 +305,13 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   if (!observer.ok()) return observer.status();
 
   if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) {
-    if (reference == nullptr) {
-      return absl::InvalidArgumentError("the LOS+PID controller needs a path");
+    // Without a path every step's reference_preview (N = mpc.horizon poses)
+    // is the reference; the controller needs two of them for the speed.
+    if (reference == nullptr && c.mpc().horizon() < 2) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "the LOS+PID controller without a path reads each step's reference_preview of "
+          "N = mpc.horizon poses and needs N >= 2, got ",
+          c.mpc().horizon()));
     }
     control::LosPidConfig l;
     l.ship = *ship;

@@ -493,10 +493,14 @@ TEST(ConfigConvertTest, BuildControllerForEveryKind) {
     ASSERT_TRUE((*ctl)->Step(in, &r).ok()) << c->ShortDebugString();
     EXPECT_TRUE(r.applied.allFinite());
   }
-  // LOS+PID needs a path; the MPC can run from previews.
-  EXPECT_EQ(BuildController(Effective(los), nullptr).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  // Both run from previews without a path; LOS+PID needs N >= 2 of them.
+  EXPECT_TRUE(BuildController(Effective(los), nullptr).ok());
   EXPECT_TRUE(BuildController(Effective(ltv), nullptr).ok());
+  los.mutable_mpc()->set_horizon(1);
+  const absl::Status one = BuildController(Effective(los), nullptr).status();
+  EXPECT_EQ(one.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(one.message().find("N >= 2"), std::string::npos) << one;
+  EXPECT_TRUE(BuildController(Effective(los), *ref).ok());
 }
 
 TEST(ConfigConvertTest, MaxStepGapDefaultsAndBounds) {

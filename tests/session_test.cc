@@ -8,12 +8,11 @@
 #include <memory>
 #include <string>
 
-#include "google/protobuf/util/message_differencer.h"
-#include <gtest/gtest.h>
-
+#include "config/config_convert.h"
 #include "control/angles.h"
 #include "control/discretization.h"
-#include "config/config_convert.h"
+#include "google/protobuf/util/message_differencer.h"
+#include <gtest/gtest.h>
 
 namespace shipctl {
 namespace {
@@ -423,6 +422,47 @@ TEST(SessionTest, PreviewOnlySessionWorksWithPreviews) {
   *u.mutable_path() = Request().path();
   ASSERT_TRUE(d.session().Update(u).ok());
   ASSERT_TRUE(d.Step().ok());
+}
+
+// LOS+PID runs from previews as the MPC does: a session without a path is
+// created, each step needs a preview of exactly N = mpc.horizon poses, and
+// with them it steers onto the line (the same figures as with the path).
+TEST(SessionTest, LosPidPreviewOnlySessionWorksWithPreviews) {
+  v1::CreateSessionRequest req = Request(/*with_path=*/false);
+  req.mutable_config()->set_kind(v1::CONTROLLER_KIND_LOS_PID);
+  absl::StatusOr<std::unique_ptr<Session>> created = Session::Create(req);
+  ASSERT_TRUE(created.ok()) << created.status();
+  Driver d(std::move(*created));
+  const auto preview = [](v1::StepRequest* r, int n) {
+    for (int i = 1; i <= n; ++i) {
+      v1::Pose* p = r->add_reference_preview();
+      p->set_x_m(4.0 * (r->t_s() + 0.5 * i));
+    }
+  };
+  // No preview, or one of the wrong length: INVALID_ARGUMENT, nothing changes.
+  v1::StepRequest r = d.Next();
+  EXPECT_EQ(d.session().Step(r).status().code(), absl::StatusCode::kInvalidArgument);
+  preview(&r, 19);
+  EXPECT_EQ(d.session().Step(r).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_FALSE(d.session().has_stepped());
+  for (int k = 0; k < 300; ++k) {
+    r = d.Next();
+    preview(&r, 20);
+    absl::StatusOr<v1::StepReply> reply = d.Step(r);
+    ASSERT_TRUE(reply.ok()) << "step " << k << ": " << reply.status();
+    EXPECT_LE(std::abs(reply->applied().surge_n()), 2e5);
+    EXPECT_LE(std::abs(reply->applied().yaw_nm()), 3e5);
+  }
+  EXPECT_LT(std::abs(d.x()[1]), 0.5);
+  EXPECT_NEAR(d.x()[0], 4.0 * 150, 2.0);
+  // A step without a preview is still refused.
+  EXPECT_EQ(d.session().Step(d.Next()).status().code(), absl::StatusCode::kInvalidArgument);
+  // N = 1 cannot give the speed: refused at creation (with a path it is fine).
+  req.mutable_config()->mutable_mpc()->set_horizon(1);
+  req.mutable_config()->mutable_mpc()->set_control_horizon(1);
+  EXPECT_EQ(Session::Create(req).status().code(), absl::StatusCode::kInvalidArgument);
+  *req.mutable_path() = Request().path();
+  EXPECT_TRUE(Session::Create(req).ok()) << Session::Create(req).status();
 }
 
 TEST(SessionTest, TimeJumpBeyondMaxStepGapIsRejectedAndChangesNothing) {
