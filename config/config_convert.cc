@@ -109,6 +109,34 @@ absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& in) {
   const v1::ShipParameters& p = c.ship();
   control::ShipParams out{p.m11_kg(),   p.m22_kg(),   p.m33_kgm2(),
                           p.d11_kgps(), p.d22_kgps(), p.d33_kgm2ps()};
+  out.m23 = p.m23_kgm();
+  out.d23 = p.d23_kgmps();
+  out.d32 = p.d32_kgmps();
+  out.du_quad = p.du_quad_kgpm();
+  out.dv_quad = p.dv_quad_kgpm();
+  out.dr_quad = p.dr_quad_kgm2();
+  const struct {
+    double v;
+    const char* name;
+  } terms[] = {{out.m23, "ship.m23_kgm"},          {out.d23, "ship.d23_kgmps"},
+               {out.d32, "ship.d32_kgmps"},        {out.du_quad, "ship.du_quad_kgpm"},
+               {out.dv_quad, "ship.dv_quad_kgpm"}, {out.dr_quad, "ship.dr_quad_kgm2"}};
+  for (const auto& t : terms) {
+    if (!std::isfinite(t.v))
+      return absl::InvalidArgumentError(absl::StrCat(t.name, " is not finite"));
+  }
+  for (int i = 3; i < 6; ++i) {
+    if (terms[i].v < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(terms[i].name, " must be >= 0, got ", terms[i].v));
+    }
+  }
+  if (!(out.m23 * out.m23 < out.m22 * out.m33)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ship.m23_kgm (m23) must have m23^2 < ship.m22_kg x ship.m33_kgm2 (M positive "
+                     "definite), got ",
+                     out.m23));
+  }
   SHIPCTL_RETURN_IF_ERROR(out.Validate());
   return out;
 }
@@ -121,6 +149,12 @@ v1::ShipParameters FromShipParams(const control::ShipParams& p) {
   out.set_d11_kgps(p.d11);
   out.set_d22_kgps(p.d22);
   out.set_d33_kgm2ps(p.d33);
+  out.set_m23_kgm(p.m23);
+  out.set_d23_kgmps(p.d23);
+  out.set_d32_kgmps(p.d32);
+  out.set_du_quad_kgpm(p.du_quad);
+  out.set_dv_quad_kgpm(p.dv_quad);
+  out.set_dr_quad_kgm2(p.dr_quad);
   return out;
 }
 

@@ -4,7 +4,6 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
-
 #include "control/ship_model.h"
 
 namespace shipctl::control {
@@ -52,6 +51,13 @@ using Sensitivity = Eigen::Matrix<double, 6, 6>;
 // (ShipDynamicsJacobians) instead of a dense 6 x 6 product.
 void SensitivityRate(const ShipParams& p, const Vector6d& x, const Sensitivity& w,
                      Sensitivity* out) {
+  if (!p.Diagonal()) {
+    // The full model's kinetics block is dense: the plain product.
+    const ShipJacobians jac = ShipDynamicsJacobians(p, x);
+    out->noalias() = jac.A * w;
+    out->rightCols<2>() += jac.B;
+    return;
+  }
   const double psi = x[kPsi], u = x[kU], v = x[kV], r = x[kR];
   const double c = std::cos(psi), s = std::sin(psi);
   const double a_x_psi = -u * s - v * c, a_y_psi = u * c - v * s;

@@ -1,11 +1,22 @@
 // The 3-DOF underactuated ship model of paper eq. 1-6 (docs/design.md, "Model").
 //
 //   eta_dot = J(psi) nu + [V_c; 0]
-//   M nu_dot + C(nu) nu + D nu = F (tau + d),     F = [[1,0],[0,0],[0,1]]
+//   M nu_dot + C(nu) nu + D(nu) nu = F (tau + d),     F = [[1,0],[0,0],[0,1]]
 //
 // nu is the velocity relative to the water; V_c is an earth-fixed ocean
 // current (north, east), zero in the paper. d is the lumped disturbance of
 // eq. 11 in the input channels (N, N m). There is no sway input.
+//
+// The paper's model is diagonal and linear: M = diag(m11, m22, m33),
+// D = diag(d11, d22, d33). ShipParams' further terms give the full
+// manoeuvring model in Fossen's form (Handbook of Marine Craft Hydrodynamics
+// and Motion Control, 2011, ch. 6-7):
+//   M = [[m11, 0, 0], [0, m22, m23], [0, m23, m33]]   (symmetric)
+//   C(nu) = [[0, 0, -(m22 v + m23 r)], [0, 0, m11 u], [m22 v + m23 r, -m11 u, 0]]
+//   D(nu) = [[d11, 0, 0], [0, d22, d23], [0, d32, d33]]
+//           + diag(du_quad |u|, dv_quad |v|, dr_quad |r|)
+// With those terms all 0 the functions below evaluate the diagonal model's
+// own expressions (bit for bit what they computed before the full model).
 #ifndef SHIPCTL_CONTROL_SHIP_MODEL_H_
 #define SHIPCTL_CONTROL_SHIP_MODEL_H_
 

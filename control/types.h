@@ -35,8 +35,23 @@ struct ShipParams {
   double d11 = 215e2;    // kg/s
   double d22 = 177e3;    // kg/s
   double d33 = 802e4;    // kg m^2/s
+  // The full 3-DOF manoeuvring model (Fossen's form, ship_model.h); all 0 is
+  // the paper's diagonal linear model.
+  double m23 = 0;      // sway-yaw added mass, M symmetric (m32 = m23), kg m
+  double d23 = 0;      // sway damping from the yaw rate, kg m/s
+  double d32 = 0;      // yaw damping from the sway speed, kg m/s
+  double du_quad = 0;  // quadratic surge damping (on |u| u), kg/m
+  double dv_quad = 0;  // quadratic sway damping (on |v| v), kg/m
+  double dr_quad = 0;  // quadratic yaw damping (on |r| r), kg m^2
 
-  // OK when every parameter is finite and > 0.
+  // Whether the coupling and quadratic terms are all 0.
+  bool Diagonal() const {
+    return m23 == 0 && d23 == 0 && d32 == 0 && du_quad == 0 && dv_quad == 0 && dr_quad == 0;
+  }
+
+  // OK when the six diagonal parameters are finite and > 0, the couplings
+  // finite, the quadratic terms finite and >= 0, and M positive definite
+  // (m23^2 < m22 m33).
   absl::Status Validate() const;
 };
 

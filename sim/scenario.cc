@@ -6,7 +6,6 @@
 #include <string>
 
 #include "absl/strings/str_cat.h"
-
 #include "common/file.h"
 #include "common/text_proto.h"
 #include "config/config_convert.h"
@@ -99,6 +98,8 @@ absl::StatusOr<v1::Scenario> EffectiveScenario(const v1::Scenario& scenario) {
   }
   // The plant defaults to the controller's nominal model (no mismatch).
   const shipctl::v1::ShipParameters& nominal = s.controller().ship();
+  // A plant not given at all is the nominal model, full-model terms included.
+  if (!s.has_plant()) *s.mutable_plant() = nominal;
   shipctl::v1::ShipParameters* plant = s.mutable_plant();
   if (plant->m11_kg() == 0) plant->set_m11_kg(nominal.m11_kg());
   if (plant->m22_kg() == 0) plant->set_m22_kg(nominal.m22_kg());

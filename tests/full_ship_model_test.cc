@@ -1,0 +1,285 @@
+// The full 3-DOF manoeuvring model (control/ship_model.h, Fossen's form):
+// symmetric M with the sway-yaw term, D with the sway-yaw couplings,
+// quadratic damping, Coriolis from the full M. Its Jacobians against
+// central differences, the paper's factorisation, the RK4 map's Jacobians,
+// validation, the conversion from ShipParameters, and the simulator's plant.
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include "config/config_convert.h"
+#include "control/discretization.h"
+#include "control/ship_model.h"
+#include <gtest/gtest.h>
+
+#include "sim/control_link.h"
+#include "sim/disturbances.h"
+#include "sim/plant.h"
+#include "sim/runner.h"
+#include "sim/scenario.h"
+
+namespace shipctl::control {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+// The paper's ship with couplings and quadratic drag of plausible size: at
+// 8 m/s the quadratic surge drag equals the linear one, m23 is 9 % of
+// sqrt(m22 m33).
+ShipParams FullShip() {
+  ShipParams p;
+  p.m23 = 3e5;
+  p.d23 = 4e5;
+  p.d32 = -2e5;
+  p.du_quad = 2700;
+  p.dv_quad = 2e4;
+  p.dr_quad = 1e8;
+  return p;
+}
+
+Vector6d RandomState(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> pos(-2000.0, 2000.0), psi(-3 * kPi, 3 * kPi), u(-2.0, 8.0),
+      v(-1.5, 1.5), r(-0.2, 0.2);
+  Vector6d x;
+  x << pos(rng), pos(rng), psi(rng), u(rng), v(rng), r(rng);
+  return x;
+}
+
+Vector2d RandomInput(std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> tu(-2e5, 2e5), tr(-3e5, 3e5);
+  return Vector2d(tu(rng), tr(rng));
+}
+
+// Entry-wise, relative to the largest entry of the row.
+template <typename M>
+void ExpectRowsNear(const M& analytic, const M& numeric, double rel, const char* what) {
+  for (int i = 0; i < analytic.rows(); ++i) {
+    const double scale = std::max(analytic.row(i).cwiseAbs().maxCoeff(), 1e-300);
+    for (int j = 0; j < analytic.cols(); ++j) {
+      EXPECT_LE(std::abs(analytic(i, j) - numeric(i, j)), rel * scale)
+          << what << "(" << i << ", " << j << "): analytic " << analytic(i, j) << ", numeric "
+          << numeric(i, j);
+    }
+  }
+}
+
+TEST(FullShipModelTest, IsNotTheDiagonalModel) {
+  EXPECT_TRUE(ShipParams().Diagonal());
+  EXPECT_FALSE(FullShip().Diagonal());
+  EXPECT_TRUE(FullShip().Validate().ok()) << FullShip().Validate();
+}
+
+TEST(FullShipModelTest, JacobiansMatchCentralDifferencesAtRandomStates) {
+  const ShipParams p = FullShip();
+  std::mt19937_64 rng(42);
+  for (int trial = 0; trial < 200; ++trial) {
+    const Vector6d x = RandomState(rng);
+    const Vector2d tau = RandomInput(rng), d = 0.2 * RandomInput(rng);
+    const Vector2d current(0.4, -0.3);
+    const ShipJacobians jac = ShipDynamicsJacobians(p, x);
+    Matrix6d a;
+    for (int j = 0; j < 6; ++j) {
+      const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
+      Vector6d xp = x, xm = x;
+      xp[j] += h;
+      xm[j] -= h;
+      a.col(j) =
+          (ShipDynamics(p, xp, tau, d, current) - ShipDynamics(p, xm, tau, d, current)) / (2 * h);
+    }
+    ExpectRowsNear(jac.A, a, 1e-6, "A");
+    Matrix62d b;
+    for (int j = 0; j < 2; ++j) {
+      Vector2d e = Vector2d::Zero();
+      e[j] = 1e3;  // f is affine in tau
+      b.col(j) =
+          (ShipDynamics(p, x, tau + e, d, current) - ShipDynamics(p, x, tau - e, d, current)) / 2e3;
+    }
+    ExpectRowsNear(jac.B, b, 1e-6, "B");
+    if (HasFailure()) {
+      ADD_FAILURE() << "at state " << x.transpose();
+      return;
+    }
+  }
+  // The yaw moment also drives sway through m23 (M^-1 F); still no sway input.
+  const Matrix62d b = InputMatrixB(p);
+  EXPECT_EQ(b, ShipDynamicsJacobians(p, Vector6d::Zero()).B);
+  EXPECT_NE(b(kV, 1), 0.0);
+  EXPECT_EQ(b(kV, 0), 0.0);
+  EXPECT_DOUBLE_EQ(b(kR, 1), p.m22 / (p.m22 * p.m33 - p.m23 * p.m23));
+}
+
+TEST(FullShipModelTest, BilinearFactorisationReproducesTheDynamics) {
+  const ShipParams p = FullShip();
+  std::mt19937_64 rng(11);
+  for (int trial = 0; trial < 200; ++trial) {
+    const Vector6d x = RandomState(rng);
+    const Vector2d tau = RandomInput(rng);
+    const Vector6d f = ShipDynamics(p, x, tau);
+    const Vector6d g = BilinearA(p, x) * x + InputMatrixB(p) * tau;
+    for (int i = 0; i < 6; ++i) {
+      EXPECT_NEAR(g[i], f[i], 1e-12 * (1.0 + std::abs(f[i]))) << "component " << i;
+    }
+  }
+}
+
+// With its terms vanishingly small the full model's expressions give the
+// diagonal model's numbers (the two code paths are one model).
+TEST(FullShipModelTest, VanishingTermsGiveTheDiagonalModel) {
+  ShipParams tiny;
+  tiny.m23 = 1e-300;
+  ASSERT_FALSE(tiny.Diagonal());
+  const ShipParams diagonal;
+  std::mt19937_64 rng(5);
+  for (int trial = 0; trial < 50; ++trial) {
+    const Vector6d x = RandomState(rng);
+    const Vector2d tau = RandomInput(rng);
+    const Vector6d f = ShipDynamics(tiny, x, tau), g = ShipDynamics(diagonal, x, tau);
+    for (int i = 0; i < 6; ++i) EXPECT_NEAR(f[i], g[i], 1e-12 * (1 + std::abs(g[i])));
+    ExpectRowsNear(ShipDynamicsJacobians(tiny, x).A, ShipDynamicsJacobians(diagonal, x).A, 1e-12,
+                   "A");
+    ExpectRowsNear(BilinearA(tiny, x), BilinearA(diagonal, x), 1e-12, "A(x)");
+  }
+  ExpectRowsNear(InputMatrixB(tiny), InputMatrixB(diagonal), 1e-12, "B");
+}
+
+TEST(FullShipModelTest, Rk4JacobiansMatchFiniteDifferences) {
+  const ShipParams p = FullShip();
+  std::mt19937_64 rng(2);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Vector6d x = RandomState(rng);
+    const Vector2d tau = RandomInput(rng), d = 0.2 * RandomInput(rng);
+    const Vector2d current(-0.4, 0.5);
+    DiscreteStep step;
+    Rk4StepWithJacobians(p, x, tau, d, current, 0.5, 2, &step);
+    const Vector6d ref = Rk4Step(p, x, tau, d, current, 0.5, 2);
+    for (int i = 0; i < 6; ++i) EXPECT_NEAR(step.x_next[i], ref[i], 1e-12 * (1 + std::abs(ref[i])));
+    Matrix6d a;
+    for (int j = 0; j < 6; ++j) {
+      const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
+      Vector6d xp = x, xm = x;
+      xp[j] += h;
+      xm[j] -= h;
+      a.col(j) =
+          (Rk4Step(p, xp, tau, d, current, 0.5, 2) - Rk4Step(p, xm, tau, d, current, 0.5, 2)) /
+          (2 * h);
+    }
+    Matrix62d b;
+    for (int j = 0; j < 2; ++j) {
+      Vector2d e = Vector2d::Zero();
+      e[j] = 10.0;
+      b.col(j) = (Rk4Step(p, x, tau + e, d, current, 0.5, 2) -
+                  Rk4Step(p, x, tau - e, d, current, 0.5, 2)) /
+                 20.0;
+    }
+    ExpectRowsNear(step.A, a, 1e-6, "A");
+    ExpectRowsNear(step.B, b, 1e-6, "B");
+    if (HasFailure()) return;
+  }
+}
+
+TEST(FullShipModelTest, ValidationRefusesAnIndefiniteMassMatrixAndNegativeDrag) {
+  ShipParams p = FullShip();
+  p.m23 = std::sqrt(p.m22 * p.m33);
+  EXPECT_EQ(p.Validate().code(), absl::StatusCode::kInvalidArgument);
+  p = FullShip();
+  p.dv_quad = -1;
+  EXPECT_EQ(p.Validate().code(), absl::StatusCode::kInvalidArgument);
+  p = FullShip();
+  p.d23 = std::nan("");
+  EXPECT_EQ(p.Validate().code(), absl::StatusCode::kInvalidArgument);
+  // Negative couplings are physical.
+  p = FullShip();
+  p.m23 = -p.m23;
+  EXPECT_TRUE(p.Validate().ok());
+}
+
+TEST(FullShipModelTest, ShipParametersCarryTheTermsAndAreChecked) {
+  v1::ShipParameters sp = FromShipParams(FullShip());
+  EXPECT_EQ(sp.m23_kgm(), 3e5);
+  EXPECT_EQ(sp.dr_quad_kgm2(), 1e8);
+  absl::StatusOr<ShipParams> back = ToShipParams(sp);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->m23, 3e5);
+  EXPECT_EQ(back->d23, 4e5);
+  EXPECT_EQ(back->d32, -2e5);
+  EXPECT_EQ(back->du_quad, 2700);
+  EXPECT_EQ(back->dv_quad, 2e4);
+  EXPECT_EQ(back->dr_quad, 1e8);
+  sp.set_m23_kgm(4e6);  // > sqrt(m22 m33) = 3.36e6
+  absl::Status s = ToShipParams(sp).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("ship.m23_kgm"), std::string::npos) << s;
+  sp = FromShipParams(FullShip());
+  sp.set_du_quad_kgpm(-1);
+  s = ToShipParams(sp).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("ship.du_quad_kgpm"), std::string::npos) << s;
+  // Through the configuration: the terms are kept as given, 0 by default.
+  v1::ControllerConfig c;
+  *c.mutable_ship() = FromShipParams(FullShip());
+  absl::StatusOr<v1::ControllerConfig> e = EffectiveControllerConfig(c);
+  ASSERT_TRUE(e.ok()) << e.status();
+  EXPECT_EQ(e->ship().dv_quad_kgpm(), 2e4);
+  e = EffectiveControllerConfig(v1::ControllerConfig());
+  ASSERT_TRUE(e.ok());
+  EXPECT_EQ(e->ship().m23_kgm(), 0.0);
+  c.mutable_ship()->set_m23_kgm(4e6);
+  EXPECT_EQ(EffectiveControllerConfig(c).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+// The plant integrates the full model: the steady surge speed under a held
+// thrust solves d11 U + du_quad U^2 = tau (straight ahead: v = r = 0).
+TEST(FullShipModelTest, ThePlantIntegratesTheFullModel) {
+  const ShipParams p = FullShip();
+  absl::StatusOr<sim::Plant> plant = sim::Plant::Create(p, InputBounds(), Vector6d::Zero());
+  ASSERT_TRUE(plant.ok()) << plant.status();
+  const double tau = 1.5e5;
+  sim::ZeroDisturbance none;
+  for (int k = 0; k < 600; ++k) {
+    ASSERT_TRUE(plant->Advance(Vector2d(tau, 0), 0.5, 10, none, 0.5 * k).ok());
+  }
+  const double want = (-p.d11 + std::sqrt(p.d11 * p.d11 + 4 * p.du_quad * tau)) / (2 * p.du_quad);
+  EXPECT_NEAR(plant->state()[kU], want, 1e-6 * want);
+  EXPECT_LT(want, tau / p.d11);  // slower than the linear model's steady speed
+  // A yaw moment makes it sway through m23 from the first instant.
+  absl::StatusOr<sim::Plant> turning = sim::Plant::Create(p, InputBounds(), Vector6d::Zero());
+  ASSERT_TRUE(turning.ok());
+  ASSERT_TRUE(turning->Advance(Vector2d(0, 1e5), 0.1, 10, none, 0.0).ok());
+  EXPECT_LT(turning->state()[kV], 0.0);  // -m23 / det x tau_r
+}
+
+// Closed loop on the paper's path (cut to 450 s: the line and the first
+// half of the circle) with a full-model plant: the LTV MPC whose model is the
+// full one tracks, and better than with the paper's diagonal model of the
+// same ship. Measured on the whole paper scenario (800 s, direct observer):
+// 0.074 m RMS with the full model, 0.244 m with the diagonal one (0.020 m
+// when plant and model are both diagonal).
+double ClosedLoopRms(bool full_nominal) {
+  absl::StatusOr<sim::v1::Scenario> s =
+      sim::LoadScenarioFile(std::string(SHIPCTL_SOURCE_DIR) + "/sim/scenarios/paper.textproto");
+  EXPECT_TRUE(s.ok()) << s.status();
+  s->set_duration_s(450);
+  *s->mutable_plant() = FromShipParams(FullShip());
+  if (full_nominal) *s->mutable_controller()->mutable_ship() = FromShipParams(FullShip());
+  absl::StatusOr<sim::v1::Scenario> e = sim::EffectiveScenario(*s);
+  EXPECT_TRUE(e.ok()) << e.status();
+  if (!e.ok()) return -1;
+  EXPECT_EQ(e->plant().m23_kgm(), 3e5);
+  std::unique_ptr<sim::ControlLink> link = sim::MakeInProcessLink();
+  absl::StatusOr<sim::RunResult> r = sim::RunClosedLoop(*e, *link, {});
+  EXPECT_TRUE(r.ok()) << r.status();
+  if (!r.ok()) return -1;
+  EXPECT_EQ(r->window.fallbacks, 0);
+  return r->window.position_error_m.rms();
+}
+
+TEST(FullShipModelTest, TheMpcWithTheFullModelTracksAFullModelPlant) {
+  const double full = ClosedLoopRms(true);
+  const double diagonal = ClosedLoopRms(false);
+  EXPECT_GT(full, 0);
+  EXPECT_LT(full, 0.2);
+  EXPECT_LT(full, diagonal) << "full " << full << " m, diagonal " << diagonal << " m";
+}
+
+}  // namespace
+}  // namespace shipctl::control
