@@ -81,6 +81,25 @@ absl::Status CheckSteppableBounds(const control::InputBounds& b, const control::
         "bounds: the yaw bound over ship.m33_kgm2 must be <= ", kMaxYawAccelerationRadps2,
         " rad/s^2, got ", yaw));
   }
+  // Quadratic damping shortens the time constant with speed: at the linear
+  // model's steady speeds at full input (more than the vessel reaches) it
+  // must stay within the integrations' range too.
+  const double speed = std::max(std::abs(b.min[0]), std::abs(b.max[0])) / p.d11;
+  const double rate = std::max(std::abs(b.min[1]), std::abs(b.max[1])) / p.d33;
+  const struct {
+    double m, dq, speed;
+    const char* name;
+  } quads[] = {{p.m11, p.du_quad, speed, "ship.du_quad_kgpm"},
+               {p.m22, p.dv_quad, speed, "ship.dv_quad_kgpm"},
+               {p.m33, p.dr_quad, rate, "ship.dr_quad_kgm2"}};
+  for (const auto& q : quads) {
+    const double t = q.m / (2 * q.dq * q.speed);
+    if (q.dq > 0 && !(t >= kMinDampingTimeConstantS)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          q.name, ": the damping time constant at the steady speed of full input must be >= ",
+          kMinDampingTimeConstantS, " s, got ", t, " s"));
+    }
+  }
   return absl::OkStatus();
 }
 

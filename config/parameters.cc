@@ -842,6 +842,11 @@ std::string ConfigurationReferenceMarkdown() {
       ", ", kMaxGyrationSquaredM2, "] m^2.\n",
       "- Damping time constants `m11/d11`, `m22/d22`, `m33/d33` >= ", kMinDampingTimeConstantS,
       " s.\n", "- `ship.m23_kgm`^2 < `ship.m22_kg` x `ship.m33_kgm2` (M positive definite).\n",
+      "- Quadratic damping: `m11 / (2 du_quad U)`, `m22 / (2 dv_quad U)`, `m33 / (2 dr_quad R)` "
+      ">= ",
+      kMinDampingTimeConstantS,
+      " s, with U, R the linear model's steady speed and yaw "
+      "rate at full input.\n",
       "- `bounds`: min < max in each channel; max |surge bound| / `ship.m11_kg` <= ",
       kMaxSurgeAccelerationMps2,
       " m/s^2; max |yaw bound| / `ship.m33_kgm2` <= ", kMaxYawAccelerationRadps2, " rad/s^2.\n",

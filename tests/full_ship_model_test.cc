@@ -225,6 +225,13 @@ TEST(FullShipModelTest, ShipParametersCarryTheTermsAndAreChecked) {
   EXPECT_EQ(e->ship().m23_kgm(), 0.0);
   c.mutable_ship()->set_m23_kgm(4e6);
   EXPECT_EQ(EffectiveControllerConfig(c).status().code(), absl::StatusCode::kInvalidArgument);
+  // Quadratic drag so strong that the time constant at speed leaves the
+  // integrations' range: refused, naming the field.
+  *c.mutable_ship() = FromShipParams(FullShip());
+  c.mutable_ship()->set_dr_quad_kgm2(1e12);
+  s = EffectiveControllerConfig(c).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("ship.dr_quad_kgm2"), std::string::npos) << s;
 }
 
 // The plant integrates the full model: the steady surge speed under a held
