@@ -81,6 +81,25 @@ absl::Status CheckSteppableBounds(const control::InputBounds& b, const control::
         "bounds: the yaw bound over ship.m33_kgm2 must be <= ", kMaxYawAccelerationRadps2,
         " rad/s^2, got ", yaw));
   }
+  // Quadratic damping shortens the time constant with speed: at the linear
+  // model's steady speeds at full input (more than the vessel reaches) it
+  // must stay within the integrations' range too.
+  const double speed = std::max(std::abs(b.min[0]), std::abs(b.max[0])) / p.d11;
+  const double rate = std::max(std::abs(b.min[1]), std::abs(b.max[1])) / p.d33;
+  const struct {
+    double m, dq, speed;
+    const char* name;
+  } quads[] = {{p.m11, p.du_quad, speed, "ship.du_quad_kgpm"},
+               {p.m22, p.dv_quad, speed, "ship.dv_quad_kgpm"},
+               {p.m33, p.dr_quad, rate, "ship.dr_quad_kgm2"}};
+  for (const auto& q : quads) {
+    const double t = q.m / (2 * q.dq * q.speed);
+    if (q.dq > 0 && !(t >= kMinDampingTimeConstantS)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          q.name, ": the damping time constant at the steady speed of full input must be >= ",
+          kMinDampingTimeConstantS, " s, got ", t, " s"));
+    }
+  }
   return absl::OkStatus();
 }
 
@@ -109,6 +128,34 @@ absl::StatusOr<control::ShipParams> ToShipParams(const v1::ShipParameters& in) {
   const v1::ShipParameters& p = c.ship();
   control::ShipParams out{p.m11_kg(),   p.m22_kg(),   p.m33_kgm2(),
                           p.d11_kgps(), p.d22_kgps(), p.d33_kgm2ps()};
+  out.m23 = p.m23_kgm();
+  out.d23 = p.d23_kgmps();
+  out.d32 = p.d32_kgmps();
+  out.du_quad = p.du_quad_kgpm();
+  out.dv_quad = p.dv_quad_kgpm();
+  out.dr_quad = p.dr_quad_kgm2();
+  const struct {
+    double v;
+    const char* name;
+  } terms[] = {{out.m23, "ship.m23_kgm"},          {out.d23, "ship.d23_kgmps"},
+               {out.d32, "ship.d32_kgmps"},        {out.du_quad, "ship.du_quad_kgpm"},
+               {out.dv_quad, "ship.dv_quad_kgpm"}, {out.dr_quad, "ship.dr_quad_kgm2"}};
+  for (const auto& t : terms) {
+    if (!std::isfinite(t.v))
+      return absl::InvalidArgumentError(absl::StrCat(t.name, " is not finite"));
+  }
+  for (int i = 3; i < 6; ++i) {
+    if (terms[i].v < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(terms[i].name, " must be >= 0, got ", terms[i].v));
+    }
+  }
+  if (!(out.m23 * out.m23 < out.m22 * out.m33)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("ship.m23_kgm (m23) must have m23^2 < ship.m22_kg x ship.m33_kgm2 (M positive "
+                     "definite), got ",
+                     out.m23));
+  }
   SHIPCTL_RETURN_IF_ERROR(out.Validate());
   return out;
 }
@@ -121,6 +168,12 @@ v1::ShipParameters FromShipParams(const control::ShipParams& p) {
   out.set_d11_kgps(p.d11);
   out.set_d22_kgps(p.d22);
   out.set_d33_kgm2ps(p.d33);
+  out.set_m23_kgm(p.m23);
+  out.set_d23_kgmps(p.d23);
+  out.set_d32_kgmps(p.d32);
+  out.set_du_quad_kgpm(p.du_quad);
+  out.set_dv_quad_kgpm(p.dv_quad);
+  out.set_dr_quad_kgm2(p.dr_quad);
   return out;
 }
 
@@ -305,8 +358,13 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   if (!observer.ok()) return observer.status();
 
   if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) {
-    if (reference == nullptr) {
-      return absl::InvalidArgumentError("the LOS+PID controller needs a path");
+    // Without a path every step's reference_preview (N = mpc.horizon poses)
+    // is the reference; the controller needs two of them for the speed.
+    if (reference == nullptr && c.mpc().horizon() < 2) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "the LOS+PID controller without a path reads each step's reference_preview of "
+          "N = mpc.horizon poses and needs N >= 2, got ",
+          c.mpc().horizon()));
     }
     control::LosPidConfig l;
     l.ship = *ship;
