@@ -514,12 +514,15 @@ TEST(ListenerLimitsTest, KubernetesConfigAgreesWithTheBinary) {
   for (const std::string& name : flags) {
     EXPECT_TRUE(absl::StrContains(help, "--" + name + " ")) << "unknown flag --" << name;
   }
-  // --threads 0 is "no cap" in the binary; the ConfigMap must not promise
-  // something else.
+  // --threads 0 is "no cap" in the binary, except with --session_store
+  // (which these manifests use), where it is 16 workers; the ConfigMap must
+  // not promise something else.
   EXPECT_TRUE(absl::StrContains(help, "0: no cap")) << help;
+  EXPECT_TRUE(absl::StrContains(help, "--session_store, where 0 means 16")) << help;
+  ASSERT_TRUE(flags.contains("session_store"));
   std::smatch threads;
   ASSERT_TRUE(std::regex_search(configmap, threads, std::regex(R"(THREADS: "0".*)")));
-  EXPECT_TRUE(absl::StrContains(threads.str(), "no cap")) << threads.str();
+  EXPECT_TRUE(absl::StrContains(threads.str(), "16 with --session_store")) << threads.str();
   EXPECT_FALSE(absl::StrContains(threads.str(), "per core")) << threads.str();
   // Plain-HTTP metrics on every interface only with a comment that says so.
   std::smatch metrics;
