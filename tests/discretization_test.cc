@@ -8,40 +8,19 @@
 #include <numbers>
 #include <random>
 
+#include "control/ship_model.h"
 #include <gtest/gtest.h>
 
-#include "control/ship_model.h"
+#include "tests/testing/model_checks.h"
 
 namespace shipctl::control {
 namespace {
 
+using test_support::ExpectRowsNear;
+using test_support::RandomInput;
+using test_support::RandomState;
+
 constexpr double kPi = std::numbers::pi;
-
-Vector6d RandomState(std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> pos(-500.0, 500.0), psi(-2 * kPi, 2 * kPi), u(-1.0, 6.0),
-      v(-0.8, 0.8), r(-0.1, 0.1);
-  Vector6d x;
-  x << pos(rng), pos(rng), psi(rng), u(rng), v(rng), r(rng);
-  return x;
-}
-
-Vector2d RandomInput(std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> tu(-2e5, 2e5), tr(-3e5, 3e5);
-  return Vector2d(tu(rng), tr(rng));
-}
-
-// |analytic - numeric| <= rel * (largest entry of the row), see ship_model_test.
-template <typename M>
-void ExpectRowsNear(const M& analytic, const M& numeric, double rel, const char* what) {
-  for (int i = 0; i < analytic.rows(); ++i) {
-    const double scale = std::max(analytic.row(i).cwiseAbs().maxCoeff(), 1e-300);
-    for (int j = 0; j < analytic.cols(); ++j) {
-      EXPECT_LE(std::abs(analytic(i, j) - numeric(i, j)), rel * scale)
-          << what << "(" << i << ", " << j << "): analytic " << analytic(i, j) << ", numeric "
-          << numeric(i, j);
-    }
-  }
-}
 
 struct Case {
   double dt;

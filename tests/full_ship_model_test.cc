@@ -17,9 +17,14 @@
 #include "sim/plant.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
+#include "tests/testing/model_checks.h"
 
 namespace shipctl::control {
 namespace {
+
+using test_support::ExpectRowsNear;
+using test_support::RandomInput;
+using test_support::RandomState;
 
 constexpr double kPi = std::numbers::pi;
 
@@ -35,32 +40,6 @@ ShipParams FullShip() {
   p.dv_quad = 2e4;
   p.dr_quad = 1e8;
   return p;
-}
-
-Vector6d RandomState(std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> pos(-2000.0, 2000.0), psi(-3 * kPi, 3 * kPi), u(-2.0, 8.0),
-      v(-1.5, 1.5), r(-0.2, 0.2);
-  Vector6d x;
-  x << pos(rng), pos(rng), psi(rng), u(rng), v(rng), r(rng);
-  return x;
-}
-
-Vector2d RandomInput(std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> tu(-2e5, 2e5), tr(-3e5, 3e5);
-  return Vector2d(tu(rng), tr(rng));
-}
-
-// Entry-wise, relative to the largest entry of the row.
-template <typename M>
-void ExpectRowsNear(const M& analytic, const M& numeric, double rel, const char* what) {
-  for (int i = 0; i < analytic.rows(); ++i) {
-    const double scale = std::max(analytic.row(i).cwiseAbs().maxCoeff(), 1e-300);
-    for (int j = 0; j < analytic.cols(); ++j) {
-      EXPECT_LE(std::abs(analytic(i, j) - numeric(i, j)), rel * scale)
-          << what << "(" << i << ", " << j << "): analytic " << analytic(i, j) << ", numeric "
-          << numeric(i, j);
-    }
-  }
 }
 
 TEST(FullShipModelTest, IsNotTheDiagonalModel) {

@@ -11,40 +11,16 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
+#include "tests/testing/model_checks.h"
+
 namespace shipctl::control {
 namespace {
 
+using test_support::ExpectRowsNear;
+using test_support::RandomInput;
+using test_support::RandomState;
+
 constexpr double kPi = std::numbers::pi;
-
-// A random state in the range the controller sees (and beyond: reversing,
-// sway and yaw rates larger than in the paper's turns, unwrapped headings).
-Vector6d RandomState(std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> pos(-2000.0, 2000.0), psi(-3 * kPi, 3 * kPi), u(-2.0, 8.0),
-      v(-1.5, 1.5), r(-0.2, 0.2);
-  Vector6d x;
-  x << pos(rng), pos(rng), psi(rng), u(rng), v(rng), r(rng);
-  return x;
-}
-
-Vector2d RandomInput(std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> tu(-2e5, 2e5), tr(-3e5, 3e5);
-  return Vector2d(tu(rng), tr(rng));
-}
-
-// Entry-wise comparison scaled by the largest entry of the row, so that the
-// tiny kinetics entries (1/m33 ~ 1.6e-8) are checked relative to their own
-// equation and not to the unit kinematics entries.
-template <typename M>
-void ExpectRowsNear(const M& analytic, const M& numeric, double rel, const char* what) {
-  for (int i = 0; i < analytic.rows(); ++i) {
-    const double scale = std::max(analytic.row(i).cwiseAbs().maxCoeff(), 1e-300);
-    for (int j = 0; j < analytic.cols(); ++j) {
-      EXPECT_LE(std::abs(analytic(i, j) - numeric(i, j)), rel * scale)
-          << what << "(" << i << ", " << j << "): analytic " << analytic(i, j) << ", numeric "
-          << numeric(i, j);
-    }
-  }
-}
 
 Matrix6d NumericA(const ShipParams& p, const Vector6d& x, const Vector2d& tau, const Vector2d& d,
                   const Vector2d& current) {
