@@ -136,14 +136,42 @@ TEST_F(SharedStoreTest, AReplicaThatLostTheSessionNeverAnswersFromItsCopy) {
   EXPECT_EQ(a->count(SessionManagerOptions::StoreEvent::kFenced), 1);
   EXPECT_FALSE(a->sessions->Contains(id));
   // Asked again, a reloads it: seq 3 is now behind the session (b answered
-  // 4), which is the session's own answer, the same b would give.
+  // 4), which is the session's own answer. b, whose copy a's reload made
+  // stale, checks before refusing (UNAVAILABLE, copy dropped), and on the
+  // retry gives the same answer.
   EXPECT_EQ(a->sessions->Step(StepK(id, 3)).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(b->sessions->Step(StepK(id, 3)).status().code(), absl::StatusCode::kUnavailable);
   EXPECT_EQ(b->sessions->Step(StepK(id, 3)).status().code(), absl::StatusCode::kFailedPrecondition);
   // A retry of the last step gets the cached reply wherever it lands.
   absl::StatusOr<v1::StepReply> retry_on_a = a->sessions->Step(StepK(id, 4));
   absl::StatusOr<v1::StepReply> retry_on_b = b->sessions->Step(StepK(id, 4));
   ASSERT_TRUE(retry_on_a.ok() && retry_on_b.ok());
   EXPECT_TRUE(SameReplyButIdAndTiming(*retry_on_a, *retry_on_b));
+}
+
+TEST_F(SharedStoreTest, ARefusalIsNeverJudgedAgainstAStaleCopy) {
+  std::unique_ptr<Replica> a = MakeReplica("a");
+  std::unique_ptr<Replica> b = MakeReplica("b");
+  const std::string id = a->sessions->Create(StraightLineCreate())->session_id();
+  // Steps 25 s apart (max_step_gap_s is 60 by default).
+  test_support::LineStep at;
+  at.sample_time_s = 25;
+  ASSERT_TRUE(a->sessions->Step(StepOnLine(id, 1, at)).ok());  // t = 25 on a
+  ASSERT_TRUE(b->sessions->Step(StepOnLine(id, 2, at)).ok());  // t = 50 on b
+  ASSERT_TRUE(b->sessions->Step(StepOnLine(id, 3, at)).ok());  // t = 75
+  // On a's copy (last t = 25) the step at t = 100 would "jump 75 s ahead";
+  // for the session (last t = 75) it is 25 s. a must not refuse it from
+  // its copy: it finds the copy stale and has the client retry.
+  absl::StatusOr<v1::StepReply> stale = a->sessions->Step(StepOnLine(id, 4, at));
+  EXPECT_EQ(stale.status().code(), absl::StatusCode::kUnavailable) << stale.status();
+  EXPECT_EQ(a->count(SessionManagerOptions::StoreEvent::kFenced), 1);
+  absl::StatusOr<v1::StepReply> retried = a->sessions->Step(StepOnLine(id, 4, at));
+  ASSERT_TRUE(retried.ok()) << retried.status();
+  EXPECT_EQ(retried->seq(), 4u);
+  // A refusal by the holder itself stands (and costs the copy nothing).
+  EXPECT_EQ(a->sessions->Step(StepOnLine(id, 3, at)).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(a->sessions->Contains(id));
 }
 
 TEST_F(SharedStoreTest, ARetryOfTheLastStepOnANewReplicaGetsTheCachedReply) {

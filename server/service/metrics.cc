@@ -189,8 +189,8 @@ void Metrics::RecordShed(RpcMethod method, ShedReason reason) {
 
 const std::vector<std::string>& Metrics::StoreOpNames() {
   // The operations of SharedSessionStore, as RedisStoreOptions::on_op names them.
-  static const std::vector<std::string> names = {"insert",  "claim",  "save", "load",
-                                                 "summary", "remove", "list", "ping"};
+  static const std::vector<std::string> names = {"insert", "claim", "save", "load", "summary",
+                                                 "remove", "list",  "ping", "epoch"};
   return names;
 }
 

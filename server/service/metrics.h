@@ -154,7 +154,7 @@ class Metrics final : public prometheus::Collectable {
   std::array<CodeCounters, kStepTransportCount> steps_{};
   std::array<LatencyHistogram, kStepTransportCount> step_latency_;
   void CollectStore(std::vector<prometheus::MetricFamily>* out) const;
-  static constexpr int kStoreOps = 8;
+  static constexpr int kStoreOps = 9;
   std::atomic<bool> store_enabled_{false};
   std::atomic<bool> store_up_{false};
   std::array<std::array<std::atomic<uint64_t>, 2>, kStoreOps> store_ops_{};

@@ -504,6 +504,17 @@ absl::StatusOr<StoredSession> RedisSessionStore::Load(const std::string& id) {
   return s;
 }
 
+absl::StatusOr<uint64_t> RedisSessionStore::Epoch(const std::string& id) {
+  absl::StatusOr<Reply> r = Run("epoch", -1, {"HGET", SessionKey(id), "epoch"});
+  if (!r.ok()) return r.status();
+  if ((*r)->type == REDIS_REPLY_NIL) return NoSession(id);
+  uint64_t epoch = 0;
+  if ((*r)->type != REDIS_REPLY_STRING || !absl::SimpleAtoi(Str(**r), &epoch)) {
+    return Malformed("epoch");
+  }
+  return epoch;
+}
+
 absl::StatusOr<StoredSummary> RedisSessionStore::Summary(const std::string& id) {
   absl::StatusOr<Reply> r =
       Run("summary", -1, {"HMGET", SessionKey(id), "owner", "created", "info", "progress"});

@@ -87,6 +87,7 @@ class RedisSessionStore final : public SharedSessionStore {
   absl::Status Save(const std::string& id, uint64_t epoch, const StoredUpdate& update,
                     absl::Duration ttl) override;
   absl::StatusOr<StoredSession> Load(const std::string& id) override;
+  absl::StatusOr<uint64_t> Epoch(const std::string& id) override;
   absl::StatusOr<StoredSummary> Summary(const std::string& id) override;
   absl::Status Remove(const std::string& id, std::optional<uint64_t> epoch) override;
   absl::StatusOr<std::vector<StoredSummary>> List(int64_t after_created_unix_ns,

@@ -341,7 +341,23 @@ absl::StatusOr<v1::StepReply> SessionManager::StepEntry(Entry& e, const v1::Step
           "run");
     }
     reply = e.session->Step(request);
-    if (!reply.ok()) return reply.status();
+    if (!reply.ok()) {
+      // A refusal (time going backwards, a jump too far ahead, an old seq)
+      // judged against a copy that another replica has since advanced would
+      // be wrong: answer it only while this replica still holds the
+      // session; otherwise drop the copy (UNAVAILABLE: the retry reloads it).
+      if (options_.shared_store != nullptr) {
+        absl::StatusOr<uint64_t> epoch = options_.shared_store->Epoch(e.id);
+        if (!epoch.ok() || *epoch != e.epoch) {
+          *store_failure = epoch.ok() ? absl::AbortedError(absl::StrCat(
+                                            "session ", QuoteId(e.id), " was taken over (epoch ",
+                                            *epoch, ", this replica held ", e.epoch, ")"))
+                                      : epoch.status();
+          CloseLocked(e);
+        }
+      }
+      return reply.status();
+    }
     const absl::Time now = options_.clock();
     if (replay) {
       // Nothing changed, and the store already has this state.

@@ -96,6 +96,9 @@ class SharedSessionStore {
 
   // The session as stored, without claiming it (Export).
   virtual absl::StatusOr<StoredSession> Load(const std::string& id) = 0;
+  // The session's current epoch (is a copy at some epoch still the
+  // holder's?). NotFound when there is none.
+  virtual absl::StatusOr<uint64_t> Epoch(const std::string& id) = 0;
   // Owner, info and progress only (GetSession, and ownership checks).
   virtual absl::StatusOr<StoredSummary> Summary(const std::string& id) = 0;
 
