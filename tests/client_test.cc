@@ -579,6 +579,25 @@ TEST(ControlStreamTest, StreamCancelledByTheServerIsReopened) {
   EXPECT_EQ(stream->streams_opened(), 2);
 }
 
+// A proxy (HAProxy) ends the client's stream without a gRPC status when the
+// replica behind it dies mid-stream; the client sees UNKNOWN. ship_server
+// never answers UNKNOWN, so the stream is re-opened and the seq re-sent.
+TEST(ControlStreamTest, StreamEndedWithUnknownIsReopened) {
+  FakeShipControl service;
+  service.break_after = 2;
+  service.break_status = grpc::Status(grpc::StatusCode::UNKNOWN, "No status received");
+  FakeServer server(&service);
+  ASSERT_TRUE(server.ok());
+  auto client = MustConnect(FastOptions(server.target()));
+  auto stream = client->OpenStream();
+  for (uint64_t seq = 1; seq <= 4; ++seq) {
+    auto reply = stream->Step(MakeStep(seq));
+    ASSERT_TRUE(reply.ok()) << reply.status();
+    EXPECT_EQ(reply->seq(), seq);
+  }
+  EXPECT_EQ(stream->streams_opened(), 2);
+}
+
 TEST(ControlStreamTest, NonRetryableErrorIsReturnedAndTheNextStepUsesANewStream) {
   FakeShipControl service;
   FakeServer server(&service);
