@@ -27,8 +27,8 @@
 #include "gtest/gtest.h"
 
 #include "client/ship_control_client.h"
-#include "shipctl/v1/control_service.grpc.pb.h"
 #include "shipctl/sim/v1/scenario.pb.h"
+#include "shipctl/v1/control_service.grpc.pb.h"
 
 // The real server, when the service library is there (it is written
 // concurrently with this client).
@@ -544,10 +544,12 @@ TEST(ControlStreamTest, BrokenStreamIsReopenedAndTheSameSeqResent) {
   }
 }
 
-TEST(ControlStreamTest, StreamEndedByServerWithoutReplyIsReopened) {
+// The first stream ends with `status` before replying to its third step:
+// every step is still answered, on a second stream.
+void ExpectReopenedAfterTheStreamEndsWith(const grpc::Status& status) {
   FakeShipControl service;
   service.break_after = 2;
-  service.break_status = grpc::Status::OK;  // the server just hangs up
+  service.break_status = status;
   FakeServer server(&service);
   ASSERT_TRUE(server.ok());
   auto client = MustConnect(FastOptions(server.target()));
@@ -558,44 +560,26 @@ TEST(ControlStreamTest, StreamEndedByServerWithoutReplyIsReopened) {
     EXPECT_EQ(reply->seq(), seq);
   }
   EXPECT_EQ(stream->streams_opened(), 2);
+}
+
+TEST(ControlStreamTest, StreamEndedByServerWithoutReplyIsReopened) {
+  ExpectReopenedAfterTheStreamEndsWith(grpc::Status::OK);  // the server just hangs up
 }
 
 // A draining ship_server cancels the calls that reach it after its drain
 // began (a stream re-opened on the old connection during a restart): the
 // client must treat that as a broken stream, not as the end of the run.
 TEST(ControlStreamTest, StreamCancelledByTheServerIsReopened) {
-  FakeShipControl service;
-  service.break_after = 2;
-  service.break_status = grpc::Status(grpc::StatusCode::CANCELLED, "server shutting down");
-  FakeServer server(&service);
-  ASSERT_TRUE(server.ok());
-  auto client = MustConnect(FastOptions(server.target()));
-  auto stream = client->OpenStream();
-  for (uint64_t seq = 1; seq <= 4; ++seq) {
-    auto reply = stream->Step(MakeStep(seq));
-    ASSERT_TRUE(reply.ok()) << reply.status();
-    EXPECT_EQ(reply->seq(), seq);
-  }
-  EXPECT_EQ(stream->streams_opened(), 2);
+  ExpectReopenedAfterTheStreamEndsWith(
+      grpc::Status(grpc::StatusCode::CANCELLED, "server shutting down"));
 }
 
 // A proxy (HAProxy) ends the client's stream without a gRPC status when the
 // replica behind it dies mid-stream; the client sees UNKNOWN. ship_server
 // never answers UNKNOWN, so the stream is re-opened and the seq re-sent.
 TEST(ControlStreamTest, StreamEndedWithUnknownIsReopened) {
-  FakeShipControl service;
-  service.break_after = 2;
-  service.break_status = grpc::Status(grpc::StatusCode::UNKNOWN, "No status received");
-  FakeServer server(&service);
-  ASSERT_TRUE(server.ok());
-  auto client = MustConnect(FastOptions(server.target()));
-  auto stream = client->OpenStream();
-  for (uint64_t seq = 1; seq <= 4; ++seq) {
-    auto reply = stream->Step(MakeStep(seq));
-    ASSERT_TRUE(reply.ok()) << reply.status();
-    EXPECT_EQ(reply->seq(), seq);
-  }
-  EXPECT_EQ(stream->streams_opened(), 2);
+  ExpectReopenedAfterTheStreamEndsWith(
+      grpc::Status(grpc::StatusCode::UNKNOWN, "No status received"));
 }
 
 TEST(ControlStreamTest, NonRetryableErrorIsReturnedAndTheNextStepUsesANewStream) {
