@@ -14,6 +14,8 @@
 #include "session/session.h"
 #include <gtest/gtest.h>
 
+#include "tests/testing/requests.h"
+
 namespace shipctl {
 namespace {
 
@@ -196,13 +198,8 @@ TEST(ConfigConvertTest, ExplicitValuesAreKept) {
   c.mutable_bounds()->mutable_max()->set_yaw_nm(2e5);
   {
     // All six or none (a partial ship is refused: parameters_test).
-    v1::ShipParameters* s = c.mutable_ship();
-    s->set_m11_kg(1e5);
-    s->set_m22_kg(177.9e3);
-    s->set_m33_kgm2(636e5);
-    s->set_d11_kgps(215e2);
-    s->set_d22_kgps(177e3);
-    s->set_d33_kgm2ps(802e4);
+    *c.mutable_ship() = test_support::PapersShip();
+    c.mutable_ship()->set_m11_kg(1e5);
   }
   const v1::ControllerConfig e = Effective(c);
   EXPECT_EQ(e.sample_time_s(), 0.25);

@@ -20,6 +20,8 @@
 #include "session/session.h"
 #include <gtest/gtest.h>
 
+#include "tests/testing/requests.h"
+
 namespace shipctl {
 namespace {
 
@@ -44,14 +46,8 @@ struct Case {
 // The paper's ship, all six figures given (a partial ship is refused), to
 // change one of them.
 v1::ShipParameters* Ship(v1::ControllerConfig& c) {
-  v1::ShipParameters* s = c.mutable_ship();
-  s->set_m11_kg(120e3);
-  s->set_m22_kg(177.9e3);
-  s->set_m33_kgm2(636e5);
-  s->set_d11_kgps(215e2);
-  s->set_d22_kgps(177e3);
-  s->set_d33_kgm2ps(802e4);
-  return s;
+  *c.mutable_ship() = test_support::PapersShip();
+  return c.mutable_ship();
 }
 
 v1::ControllerConfig& Ekf(v1::ControllerConfig& c) {

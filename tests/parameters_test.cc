@@ -30,6 +30,8 @@
 #include "google/protobuf/message.h"
 #include <gtest/gtest.h>
 
+#include "tests/testing/requests.h"
+
 namespace shipctl {
 namespace {
 
@@ -109,13 +111,7 @@ TEST(ParametersTest, TheVesselSizedDefaultsAreThePapersNumbersAtThePapersShip) {
   c.set_observer(v1::OBSERVER_KIND_EKF);
   for (const bool explicit_vessel : {false, true}) {
     if (explicit_vessel) {
-      v1::ShipParameters* s = c.mutable_ship();
-      s->set_m11_kg(120e3);
-      s->set_m22_kg(177.9e3);
-      s->set_m33_kgm2(636e5);
-      s->set_d11_kgps(215e2);
-      s->set_d22_kgps(177e3);
-      s->set_d33_kgm2ps(802e4);
+      *c.mutable_ship() = test_support::PapersShip();
       c.mutable_bounds()->mutable_min()->set_surge_n(-2e5);
       c.mutable_bounds()->mutable_max()->set_surge_n(2e5);
       c.mutable_bounds()->mutable_min()->set_yaw_nm(-3e5);

@@ -13,6 +13,8 @@
 #include "google/protobuf/util/message_differencer.h"
 #include <gtest/gtest.h>
 
+#include "tests/testing/requests.h"
+
 namespace shipctl::sim {
 namespace {
 
@@ -123,12 +125,8 @@ TEST(ScenarioTest, EffectiveScenarioFillsDefaults) {
   s.mutable_plant()->set_m11_kg(150e3);
   {
     shipctl::v1::ShipParameters* ship = s.mutable_controller()->mutable_ship();
-    ship->set_m11_kg(120e3);
-    ship->set_m22_kg(177.9e3);
-    ship->set_m33_kgm2(636e5);
-    ship->set_d11_kgps(215e2);
+    *ship = shipctl::test_support::PapersShip();
     ship->set_d22_kgps(147e3);
-    ship->set_d33_kgm2ps(802e4);
   }
   e = EffectiveScenario(s);
   ASSERT_TRUE(e.ok()) << e.status();

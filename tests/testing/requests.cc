@@ -14,6 +14,17 @@ v1::CreateSessionRequest StraightLineCreate(const std::string& label, double len
   return req;
 }
 
+v1::ShipParameters PapersShip() {
+  v1::ShipParameters s;
+  s.set_m11_kg(120e3);
+  s.set_m22_kg(177.9e3);
+  s.set_m33_kgm2(636e5);
+  s.set_d11_kgps(215e2);
+  s.set_d22_kgps(177e3);
+  s.set_d33_kgm2ps(802e4);
+  return s;
+}
+
 v1::StepRequest StepOnLine(const std::string& id, uint64_t k, const LineStep& at) {
   v1::StepRequest req;
   req.set_session_id(id);

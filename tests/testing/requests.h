@@ -8,6 +8,7 @@
 #include <string>
 
 #include "shipctl/v1/control_service.pb.h"
+#include "tests/testing/requests.h"
 
 namespace shipctl::test_support {
 
@@ -16,6 +17,10 @@ namespace shipctl::test_support {
 // config message), the ship starting at the origin.
 v1::CreateSessionRequest StraightLineCreate(const std::string& label = "", double length_m = 1000,
                                             double speed_mps = 4);
+
+// The paper's ship, all six figures of ShipParameters (a partial ship is
+// refused), for tests that change one of them.
+v1::ShipParameters PapersShip();
 
 // Where the k-th step's pose is: t = k * sample_time_s,
 // x = speed_mps * t + x_offset_m, y = y_m, psi = psi_rad.
