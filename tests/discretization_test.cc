@@ -17,8 +17,10 @@ namespace shipctl::control {
 namespace {
 
 using test_support::ExpectRowsNear;
+using test_support::InputJacobianByDifferences;
 using test_support::RandomInput;
 using test_support::RandomState;
+using test_support::StateJacobianByDifferences;
 
 constexpr double kPi = std::numbers::pi;
 
@@ -57,28 +59,15 @@ TEST(DiscretizationTest, JacobiansMatchFiniteDifferencesOfRk4Step) {
       DiscreteStep step;
       Rk4StepWithJacobians(p, x, tau, d, current, c.dt, c.substeps, &step);
 
-      Matrix6d a_num;
-      for (int j = 0; j < 6; ++j) {
-        const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
-        Vector6d xp = x, xm = x;
-        xp[j] += h;
-        xm[j] -= h;
-        a_num.col(j) = (Rk4Step(p, xp, tau, d, current, c.dt, c.substeps) -
-                        Rk4Step(p, xm, tau, d, current, c.dt, c.substeps)) /
-                       (2 * h);
-      }
-      Matrix62d b_num, bd_num;
-      for (int j = 0; j < 2; ++j) {
-        const double h = 10.0;  // N, N m (inputs are ~1e5)
-        Vector2d e = Vector2d::Zero();
-        e[j] = h;
-        b_num.col(j) = (Rk4Step(p, x, tau + e, d, current, c.dt, c.substeps) -
-                        Rk4Step(p, x, tau - e, d, current, c.dt, c.substeps)) /
-                       (2 * h);
-        bd_num.col(j) = (Rk4Step(p, x, tau, d + e, current, c.dt, c.substeps) -
-                         Rk4Step(p, x, tau, d - e, current, c.dt, c.substeps)) /
-                        (2 * h);
-      }
+      const Matrix6d a_num = StateJacobianByDifferences(
+          [&](const Vector6d& s) { return Rk4Step(p, s, tau, d, current, c.dt, c.substeps); }, x);
+      const double h = 10.0;  // N, N m (inputs are ~1e5)
+      const Matrix62d b_num = InputJacobianByDifferences(
+          [&](const Vector2d& t) { return Rk4Step(p, x, t, d, current, c.dt, c.substeps); }, tau,
+          h);
+      const Matrix62d bd_num = InputJacobianByDifferences(
+          [&](const Vector2d& e) { return Rk4Step(p, x, tau, e, current, c.dt, c.substeps); }, d,
+          h);
       ExpectRowsNear(step.A, a_num, 1e-6, "A");
       ExpectRowsNear(step.B, b_num, 1e-6, "B");
       ExpectRowsNear(step.B, bd_num, 1e-6, "B(d)");

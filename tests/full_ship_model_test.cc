@@ -23,8 +23,10 @@ namespace shipctl::control {
 namespace {
 
 using test_support::ExpectRowsNear;
+using test_support::InputJacobianByDifferences;
 using test_support::RandomInput;
 using test_support::RandomState;
+using test_support::StateJacobianByDifferences;
 
 constexpr double kPi = std::numbers::pi;
 
@@ -56,23 +58,11 @@ TEST(FullShipModelTest, JacobiansMatchCentralDifferencesAtRandomStates) {
     const Vector2d tau = RandomInput(rng), d = 0.2 * RandomInput(rng);
     const Vector2d current(0.4, -0.3);
     const ShipJacobians jac = ShipDynamicsJacobians(p, x);
-    Matrix6d a;
-    for (int j = 0; j < 6; ++j) {
-      const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
-      Vector6d xp = x, xm = x;
-      xp[j] += h;
-      xm[j] -= h;
-      a.col(j) =
-          (ShipDynamics(p, xp, tau, d, current) - ShipDynamics(p, xm, tau, d, current)) / (2 * h);
-    }
+    const Matrix6d a = StateJacobianByDifferences(
+        [&](const Vector6d& s) { return ShipDynamics(p, s, tau, d, current); }, x);
     ExpectRowsNear(jac.A, a, 1e-6, "A");
-    Matrix62d b;
-    for (int j = 0; j < 2; ++j) {
-      Vector2d e = Vector2d::Zero();
-      e[j] = 1e3;  // f is affine in tau
-      b.col(j) =
-          (ShipDynamics(p, x, tau + e, d, current) - ShipDynamics(p, x, tau - e, d, current)) / 2e3;
-    }
+    const Matrix62d b = InputJacobianByDifferences(  // f is affine in tau
+        [&](const Vector2d& t) { return ShipDynamics(p, x, t, d, current); }, tau, 1e3);
     ExpectRowsNear(jac.B, b, 1e-6, "B");
     if (HasFailure()) {
       ADD_FAILURE() << "at state " << x.transpose();
@@ -132,24 +122,10 @@ TEST(FullShipModelTest, Rk4JacobiansMatchFiniteDifferences) {
     Rk4StepWithJacobians(p, x, tau, d, current, 0.5, 2, &step);
     const Vector6d ref = Rk4Step(p, x, tau, d, current, 0.5, 2);
     for (int i = 0; i < 6; ++i) EXPECT_NEAR(step.x_next[i], ref[i], 1e-12 * (1 + std::abs(ref[i])));
-    Matrix6d a;
-    for (int j = 0; j < 6; ++j) {
-      const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
-      Vector6d xp = x, xm = x;
-      xp[j] += h;
-      xm[j] -= h;
-      a.col(j) =
-          (Rk4Step(p, xp, tau, d, current, 0.5, 2) - Rk4Step(p, xm, tau, d, current, 0.5, 2)) /
-          (2 * h);
-    }
-    Matrix62d b;
-    for (int j = 0; j < 2; ++j) {
-      Vector2d e = Vector2d::Zero();
-      e[j] = 10.0;
-      b.col(j) = (Rk4Step(p, x, tau + e, d, current, 0.5, 2) -
-                  Rk4Step(p, x, tau - e, d, current, 0.5, 2)) /
-                 20.0;
-    }
+    const Matrix6d a = StateJacobianByDifferences(
+        [&](const Vector6d& s) { return Rk4Step(p, s, tau, d, current, 0.5, 2); }, x);
+    const Matrix62d b = InputJacobianByDifferences(
+        [&](const Vector2d& t) { return Rk4Step(p, x, t, d, current, 0.5, 2); }, tau, 10.0);
     ExpectRowsNear(step.A, a, 1e-6, "A");
     ExpectRowsNear(step.B, b, 1e-6, "B");
     if (HasFailure()) return;

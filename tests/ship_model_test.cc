@@ -17,23 +17,17 @@ namespace shipctl::control {
 namespace {
 
 using test_support::ExpectRowsNear;
+using test_support::InputJacobianByDifferences;
 using test_support::RandomInput;
 using test_support::RandomState;
+using test_support::StateJacobianByDifferences;
 
 constexpr double kPi = std::numbers::pi;
 
 Matrix6d NumericA(const ShipParams& p, const Vector6d& x, const Vector2d& tau, const Vector2d& d,
                   const Vector2d& current) {
-  Matrix6d a;
-  for (int j = 0; j < 6; ++j) {
-    const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
-    Vector6d xp = x, xm = x;
-    xp[j] += h;
-    xm[j] -= h;
-    a.col(j) =
-        (ShipDynamics(p, xp, tau, d, current) - ShipDynamics(p, xm, tau, d, current)) / (2 * h);
-  }
-  return a;
+  return StateJacobianByDifferences(
+      [&](const Vector6d& s) { return ShipDynamics(p, s, tau, d, current); }, x);
 }
 
 TEST(ShipModelTest, JacobianAMatchesCentralDifferencesAtRandomStates) {
@@ -70,14 +64,11 @@ TEST(ShipModelTest, JacobianBMatchesDifferencesInInputAndInDisturbance) {
     const Vector2d tau = RandomInput(rng);
     const Matrix62d b = ShipDynamicsJacobians(p, x).B;
     EXPECT_EQ(b, InputMatrixB(p));
-    Matrix62d b_tau, b_d;
-    for (int j = 0; j < 2; ++j) {
-      const double h = 1e3;  // N; f is affine in tau and d
-      Vector2d e = Vector2d::Zero();
-      e[j] = h;
-      b_tau.col(j) = (ShipDynamics(p, x, tau + e) - ShipDynamics(p, x, tau - e)) / (2 * h);
-      b_d.col(j) = (ShipDynamics(p, x, tau, e) - ShipDynamics(p, x, tau, -e)) / (2 * h);
-    }
+    const double h = 1e3;  // N; f is affine in tau and d
+    const Matrix62d b_tau = InputJacobianByDifferences(
+        [&](const Vector2d& t) { return ShipDynamics(p, x, t); }, tau, h);
+    const Matrix62d b_d = InputJacobianByDifferences(
+        [&](const Vector2d& e) { return ShipDynamics(p, x, tau, e); }, Vector2d::Zero(), h);
     ExpectRowsNear(b, b_tau, 1e-6, "B(tau)");
     ExpectRowsNear(b, b_d, 1e-6, "B(d)");
   }

@@ -30,6 +30,34 @@ inline control::Vector2d RandomInput(std::mt19937_64& rng) {
   return control::Vector2d(tu(rng), tr(rng));
 }
 
+// Central differences of a map of the state at x: column j from
+// x[j] +- 1e-5 max(1, |x[j]|).
+template <typename F>
+control::Matrix6d StateJacobianByDifferences(const F& f, const control::Vector6d& x) {
+  control::Matrix6d a;
+  for (int j = 0; j < 6; ++j) {
+    const double h = 1e-5 * std::max(1.0, std::abs(x[j]));
+    control::Vector6d xp = x, xm = x;
+    xp[j] += h;
+    xm[j] -= h;
+    a.col(j) = (f(xp) - f(xm)) / (2 * h);
+  }
+  return a;
+}
+
+// Central differences of a map of a 2-vector (an input, a disturbance) at
+// u, with the step h in each component.
+template <typename F>
+control::Matrix62d InputJacobianByDifferences(const F& f, const control::Vector2d& u, double h) {
+  control::Matrix62d b;
+  for (int j = 0; j < 2; ++j) {
+    control::Vector2d e = control::Vector2d::Zero();
+    e[j] = h;
+    b.col(j) = (f(u + e) - f(u - e)) / (2 * h);
+  }
+  return b;
+}
+
 // Entry-wise comparison scaled by the largest entry of the row, so that the
 // tiny kinetics entries (1/m33 ~ 1.6e-8) are checked relative to their own
 // equation and not to the unit kinematics entries.
