@@ -154,7 +154,12 @@ TEST_P(LongStepTest, ListingsAndSnapshotsDoNotWaitForALongStep) {
     EXPECT_TRUE(s.ok()) << s.error_code() << " " << s.error_message();
   }
   // The other session's next step reaches its file while the long one runs.
-  ASSERT_TRUE(Step(StepAt(other, 1), &reply).ok());
+  // (With two workers it is the second: the GetSession just answered must not
+  // still hold its worker.)
+  {
+    const grpc::Status s = Step(StepAt(other, 1), &reply);
+    ASSERT_TRUE(s.ok()) << s.error_code() << " " << s.error_message();
+  }
   const std::string file = dir.path() + "/" + other + ".snapshot";
   const absl::Time until = absl::Now() + absl::Seconds(2);
   bool written = false;

@@ -91,6 +91,31 @@ TEST(RpcExecutorTest, StartIsRefusedWhileEveryThreadIsBusy) {
   EXPECT_EQ(gate.max_inside, 2);
 }
 
+// A task that has sent its reply (ReleaseCurrentTask) no longer fills the
+// cap, so its client's next call is accepted even while the worker is still
+// finishing it; that call waits for the worker and runs after it.
+TEST(RpcExecutorTest, AReleasedTaskNoLongerFillsTheCap) {
+  Gate gate;
+  {
+    RpcExecutor executor(1);
+    ASSERT_TRUE(executor.Start([&] {
+      RpcExecutor::ReleaseCurrentTask();
+      RpcExecutor::ReleaseCurrentTask();  // a second call changes nothing
+      gate.Enter(1);
+    }));
+    gate.WaitInside(1);
+    ASSERT_TRUE(executor.Start([&] { gate.Enter(2); }));
+    // The cap counts the waiting task: a third is refused.
+    EXPECT_FALSE(executor.Start([] {}));
+    gate.Open();
+    gate.WaitDone(2);
+  }
+  EXPECT_EQ(gate.max_inside, 1);
+  EXPECT_EQ(gate.order, (std::vector<int>{1, 2}));
+  // Off a worker thread it is a no-op.
+  RpcExecutor::ReleaseCurrentTask();
+}
+
 TEST(RpcExecutorTest, QueueWaitsBehindBusyThreadsInOrder) {
   Gate gate;
   {

@@ -4,6 +4,8 @@
 
 namespace shipctl {
 
+thread_local RpcExecutor::Running* RpcExecutor::current_ = nullptr;
+
 RpcExecutor::RpcExecutor(int threads) : cap_(threads > 0 ? threads : 0) {
   std::lock_guard<std::mutex> lock(mu_);
   workers_.reserve(cap_);
@@ -48,6 +50,14 @@ void RpcExecutor::Queue(std::function<void()> task) {
   wake_.notify_one();
 }
 
+void RpcExecutor::ReleaseCurrentTask() {
+  Running* running = current_;
+  if (running == nullptr || running->released) return;
+  running->released = true;
+  std::lock_guard<std::mutex> lock(running->executor->mu_);
+  --running->executor->busy_;
+}
+
 void RpcExecutor::Work() {
   std::unique_lock<std::mutex> lock(mu_);
   for (;;) {
@@ -57,10 +67,13 @@ void RpcExecutor::Work() {
     queue_.pop_front();
     ++busy_;
     lock.unlock();
+    Running running{.executor = this};
+    current_ = &running;
     task();
     task = nullptr;  // its captures go before the worker counts as free
+    current_ = nullptr;
     lock.lock();
-    --busy_;
+    if (!running.released) --busy_;
   }
 }
 

@@ -37,7 +37,22 @@ class RpcExecutor {
   // runs it at once on the calling thread.
   void Queue(std::function<void()> task);
 
+  // Called by a running task just before it sends its reply: from here on
+  // the task no longer counts against the cap, though its worker finishes
+  // it before taking the next. Without this, a client that sends its next
+  // call as soon as it has the reply could find the worker still "busy" and
+  // be refused by Start. A no-op off a worker thread, and after the first
+  // call in a task.
+  static void ReleaseCurrentTask();
+
  private:
+  // What ReleaseCurrentTask needs of the task running on this thread.
+  struct Running {
+    RpcExecutor* executor = nullptr;
+    bool released = false;
+  };
+  static thread_local Running* current_;
+
   void Work();
 
   const int cap_;

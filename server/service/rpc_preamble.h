@@ -181,7 +181,10 @@ grpc::ServerUnaryReactor* ServeUnary(const RpcGate& gate, RpcExecutor& executor,
   }
   const bool started =
       executor.Start([reactor, caller = *std::move(caller), body = std::move(body)]() mutable {
-        reactor->Done(body(static_cast<const Caller&>(caller)));
+        const absl::Status status = body(static_cast<const Caller&>(caller));
+        // The client may send its next call as soon as it has this reply.
+        RpcExecutor::ReleaseCurrentTask();
+        reactor->Done(status);
       });
   if (!started) reactor->Done(ExecutorBusy(executor));
   return reactor;

@@ -196,6 +196,8 @@ class ShipControlService::ControlReactor final
       const control::ScopedStepBudget scoped(&budget);
       reply = service_->RunStep(request_, StepTransport::kStream, caller_);
     }
+    // The client may send its next call as soon as it has this reply.
+    RpcExecutor::ReleaseCurrentTask();
     if (!reply.ok()) {
       End(reply.status());
       return;
