@@ -392,9 +392,16 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   m.prediction.sample_time_s = c.sample_time_s();
   m.prediction.horizon = static_cast<int>(c.mpc().horizon());
   m.prediction.control_horizon = static_cast<int>(c.mpc().control_horizon());
-  m.prediction.mode = c.mpc().linearization() == v1::LINEARIZATION_MODE_PAPER
-                          ? control::LinearizationMode::kPaper
-                          : control::LinearizationMode::kLtv;
+  switch (c.mpc().linearization()) {
+    case v1::LINEARIZATION_MODE_PAPER:
+      m.prediction.mode = control::LinearizationMode::kPaper;
+      break;
+    case v1::LINEARIZATION_MODE_PAPER_JACOBIAN:
+      m.prediction.mode = control::LinearizationMode::kPaperJacobian;
+      break;
+    default:
+      m.prediction.mode = control::LinearizationMode::kLtv;
+  }
   m.tuning = ToMpcTuning(c);
   m.solver =
       c.mpc().solver() == v1::SOLVER_KIND_GA ? control::SolverKind::kGa : control::SolverKind::kQp;
@@ -419,7 +426,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
     dc.ship = *ship;
     dc.lowpass_time_constant_s = c.estimator().lowpass_time_constant_s();
     // The paper's estimator is Euler-discretised (eq. 13); LTV mode uses the exact one.
-    dc.discretization = m.prediction.mode == control::LinearizationMode::kPaper
+    dc.discretization = m.prediction.mode != control::LinearizationMode::kLtv
                             ? control::DisturbanceEstimatorConfig::Discretization::kEuler
                             : control::DisturbanceEstimatorConfig::Discretization::kExact;
     if (absl::Status s = dc.Validate(); !s.ok()) return s;

@@ -307,7 +307,8 @@ const Parameter kParameters[] = {
     {.path = "mpc.linearization",
      .default_value = v1::LINEARIZATION_MODE_LTV,
      .doc = "LTV: successive linearisation along the previous solution's prediction; PAPER: "
-            "the paper's frozen model, eq. 7-8."},
+            "the paper's frozen model, eq. 7-8; PAPER_JACOBIAN: the paper's frozen structure "
+            "with A_bar from the full model's Jacobian at x_k (affine term kept)."},
     {.path = "mpc.solver",
      .default_value = v1::SOLVER_KIND_QP,
      .doc = "QP: exact dense dual active-set QP; GA: genetic algorithm (the paper's section "
@@ -437,7 +438,7 @@ const Parameter kParameters[] = {
          [](const v1::ControllerConfig& c) {
            return c.mpc().linearization() == v1::LINEARIZATION_MODE_LTV ? 1.0 : 0.0;
          },
-     .rule = "true in LTV mode, false in PAPER mode",
+     .rule = "true in LTV mode, false in the PAPER modes",
      .doc = "With the direct observer: form eq. 15's residual at the times the observer's "
             "lagged velocity refers to (control/delay_compensated_estimator.h)."},
     // LOS + PID.

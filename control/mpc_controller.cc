@@ -226,7 +226,9 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   if (absl::Status s = ValidateInput(in); !s.ok()) return s;
   const int n = config_.prediction.horizon, nc = config_.prediction.control_horizon;
   const double ta = config_.prediction.sample_time_s;
-  const bool paper = config_.prediction.mode == LinearizationMode::kPaper;
+  // Both paper modes keep the paper's step order: eq. 15's estimate of the
+  // last cycle compensates, and no nominal plan is linearised along.
+  const bool paper = config_.prediction.mode != LinearizationMode::kLtv;
 
   // Step 3: observe. From here until the estimates are known to be usable a
   // failure restores the components' state (a rejected step changes nothing).

@@ -59,11 +59,21 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
   s_.setZero();
   Vector6d s_aff = x0;  // affine part: x_i = S_i v + s_aff_i
 
+  // The frozen models: one A, B (and affine c) for the whole horizon.
+  const bool frozen = config_.mode != LinearizationMode::kLtv;
   Matrix6d a_paper;
   Matrix62d b_paper;
+  Vector6d c_paper = Vector6d::Zero();
   if (config_.mode == LinearizationMode::kPaper) {
     a_paper = Matrix6d::Identity() + ta * BilinearA(config_.ship, x0);  // eq. 7, frozen at x_k
     b_paper = ta * InputMatrixB(config_.ship);
+  } else if (config_.mode == LinearizationMode::kPaperJacobian) {
+    // f is affine in tau, so linearising at (x_k, any u) gives the same A, B, c.
+    const ShipJacobians jac = ShipDynamicsJacobians(config_.ship, x0);
+    a_paper = Matrix6d::Identity() + ta * jac.A;
+    b_paper = ta * jac.B;
+    c_paper =
+        ta * (ShipDynamics(config_.ship, x0, Vector2d::Zero(), d_model, current) - jac.A * x0);
   }
   x_nom_[0] = x0;
   DiscreteStep step;
@@ -73,10 +83,10 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
     const Matrix6d* a;
     const Matrix62d* b;
     Vector6d c;  // affine term of x_{i+1} = A x_i + B u_i + c
-    if (config_.mode == LinearizationMode::kPaper) {
+    if (frozen) {
       a = &a_paper;
       b = &b_paper;
-      c.setZero();
+      c = c_paper;
     } else {
       const Vector2d& ubar = u_nominal[i];
       Rk4StepWithJacobians(config_.ship, x_nom_[i], ubar, d_model, current, ta,

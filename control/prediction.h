@@ -9,8 +9,15 @@
 // v = u_{k-1} + L p (L block lower-triangular ones), see PaperAugmentedModel.
 // Absolute inputs turn the actuator bounds into simple bounds.
 //
-// Two linearisations behind one class:
+// Three linearisations behind one class:
 //  - kPaper: eq. 7 frozen at x_k, x_{i+1} = (I + Ta A(x_k)) x_i + Ta B u_i;
+//  - kPaperJacobian: the same frozen Euler structure with the Jacobian
+//    A_c = df/dx at x_k in place of A(x_k), and the linearisation's affine
+//    term kept: x_{i+1} = (I + Ta A_c) x_i + Ta B u_i + Ta (f(x_k, 0) - A_c x_k)
+//    (f with the disturbance and current of Build, as kLtv has them). A(x_k)
+//    x_k equals f(x_k, 0) but A(x_k) misses d(J(psi) nu)/d psi and half of
+//    the Coriolis derivative, so kPaper's prediction does not see that a
+//    heading change moves the ship sideways;
 //  - kLtv: successive linearisation of the full f along a nominal trajectory
 //    (RK4 rollout of nominal inputs from x_k), with the exact Jacobians of the
 //    RK4 map and the affine terms kept; includes d(J(psi) nu)/d psi.
@@ -28,7 +35,7 @@
 
 namespace shipctl::control {
 
-enum class LinearizationMode { kLtv, kPaper };
+enum class LinearizationMode { kLtv, kPaper, kPaperJacobian };
 
 struct PredictionConfig {
   ShipParams ship;
@@ -60,8 +67,9 @@ class Predictor {
   //  u_nominal: N nominal inputs for kLtv (e.g. the previous solution shifted);
   //             ignored for kPaper
   //  d_model:  input-channel disturbance the plant is expected to see on top
-  //             of u (0 when d_hat is compensated); kLtv only
-  //  current:  earth-fixed current (north, east) in the kinematics; kLtv only
+  //             of u (0 when d_hat is compensated); ignored for kPaper
+  //  current:  earth-fixed current (north, east) in the kinematics; ignored
+  //             for kPaper
   void Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal, const Vector2d& d_model,
              const Vector2d& current);
 

@@ -41,6 +41,8 @@ row ltv_ekf paper --observer=ekf
 row paper_qp paper --controller=paper
 row paper_qp_nc1 paper --controller=paper --control_horizon=1
 row paper_ga_nc1 paper --controller=paper --solver=ga --control_horizon=1
+row paper_jacobian_qp paper --controller=paper_jacobian
+row paper_jacobian_ga_nc1 paper --controller=paper_jacobian --solver=ga --control_horizon=1
 row los_pid paper --controller=los_pid
 row ltv_ekf paper_noisy
 row ltv_direct paper_noisy --observer=direct

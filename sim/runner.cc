@@ -11,10 +11,10 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "config/config_convert.h"
+#include "control/angles.h"
 #include "google/protobuf/util/json_util.h"
 
-#include "control/angles.h"
-#include "config/config_convert.h"
 #include "sim/scenario.h"
 
 namespace shipctl::sim {
@@ -203,7 +203,14 @@ const char* KindName(const shipctl::v1::ControllerConfig& c) {
 }
 const char* ModeName(const shipctl::v1::ControllerConfig& c) {
   if (c.kind() == shipctl::v1::CONTROLLER_KIND_LOS_PID) return "none";
-  return c.mpc().linearization() == shipctl::v1::LINEARIZATION_MODE_PAPER ? "paper" : "ltv";
+  switch (c.mpc().linearization()) {
+    case shipctl::v1::LINEARIZATION_MODE_PAPER:
+      return "paper";
+    case shipctl::v1::LINEARIZATION_MODE_PAPER_JACOBIAN:
+      return "paper_jacobian";
+    default:
+      return "ltv";
+  }
 }
 const char* ObserverName(const shipctl::v1::ControllerConfig& c) {
   return c.observer() == shipctl::v1::OBSERVER_KIND_EKF ? "ekf" : "direct";

@@ -29,7 +29,7 @@
 ABSL_FLAG(std::string, scenario, "", "Scenario file (shipctl.sim.v1.Scenario, protobuf text).");
 ABSL_FLAG(std::string, server, "", "Drive the controller on this ship_server (HOST:PORT).");
 ABSL_FLAG(bool, in_process, false, "Run the controller in this process instead of a server.");
-ABSL_FLAG(std::string, controller, "", "Override: ltv | paper | los_pid.");
+ABSL_FLAG(std::string, controller, "", "Override: ltv | paper | paper_jacobian | los_pid.");
 ABSL_FLAG(std::string, observer, "", "Override: direct | ekf.");
 ABSL_FLAG(std::string, solver, "", "Override: qp | ga.");
 ABSL_FLAG(int, horizon, 0, "Override the horizon N (0: the scenario's).");
@@ -96,15 +96,17 @@ int main(int argc, char** argv) {
   Scenario s = *loaded;
   auto* c = s.mutable_controller();
   const std::string controller = absl::GetFlag(FLAGS_controller);
-  if (controller == "ltv" || controller == "paper") {
+  if (controller == "ltv" || controller == "paper" || controller == "paper_jacobian") {
     c->set_kind(shipctl::v1::CONTROLLER_KIND_MPC);
-    c->mutable_mpc()->set_linearization(controller == "ltv"
-                                            ? shipctl::v1::LINEARIZATION_MODE_LTV
-                                            : shipctl::v1::LINEARIZATION_MODE_PAPER);
+    c->mutable_mpc()->set_linearization(controller == "ltv" ? shipctl::v1::LINEARIZATION_MODE_LTV
+                                        : controller == "paper"
+                                            ? shipctl::v1::LINEARIZATION_MODE_PAPER
+                                            : shipctl::v1::LINEARIZATION_MODE_PAPER_JACOBIAN);
   } else if (controller == "los_pid") {
     c->set_kind(shipctl::v1::CONTROLLER_KIND_LOS_PID);
   } else if (!controller.empty()) {
-    return Fail(absl::StrCat("--controller must be ltv, paper or los_pid, got '", controller, "'"));
+    return Fail(absl::StrCat("--controller must be ltv, paper, paper_jacobian or los_pid, got '",
+                             controller, "'"));
   }
   const std::string observer = absl::GetFlag(FLAGS_observer);
   if (observer == "direct") {

@@ -1,18 +1,19 @@
 // The condensed output prediction Y = H v + b of eq. 16-17: the paper's
 // frozen model (eq. 7) against a direct simulation and against the paper's
 // own augmented increment form (eq. 8, 16-17, explicit powers of A_bar); the
-// LTV linearisation against RK4 rollouts; control horizon and sizes.
+// same structure with the full model's Jacobian (kPaperJacobian) against its
+// own direct simulation and the nonlinear Euler step; the LTV linearisation
+// against RK4 rollouts; control horizon and sizes.
 #include "control/prediction.h"
 
 #include <cmath>
 #include <random>
 #include <vector>
 
-#include <Eigen/Dense>
-#include <gtest/gtest.h>
-
 #include "control/discretization.h"
 #include "control/ship_model.h"
+#include <Eigen/Dense>
+#include <gtest/gtest.h>
 
 namespace shipctl::control {
 namespace {
@@ -96,6 +97,85 @@ TEST(PredictionTest, PaperModeEqualsADirectSimulationOfEq7) {
                            "H v + b");
     }
   }
+}
+
+// ---------------------------------------------------------------------------
+// kPaperJacobian
+
+// The frozen Euler step of the linearisation at x_k, simulated directly:
+// x_{i+1} = x_i + Ta (f(x_k) + A_c (x_i - x_k) + B u_i), f and A_c at x_k
+// with the disturbance and current.
+VectorXd SimulateFrozenJacobian(const ShipParams& p, const Vector6d& x0, double ta,
+                                const VectorXd& v, int n, int nc, const Vector2d& d,
+                                const Vector2d& current) {
+  const ShipJacobians jac = ShipDynamicsJacobians(p, x0);
+  const Vector6d f0 = ShipDynamics(p, x0, Vector2d::Zero(), d, current);
+  VectorXd y(3 * n);
+  Vector6d x = x0;
+  for (int i = 0; i < n; ++i) {
+    x = x + ta * (f0 + jac.A * (x - x0) + jac.B * InputAt(v, i, nc));
+    y.segment<3>(3 * i) = x.head<3>();
+  }
+  return y;
+}
+
+TEST(PredictionTest, PaperJacobianModeIsTheFrozenEulerStepOfTheLinearisation) {
+  std::mt19937_64 rng(4);
+  const Vector2d d(3e4, -2e4), current(0.4, -0.3);
+  for (const auto& [n, nc] : {std::pair{20, 5}, std::pair{20, 1}, std::pair{1, 1}}) {
+    const PredictionConfig cfg = Config(LinearizationMode::kPaperJacobian, n, nc);
+    ASSERT_TRUE(cfg.Validate().ok());
+    Predictor pred(cfg);
+    const Vector6d x0 = SomeState();
+    // No nominal inputs are needed: the model is frozen at x_k.
+    pred.Build(x0, {}, d, current);
+    for (int trial = 0; trial < 5; ++trial) {
+      const VectorXd v = RandomInputs(rng, nc);
+      ExpectPredictionNear(
+          pred.H() * v + pred.b(),
+          SimulateFrozenJacobian(cfg.ship, x0, cfg.sample_time_s, v, n, nc, d, current), 1e-11,
+          "H v + b");
+    }
+  }
+}
+
+// Linearised at x_k, the first step is the nonlinear model's own Euler step
+// for any input: the affine term is kept (kPaper's A(x_k) x_k equals f(x_k, 0)
+// too, but only without disturbance and current, and its later steps differ).
+TEST(PredictionTest, PaperJacobianModeFirstStepIsTheNonlinearEulerStep) {
+  std::mt19937_64 rng(5);
+  const Vector2d d(-2e4, 5e4), current(0.3, 0.2);
+  const PredictionConfig cfg = Config(LinearizationMode::kPaperJacobian, 10, 3);
+  Predictor pred(cfg);
+  const Vector6d x0 = SomeState();
+  pred.Build(x0, {}, d, current);
+  for (int trial = 0; trial < 5; ++trial) {
+    const VectorXd v = RandomInputs(rng, 3);
+    const Vector6d x1 =
+        x0 + cfg.sample_time_s * ShipDynamics(cfg.ship, x0, v.head<2>(), d, current);
+    const VectorXd y = pred.H() * v + pred.b();
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_NEAR(y[c], x1[c], 1e-9 * (1 + std::abs(x1[c]))) << "component " << c;
+    }
+  }
+}
+
+// Unlike kPaper, the Jacobian sees that turning moves the ship sideways: a
+// yaw moment now moves y_N the way the LTV prediction (and the plant) does.
+TEST(PredictionTest, PaperJacobianModeTurnsTheRightWay) {
+  const int n = 20, nc = 20;
+  Vector6d x0 = Vector6d::Zero();
+  x0[kU] = 4.0;
+  const std::vector<Vector2d> unom(n, Vector2d(8.6e4, 0.0));
+  Predictor ltv(Config(LinearizationMode::kLtv, n, nc));
+  ltv.Build(x0, unom, Vector2d::Zero(), Vector2d::Zero());
+  Predictor jacobian(Config(LinearizationMode::kPaperJacobian, n, nc));
+  jacobian.Build(x0, {}, Vector2d::Zero(), Vector2d::Zero());
+  const double ltv_sens = ltv.H()(3 * (n - 1) + 1, 1);
+  const double jacobian_sens = jacobian.H()(3 * (n - 1) + 1, 1);
+  EXPECT_GT(jacobian_sens, 0.0);
+  // Euler instead of RK4, frozen instead of along the plan: close, not equal.
+  EXPECT_NEAR(jacobian_sens, ltv_sens, 0.2 * ltv_sens);
 }
 
 // The paper's condensed form, eq. 16-17, from the augmented model of eq. 8
@@ -327,7 +407,8 @@ TEST(PredictionTest, InputsAfterTheControlHorizonAreHeld) {
 
 TEST(PredictionTest, EveryHorizonFrom1To200Builds) {
   const Vector6d x0 = SomeState();
-  for (LinearizationMode mode : {LinearizationMode::kLtv, LinearizationMode::kPaper}) {
+  for (LinearizationMode mode :
+       {LinearizationMode::kLtv, LinearizationMode::kPaper, LinearizationMode::kPaperJacobian}) {
     for (int n = 1; n <= 200; ++n) {
       // Every N with Nc = N; other control horizons for a sample of N.
       std::vector<int> ncs = {n};
