@@ -1,8 +1,9 @@
 # Generates C++ (message + gRPC) and Python stubs from proto/shipctl/**/*.proto.
 # Two schemas, two libraries: shipctl_proto is the service API
 # (proto/shipctl/v1, package shipctl.v1) that every layer links;
-# shipctl_sim_proto is the simulator's scenario files (proto/shipctl/sim/v1,
-# package shipctl.sim.v1), which the server never links.
+# shipctl_sim_proto is the simulator's files (proto/shipctl/sim/v1,
+# package shipctl.sim.v1: scenarios and vessel profiles), which the server
+# never links.
 set(SHIPCTL_API_PROTOS
   shipctl/v1/types.proto
   shipctl/v1/path.proto
@@ -10,7 +11,7 @@ set(SHIPCTL_API_PROTOS
   shipctl/v1/control_service.proto
   shipctl/v1/snapshot.proto
 )
-set(SHIPCTL_SIM_PROTOS shipctl/sim/v1/scenario.proto)
+set(SHIPCTL_SIM_PROTOS shipctl/sim/v1/scenario.proto shipctl/sim/v1/vessel.proto)
 set(GRPC_PROTOS shipctl/v1/control_service.proto)
 
 set(gen_dir ${CMAKE_CURRENT_BINARY_DIR}/gen)
