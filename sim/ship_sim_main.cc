@@ -4,6 +4,13 @@
 //
 //   ship_sim --scenario=sim/scenarios/paper.textproto --in_process
 //            --report_json=out/r.json --csv=out/r.csv --plot_dir=out/plots
+//   ship_sim --scenario=sim/scenarios/otter_circle.textproto
+//            --vessel=sim/vessels/otter.textproto --in_process
+//
+// Precedence, last wins: the scenario file; --vessel (the hull: plant,
+// nominal model and bounds); --controller_config (fields merged over the
+// controller); the named overrides (--controller ... --seed); then the
+// defaults of every field still unset (docs/simulator.md).
 //
 // Exit: 0 ok, 1 the run, a report or the plot failed, 2 bad usage (flags,
 // an unreadable or invalid scenario).
@@ -20,13 +27,25 @@
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
 #include "common/command_line.h"
+#include "common/text_proto.h"
 
 #include "client/client_flags.h"
 #include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
+#include "sim/vessel_profile.h"
 
 ABSL_FLAG(std::string, scenario, "", "Scenario file (shipctl.sim.v1.Scenario, protobuf text).");
+ABSL_FLAG(std::string, vessel, "",
+          "Vessel profile (shipctl.sim.v1.VesselProfile, sim/vessels/*.textproto): its ship and "
+          "bounds replace the scenario's controller.ship and controller.bounds, and its plant "
+          "and plant_saturation (the plant is the profile's hull, without mismatch). Path, "
+          "sample time, weights, disturbances and sensors stay the scenario's. Applied before "
+          "--controller_config and the other overrides.");
+ABSL_FLAG(std::string, controller_config, "",
+          "shipctl.v1.ControllerConfig fields as protobuf text (e.g. 'mpc { q { x: 1e5 y: 1e5 "
+          "psi: 100 } }'), merged over the scenario's controller after --vessel and before "
+          "--controller, --observer, --solver and the horizons.");
 ABSL_FLAG(std::string, server, "", "Drive the controller on this ship_server (HOST:PORT).");
 ABSL_FLAG(bool, in_process, false, "Run the controller in this process instead of a server.");
 ABSL_FLAG(std::string, controller, "", "Override: ltv | paper | los_pid.");
@@ -76,8 +95,8 @@ int main(int argc, char** argv) {
   const shipctl::ParsedCommandLine cl = shipctl::ParseCommandLineOrExit(
       "ship_sim",
       "Runs a scenario in closed loop against a ship_server or in process.\n"
-      "  ship_sim --scenario=FILE (--server=HOST:PORT | --in_process) [--report_json=F] [--csv=F] "
-      "[--plot_dir=D]",
+      "  ship_sim --scenario=FILE (--server=HOST:PORT | --in_process) [--vessel=FILE] "
+      "[--controller_config=TEXT] [--report_json=F] [--csv=F] [--plot_dir=D]",
       argc, argv);
   if (!cl.positional.empty()) {
     return Fail(absl::StrCat("unexpected argument '", cl.positional[0], "' (see --help)"));
@@ -94,7 +113,22 @@ int main(int argc, char** argv) {
   absl::StatusOr<Scenario> loaded = shipctl::sim::LoadScenarioFile(file);
   if (!loaded.ok()) return Fail(std::string(loaded.status().message()));
   Scenario s = *loaded;
+  const std::string vessel = absl::GetFlag(FLAGS_vessel);
+  if (!vessel.empty()) {
+    absl::StatusOr<shipctl::sim::v1::VesselProfile> profile =
+        shipctl::sim::LoadVesselProfileFile(vessel);
+    if (!profile.ok()) return Fail(std::string(profile.status().message()));
+    shipctl::sim::ApplyVesselProfile(*profile, &s);
+  }
   auto* c = s.mutable_controller();
+  const std::string controller_config = absl::GetFlag(FLAGS_controller_config);
+  if (!controller_config.empty()) {
+    shipctl::v1::ControllerConfig merged;
+    if (absl::Status parsed = shipctl::ParseTextProto(controller_config, &merged); !parsed.ok()) {
+      return Fail(absl::StrCat("--controller_config: line ", parsed.message()));
+    }
+    c->MergeFrom(merged);
+  }
   const std::string controller = absl::GetFlag(FLAGS_controller);
   if (controller == "ltv" || controller == "paper") {
     c->set_kind(shipctl::v1::CONTROLLER_KIND_MPC);
