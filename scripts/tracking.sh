@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # Runs every scenario with every controller in-process and prints the
-# tracking table of docs/tracking.md (markdown). Reports and plots go to
+# tracking tables of docs/tracking.md (markdown). Reports and plots go to
 # out/tracking/. Usage: scripts/tracking.sh [BUILD_DIR]
 # With DOCS_PLOTS=1 the paper scenario's plots of each controller are copied
 # to docs/img/paper/<run>/ (the figures docs/tracking.md shows).
+# TABLES=scenarios prints only the first table, TABLES=vessels only the
+# vessel x scenario x controller table ("Vessels"; it runs a weight grid per
+# scenario, a few minutes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUILD_DIR=${1:-build}
@@ -34,6 +37,7 @@ print("| %s | %s | `%s` | %.3f | %.3f | %.2f | %d | %.1f %% / %.1f %% | %.1f |" 
 PY
 }
 
+if [[ ${TABLES:-all} != vessels ]]; then
 echo "| scenario | run | ship_sim flags | pos RMS m | pos max m | hdg RMS deg | bound viol. | d_hat err surge / yaw | step p50 us |"
 echo "|---|---|---|---|---|---|---|---|---|"
 row ltv_direct paper
@@ -59,3 +63,84 @@ if [[ ${DOCS_PLOTS:-0} == 1 ]]; then
     cp "$OUT/plots/paper_$run/"*.png "docs/img/paper/$run/"
   done
 fi
+fi
+
+[[ ${TABLES:-all} == scenarios ]] && exit 0
+[[ ${TABLES:-all} == all ]] && echo
+# The vessel table: each profile of sim/vessels flown on its scenarios
+# (--vessel=, so the hull is the profile's) with `ltv` and the defaults
+# sized by the vessel (direct observer and EKF), `ltv` tuned (the best
+# point of a grid of weights around the defaults, with the scenario's own
+# observer) and LOS+PID (the scenario's gains).
+"$PY" - "$SIM" "$OUT/vessels" <<'PY'
+import json, os, re, subprocess, sys
+sim, out = sys.argv[1], sys.argv[2]
+os.makedirs(out, exist_ok=True)
+VESSELS = [("paper", ["paper", "paper_noisy"]),
+           ("otter", ["otter_circle", "otter_noisy"]),
+           ("supply", ["supply_circle", "supply_noisy"])]
+# Grid: q.x = q.y and r.surge, r.yaw each at the default x these factors
+# (q.psi at its default, 100).
+FACTORS = [0.01, 0.1, 1, 10, 100]
+
+def run(vessel, scenario, tag, flags):
+    json_path = os.path.join(out, "%s_%s.json" % (scenario, tag))
+    cmd = [sim, "--scenario=sim/scenarios/%s.textproto" % scenario,
+           "--vessel=sim/vessels/%s.textproto" % vessel, "--in_process", "--quiet",
+           "--report_json=" + json_path] + flags
+    p = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if p.returncode != 0:
+        lines = p.stderr.strip().splitlines()
+        return None, lines[-1] if lines else "exit %d" % p.returncode
+    return json.load(open(json_path)), None
+
+def weights_text(q, rs, ry):
+    return "mpc { q { x: %.3g y: %.3g psi: 100 } r { surge: %.3g yaw: %.3g } }" % (q, q, rs, ry)
+
+def flags_text(flags):
+    return " ".join(f if "=" not in f or " " not in f else
+                    "%s='%s'" % tuple(f.split("=", 1)) for f in flags) or "(scenario)"
+
+def row(vessel, length, scenario, name, flags, r, err):
+    if r is None:
+        return "| %s | %s | %s | `%s` | failed: %s |" % (vessel, scenario, name, flags_text(flags), err)
+    de, dr = r["disturbance_rms_error"], r["disturbance_rms"]
+    pct = lambda c: 100.0 * de[c] / dr[c] if dr[c] > 0 else float("nan")
+    return "| %s | %s | %s | `%s` | %.3f | %.2f %% | %.3f | %.2f | %d | %.1f %% / %.1f %% |" % (
+        vessel, scenario, name, flags_text(flags), r["position_rms_m"],
+        100.0 * r["position_rms_m"] / length, r["position_max_m"], r["heading_rms_deg"],
+        r["bound_violations"], pct("surge_n"), pct("yaw_nm"))
+
+print("| vessel | scenario | run | ship_sim flags (with `--vessel=sim/vessels/VESSEL.textproto`) "
+      "| pos RMS m | pos RMS / L | pos max m | hdg RMS deg | bound viol. | d_hat err surge / yaw |")
+print("|---|---|---|---|---|---|---|---|---|---|")
+for vessel, scenarios in VESSELS:
+    text = open("sim/vessels/%s.textproto" % vessel).read()
+    length = float(re.search(r"^length_m:\s*([0-9.eE+-]+)", text, re.M).group(1))
+    for scenario in scenarios:
+        rows = []
+        for name, flags in [("ltv_direct", ["--observer=direct"]), ("ltv_ekf", ["--observer=ekf"])]:
+            r, err = run(vessel, scenario, name, flags)
+            rows.append(row(vessel, length, scenario, name, flags, r, err))
+        base, err = run(vessel, scenario, "defaults", [])
+        best = None
+        if base is not None:
+            mpc = base["effective_config"]["mpc"]
+            q0, rs0, ry0 = mpc["q"]["x"], mpc["r"]["surge"], mpc["r"]["yaw"]
+            for fq in FACTORS:
+                for fs in FACTORS:
+                    for fy in FACTORS:
+                        flags = ["--controller_config=" + weights_text(q0 * fq, rs0 * fs, ry0 * fy)]
+                        r, _ = run(vessel, scenario, "grid", flags)
+                        if r is None or r["bound_violations"] or r["fallbacks"]:
+                            continue
+                        if best is None or r["position_rms_m"] < best[0]["position_rms_m"]:
+                            best = (r, flags)
+        if best is None:
+            rows.append(row(vessel, length, scenario, "ltv_tuned", [], None, err or "no grid point ran"))
+        else:
+            rows.append(row(vessel, length, scenario, "ltv_tuned", best[1], best[0], None))
+        r, err = run(vessel, scenario, "los_pid", ["--controller=los_pid"])
+        rows.append(row(vessel, length, scenario, "los_pid", ["--controller=los_pid"], r, err))
+        print("\n".join(rows), flush=True)
+PY

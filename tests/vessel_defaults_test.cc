@@ -8,9 +8,9 @@
 
 #include <gtest/gtest.h>
 
-#include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
+#include "tests/testing/closed_loop.h"
 
 namespace shipctl::sim {
 namespace {
@@ -52,16 +52,13 @@ constexpr char kWaves[] =
 double PositionRms(const std::string& disturbance, const std::string& weights) {
   absl::StatusOr<v1::Scenario> s = ParseScenario(std::string(kBoat) + disturbance);
   EXPECT_TRUE(s.ok()) << s.status();
+  if (!s.ok()) return -1;
   if (!weights.empty()) {
-    absl::StatusOr<v1::Scenario> w = ParseScenario("controller { mpc { " + weights + " } }");
-    EXPECT_TRUE(w.ok()) << w.status();
-    s->MergeFrom(*w);
+    s = test_support::WithControllerText(*s, "mpc { " + weights + " }");
+    EXPECT_TRUE(s.ok()) << s.status();
+    if (!s.ok()) return -1;
   }
-  absl::StatusOr<v1::Scenario> e = EffectiveScenario(*s);
-  EXPECT_TRUE(e.ok()) << e.status();
-  if (!e.ok()) return -1;
-  std::unique_ptr<ControlLink> link = MakeInProcessLink();
-  absl::StatusOr<RunResult> r = RunClosedLoop(*e, *link, {});
+  absl::StatusOr<RunResult> r = test_support::RunInProcess(*s);
   EXPECT_TRUE(r.ok()) << r.status();
   if (!r.ok()) return -1;
   EXPECT_EQ(r->window.fallbacks, 0);
@@ -106,11 +103,10 @@ TEST(VesselDefaultsTest, ThePaperShipsFiguresDoNotSuitTheSmallBoat) {
       "initial_disturbance_sigma: 3e4";
   absl::StatusOr<v1::Scenario> s = ParseScenario(std::string(kBoat) + kCurrent);
   ASSERT_TRUE(s.ok());
-  absl::StatusOr<v1::Scenario> w = ParseScenario("controller { mpc { " + paper + " } }");
+  absl::StatusOr<v1::Scenario> w = test_support::WithControllerText(*s, "mpc { " + paper + " }");
   ASSERT_TRUE(w.ok()) << w.status();
-  s->MergeFrom(*w);
   // Those EKF figures are outside this boat's ranges (1000x its defaults).
-  absl::StatusOr<v1::Scenario> e = EffectiveScenario(*s);
+  absl::StatusOr<v1::Scenario> e = EffectiveScenario(*w);
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(e.status().message().find("ekf."), std::string::npos) << e.status();
