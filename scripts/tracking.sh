@@ -106,7 +106,7 @@ def row(vessel, length, scenario, name, flags, r, err):
         return "| %s | %s | %s | `%s` | failed: %s |" % (vessel, scenario, name, flags_text(flags), err)
     de, dr = r["disturbance_rms_error"], r["disturbance_rms"]
     pct = lambda c: 100.0 * de[c] / dr[c] if dr[c] > 0 else float("nan")
-    return "| %s | %s | %s | `%s` | %.3f | %.2f %% | %.3f | %.2f | %d | %.1f %% / %.1f %% |" % (
+    return "| %s | %s | %s | `%s` | %.4f | %.3f %% | %.4f | %.2f | %d | %.1f %% / %.1f %% |" % (
         vessel, scenario, name, flags_text(flags), r["position_rms_m"],
         100.0 * r["position_rms_m"] / length, r["position_max_m"], r["heading_rms_deg"],
         r["bound_violations"], pct("surge_n"), pct("yaw_nm"))
