@@ -14,6 +14,11 @@ SIM=$BUILD_DIR/sim/ship_sim
 OUT=out/tracking
 mkdir -p "$OUT"
 PY=/usr/bin/python3
+TABLES=${TABLES:-all}
+case $TABLES in
+  all | scenarios | vessels) ;;
+  *) echo "TABLES must be all, scenarios or vessels, got '$TABLES'" >&2; exit 2 ;;
+esac
 
 row() {  # name scenario args...
   local name=$1 scenario=$2
@@ -37,36 +42,36 @@ print("| %s | %s | `%s` | %.3f | %.3f | %.2f | %d | %.1f %% / %.1f %% | %.1f |" 
 PY
 }
 
-if [[ ${TABLES:-all} != vessels ]]; then
-echo "| scenario | run | ship_sim flags | pos RMS m | pos max m | hdg RMS deg | bound viol. | d_hat err surge / yaw | step p50 us |"
-echo "|---|---|---|---|---|---|---|---|---|"
-row ltv_direct paper
-row ltv_ekf paper --observer=ekf
-row paper_qp paper --controller=paper
-row paper_qp_nc1 paper --controller=paper --control_horizon=1
-row paper_ga_nc1 paper --controller=paper --solver=ga --control_horizon=1
-row los_pid paper --controller=los_pid
-row ltv_ekf paper_noisy
-row ltv_direct paper_noisy --observer=direct
-row paper_qp paper_noisy --controller=paper --observer=direct
-row los_pid paper_noisy --controller=los_pid
-row ltv_ekf current_mismatch
-row paper_qp current_mismatch --controller=paper --observer=direct
-row los_pid current_mismatch --controller=los_pid
-row ltv_direct gnss_outliers
-row ltv_ekf gnss_outliers --observer=ekf
-row los_pid gnss_outliers --controller=los_pid
+if [[ $TABLES != vessels ]]; then
+  echo "| scenario | run | ship_sim flags | pos RMS m | pos max m | hdg RMS deg | bound viol. | d_hat err surge / yaw | step p50 us |"
+  echo "|---|---|---|---|---|---|---|---|---|"
+  row ltv_direct paper
+  row ltv_ekf paper --observer=ekf
+  row paper_qp paper --controller=paper
+  row paper_qp_nc1 paper --controller=paper --control_horizon=1
+  row paper_ga_nc1 paper --controller=paper --solver=ga --control_horizon=1
+  row los_pid paper --controller=los_pid
+  row ltv_ekf paper_noisy
+  row ltv_direct paper_noisy --observer=direct
+  row paper_qp paper_noisy --controller=paper --observer=direct
+  row los_pid paper_noisy --controller=los_pid
+  row ltv_ekf current_mismatch
+  row paper_qp current_mismatch --controller=paper --observer=direct
+  row los_pid current_mismatch --controller=los_pid
+  row ltv_direct gnss_outliers
+  row ltv_ekf gnss_outliers --observer=ekf
+  row los_pid gnss_outliers --controller=los_pid
 
-if [[ ${DOCS_PLOTS:-0} == 1 ]]; then
-  for run in ltv_direct ltv_ekf paper_qp paper_ga_nc1 los_pid; do
-    mkdir -p "docs/img/paper/$run"
-    cp "$OUT/plots/paper_$run/"*.png "docs/img/paper/$run/"
-  done
-fi
+  if [[ ${DOCS_PLOTS:-0} == 1 ]]; then
+    for run in ltv_direct ltv_ekf paper_qp paper_ga_nc1 los_pid; do
+      mkdir -p "docs/img/paper/$run"
+      cp "$OUT/plots/paper_$run/"*.png "docs/img/paper/$run/"
+    done
+  fi
 fi
 
-[[ ${TABLES:-all} == scenarios ]] && exit 0
-[[ ${TABLES:-all} == all ]] && echo
+[[ $TABLES == scenarios ]] && exit 0
+[[ $TABLES == all ]] && echo
 # The vessel table: each profile of sim/vessels flown on its scenarios
 # (--vessel=, so the hull is the profile's) with `ltv` and the defaults
 # sized by the vessel (direct observer and EKF), `ltv` tuned (the best
