@@ -19,7 +19,8 @@ absl::Status Bad(const std::string& field, const std::string& what) {
 // finite is named with its value.
 absl::Status RequirePositive(const std::string& field, double value) {
   if (value == 0) return Bad(field, "is missing (required, > 0)");
-  if (!std::isfinite(value) || value < 0) return Bad(field, absl::StrCat("must be > 0, got ", value));
+  if (!std::isfinite(value) || value < 0)
+    return Bad(field, absl::StrCat("must be > 0, got ", value));
   return absl::OkStatus();
 }
 
@@ -76,15 +77,15 @@ absl::Status ValidateVesselProfile(const v1::VesselProfile& p) {
   config.set_sample_time_s(p.sample_time_s());
   if (absl::StatusOr<shipctl::v1::ControllerConfig> e = EffectiveControllerConfig(config);
       !e.ok()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("vessel profile: not a configuration the controller accepts: ",
-                     e.status().message()));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "vessel profile: not a configuration the controller accepts: ", e.status().message()));
   }
   const double top = SteadySpeedAtFullThrust(p);
   if (!(p.cruise_speed_mps() < top)) {
-    return Bad("cruise_speed_mps",
-               absl::StrCat(p.cruise_speed_mps(), " is not below the model's steady speed at "
-                            "bounds.max.surge_n (", top, " m/s)"));
+    return Bad("cruise_speed_mps", absl::StrCat(p.cruise_speed_mps(),
+                                                " is not below the model's steady speed at "
+                                                "bounds.max.surge_n (",
+                                                top, " m/s)"));
   }
   return absl::OkStatus();
 }

@@ -34,7 +34,8 @@ v1::VesselProfile Profile(const std::string& name) {
 }
 
 v1::Scenario Scenario(const std::string& name) {
-  absl::StatusOr<v1::Scenario> s = LoadScenarioFile(kSource + "/sim/scenarios/" + name + ".textproto");
+  absl::StatusOr<v1::Scenario> s =
+      LoadScenarioFile(kSource + "/sim/scenarios/" + name + ".textproto");
   EXPECT_TRUE(s.ok()) << s.status();
   return s.ok() ? *s : v1::Scenario();
 }
@@ -122,9 +123,21 @@ TEST(VesselProfilesTest, AProfileReplacesTheHullAndNothingElse) {
 std::string Otter() {
   return R"pb(
     name: "boat"
-    ship { m11_kg: 85.28 m22_kg: 162.5 m33_kgm2: 42.65 d11_kgps: 77.55 d22_kgps: 162.5 d33_kgm2ps: 42.65 }
-    bounds { min { surge_n: -54 yaw_nm: -31.2 } max { surge_n: 160 yaw_nm: 31.2 } }
-    length_m: 2 cruise_speed_mps: 1.5 sample_time_s: 0.1
+    ship {
+      m11_kg: 85.28
+      m22_kg: 162.5
+      m33_kgm2: 42.65
+      d11_kgps: 77.55
+      d22_kgps: 162.5
+      d33_kgm2ps: 42.65
+    }
+    bounds {
+      min { surge_n: -54 yaw_nm: -31.2 }
+      max { surge_n: 160 yaw_nm: 31.2 }
+    }
+    length_m: 2
+    cruise_speed_mps: 1.5
+    sample_time_s: 0.1
   )pb";
 }
 
@@ -150,8 +163,9 @@ TEST(VesselProfilesTest, ABadProfileIsRefusedNamingTheField) {
   ExpectRefused(Replace(Otter(), "d33_kgm2ps: 42.65", ""), "ship.d33_kgm2ps", "is missing");
   ExpectRefused(Replace(Otter(), "max { surge_n: 160 yaw_nm: 31.2 }", ""), "bounds.max.surge_n",
                 "is missing");
-  ExpectRefused(Replace(Otter(), "min { surge_n: -54 yaw_nm: -31.2 }", "min { surge_n: 10 yaw_nm: -31.2 }"),
-                "bounds.min.surge_n", "must be <= 0");
+  ExpectRefused(
+      Replace(Otter(), "min { surge_n: -54 yaw_nm: -31.2 }", "min { surge_n: 10 yaw_nm: -31.2 }"),
+      "bounds.min.surge_n", "must be <= 0");
   ExpectRefused(Replace(Otter(), "length_m: 2", ""), "length_m", "is missing");
   ExpectRefused(Replace(Otter(), "length_m: 2", "length_m: 2 beam_m: -1"), "beam_m", ">= 0");
   ExpectRefused(Replace(Otter(), "cruise_speed_mps: 1.5", ""), "cruise_speed_mps", "is missing");
@@ -175,8 +189,11 @@ TEST(VesselProfilesTest, AProfileWithoutShipOrBoundsIsRefused) {
                         "d22_kgps: 162.5 d33_kgm2ps: 42.65 }",
                         ""),
                 "ship", "is missing");
-  ExpectRefused(Replace(Otter(), "bounds { min { surge_n: -54 yaw_nm: -31.2 } max { surge_n: 160 yaw_nm: 31.2 } }", ""),
-                "bounds", "is missing");
+  ExpectRefused(
+      Replace(Otter(),
+              "bounds { min { surge_n: -54 yaw_nm: -31.2 } max { surge_n: 160 yaw_nm: 31.2 } }",
+              ""),
+      "bounds", "is missing");
 }
 
 // Closed loop, defaults only: `weights` empty, or a grid point.
@@ -199,9 +216,9 @@ RunResult Fly(const std::string& scenario, const std::string& weights = "") {
 // (scripts/tracking.sh): paper 0.020 m of 70 m, otter 0.005 m of 2 m,
 // supply 0.304 m of 76.2 m.
 TEST(VesselProfilesTest, EachVesselTracksItsExactPoseScenarioWithinOnePercentOfItsLength) {
-  for (const auto& [vessel, scenario] : {std::pair{"paper", "paper"},
-                                         std::pair{"otter", "otter_circle"},
-                                         std::pair{"supply", "supply_circle"}}) {
+  for (const auto& [vessel, scenario] :
+       {std::pair{"paper", "paper"}, std::pair{"otter", "otter_circle"},
+        std::pair{"supply", "supply_circle"}}) {
     const double length = Profile(vessel).length_m();
     const double rms = Fly(scenario).window.position_error_m.rms();
     std::printf("%s on %s: position RMS %.4f m (%.3f %% of %.1f m)\n", vessel, scenario, rms,
@@ -225,7 +242,8 @@ struct NoisyCase {
 TEST(VesselProfilesTest, EachVesselTracksItsNoisyScenarioWithinOneAndAHalfOfTuned) {
   const NoisyCase cases[] = {
       {"paper", "paper_noisy", "q { x: 1 y: 1 psi: 100 } r { surge: 0.01 yaw: 0.01 }"},
-      {"otter", "otter_noisy", "q { x: 1.06e3 y: 1.06e3 psi: 100 } r { surge: 1.56e5 yaw: 9.25e4 }"},
+      {"otter", "otter_noisy",
+       "q { x: 1.06e3 y: 1.06e3 psi: 100 } r { surge: 1.56e5 yaw: 9.25e4 }"},
       {"supply", "supply_noisy", "q { x: 8.05 y: 8.05 psi: 100 } r { surge: 4e-5 yaw: 9e-5 }"}};
   for (const NoisyCase& c : cases) {
     const double length = Profile(c.vessel).length_m();

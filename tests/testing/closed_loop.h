@@ -11,6 +11,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "common/text_proto.h"
+
 #include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
