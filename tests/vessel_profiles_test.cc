@@ -121,24 +121,14 @@ TEST(VesselProfilesTest, AProfileReplacesTheHullAndNothingElse) {
 // A valid profile's text (the Otter's diagonal figures), which the cases
 // below break one field at a time.
 std::string Otter() {
-  return R"pb(
+  // Not an R"pb" string: the formatter would re-flow it and the cases below
+  // replace exact substrings.
+  return R"txt(
     name: "boat"
-    ship {
-      m11_kg: 85.28
-      m22_kg: 162.5
-      m33_kgm2: 42.65
-      d11_kgps: 77.55
-      d22_kgps: 162.5
-      d33_kgm2ps: 42.65
-    }
-    bounds {
-      min { surge_n: -54 yaw_nm: -31.2 }
-      max { surge_n: 160 yaw_nm: 31.2 }
-    }
-    length_m: 2
-    cruise_speed_mps: 1.5
-    sample_time_s: 0.1
-  )pb";
+    ship { m11_kg: 85.28 m22_kg: 162.5 m33_kgm2: 42.65 d11_kgps: 77.55 d22_kgps: 162.5 d33_kgm2ps: 42.65 }
+    bounds { min { surge_n: -54 yaw_nm: -31.2 } max { surge_n: 160 yaw_nm: 31.2 } }
+    length_m: 2 cruise_speed_mps: 1.5 sample_time_s: 0.1
+  )txt";
 }
 
 void ExpectRefused(const std::string& text, const std::string& field, const std::string& what) {
