@@ -2,13 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
-#include <vector>
 #include <limits>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
-#include <Eigen/Dense>
-
 #include "control/discretization.h"
+#include <Eigen/Dense>
 
 namespace shipctl::control {
 namespace {
@@ -112,15 +111,21 @@ absl::Status DelayCompensatedEstimator::UpdateInPlace(const Vector3d& nu_observe
       return Propagate(p, Propagate(p, nu_lagged_prev_, applied_prev_, d, lag), applied, d,
                        dt - lag);
     };
+    // Finite-difference steps sized by the vessel: the force that gives
+    // 0.01 m/s^2 of surge and the moment that gives 1e-4 rad/s^2 of yaw
+    // acceleration (1.2 kN and 6.4 kN m on the paper's ship, 0.9 N and
+    // 0.004 N m on a 2 m boat). A fixed step sized for one hull is, on a
+    // small one, many times its input bounds: with quadratic damping the
+    // difference then measures another regime, not the slope here.
+    const Vector2d delta(p.m11 * 1e-2, p.m33 * 1e-4);
     Vector2d d = d_fit_;  // linearise around the last fit
     for (int iter = 0; iter < 2; ++iter) {
       const Vector3d base = model(d);
       Eigen::Matrix<double, 3, 2> sens;
-      constexpr double kDelta = 1e4;  // N, N m
       for (int c = 0; c < 2; ++c) {
         Vector2d dp = d;
-        dp[c] += kDelta;
-        sens.col(c) = (model(dp) - base) / kDelta;
+        dp[c] += delta[c];
+        sens.col(c) = (model(dp) - base) / delta[c];
       }
       // eq. 15 on the u and r rows: like eq. 15, the sway residual (which
       // carries the observer's sway error, not d) is discarded.

@@ -10,12 +10,11 @@
 #include <limits>
 #include <vector>
 
-#include <gtest/gtest.h>
-
 #include "control/angles.h"
 #include "control/direct_observer.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
+#include <gtest/gtest.h>
 
 namespace shipctl::control {
 namespace {
@@ -67,14 +66,23 @@ struct Sample {
 // and the estimator restart; at t_k (k >= 1) the observer takes the exact
 // pose, then the estimator the observer's velocity and the input applied
 // over [t_{k-1}, t_k). `missing` samples carry no pose.
+// The hull, its sample time, start state and inputs: the paper's ship by default.
+struct Hull {
+  ShipParams ship;
+  double ta = kTa;
+  Vector6d x0 = (Vector6d() << 0, 0, 0.3, 4.0, 0.0, 0.0).finished();
+  std::function<Vector2d(int)> input = InputAt;
+};
+
 std::vector<Sample> Simulate(const DisturbanceFn& d, double duration,
-                             const DelayCompensatedEstimatorConfig& config = {},
-                             const std::vector<int>& missing = {}) {
-  const ShipParams p;
+                             DelayCompensatedEstimatorConfig config = {},
+                             const std::vector<int>& missing = {}, const Hull& hull = {}) {
+  const ShipParams& p = hull.ship;
+  const double kTa = hull.ta;
+  config.ship = p;
   DirectObserver observer(DirectObserverConfig{0.0, kTa});
   DelayCompensatedEstimator est(config);
-  Vector6d x;
-  x << 0, 0, 0.3, 4.0, 0.0, 0.0;
+  Vector6d x = hull.x0;
   std::vector<Sample> out;
   const int steps = static_cast<int>(duration / kTa);
   Vector2d applied_prev = Vector2d::Zero();
@@ -96,7 +104,7 @@ std::vector<Sample> Simulate(const DisturbanceFn& d, double duration,
       EXPECT_EQ(*dh, est.estimate());
       out.push_back({t, d(t), est.estimate(), x.tail<3>(), nu_obs, est.velocity()});
     }
-    applied_prev = InputAt(k);
+    applied_prev = hull.input(k);
   }
   return out;
 }
@@ -122,6 +130,41 @@ TEST(DelayCompensatedEstimatorTest, ConvergesToAConstantDisturbanceWithin1Percen
     }
     EXPECT_LT(worst[0], 0.01) << "surge, d = " << d.transpose();
     EXPECT_LT(worst[1], 0.01) << "yaw, d = " << d.transpose();
+  }
+}
+
+// On a 2 m, 85 kg boat with quadratic sway and yaw damping (the Otter USV of
+// sim/vessels/otter.textproto) at Ta = 0.1 s, with inputs of a fraction of its
+// 160 N / 31 N m bounds, as on the paper's ship: the fit's sensitivity is
+// taken over steps sized by the hull (a step sized for the paper's ship is
+// hundreds of times this boat's yaw bound, and its yaw estimate stayed 0).
+TEST(DelayCompensatedEstimatorTest, ConvergesOnASmallBoatWithQuadraticDamping) {
+  Hull otter;
+  otter.ship = {.m11 = 85.28,
+                .m22 = 162.5,
+                .m33 = 42.65,
+                .d11 = 77.55,
+                .d22 = 162.5,
+                .d33 = 42.65,
+                .m23 = 12.25,
+                .dv_quad = 211.1,
+                .dr_quad = 487.3};
+  otter.ta = 0.1;
+  otter.x0 << 0, 0, 0.3, 1.5, 0.0, 0.0;
+  otter.input = [](int k) {
+    return Vector2d(80 + 20 * std::sin(0.9 * k), 8 * std::sin(0.45 * k) + 4 * std::cos(1.3 * k));
+  };
+  for (const Vector2d& d : {Vector2d(6, 3), Vector2d(-8, -2)}) {
+    const std::vector<Sample> run = Simulate([&](double) { return d; }, 40.0, {}, {}, otter);
+    double worst[2] = {0, 0};
+    for (const Sample& s : run) {
+      if (s.t < 10.0) continue;
+      for (int c = 0; c < 2; ++c)
+        worst[c] = std::max(worst[c], std::abs(s.d_hat[c] - d[c]) / std::abs(d[c]));
+    }
+    // Worst sample after 10 s (0.5-5 % here; 100 % in yaw with the old step).
+    EXPECT_LT(worst[0], 0.1) << "surge, d = " << d.transpose();
+    EXPECT_LT(worst[1], 0.1) << "yaw, d = " << d.transpose();
   }
 }
 

@@ -1,6 +1,10 @@
 // Wrote tests/data/snapshot_v2_*.pb at commit 419a63c (format 2, the positional
 // controller_state), built as a tests/*_test.cc. Kept for provenance only: it is
 // not built (format 2 is no longer written).
+// snapshot_v2_ltv_direct.next_reply.pb was re-recorded (from the restored
+// snapshot, by the current code) when the delay-compensated estimator's
+// finite-difference steps became sized by the vessel: the reply moved by about
+// 1e-11 relative; the snapshot itself is the original.
 #include <fstream>
 #include <memory>
 #include <string>
