@@ -10,8 +10,10 @@ add_library(shipctl_bench_common STATIC ${CMAKE_CURRENT_SOURCE_DIR}/closed_loop.
 target_link_libraries(shipctl_bench_common PUBLIC shipctl_sim shipctl_session shipctl_control)
 target_compile_definitions(shipctl_bench_common PRIVATE SHIPCTL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-add_executable(ship_bench ${CMAKE_CURRENT_SOURCE_DIR}/ship_bench.cc)
-target_link_libraries(ship_bench PRIVATE shipctl_bench_common shipctl_common benchmark::benchmark)
+if(SHIPCTL_BUILD_BENCH)
+  add_executable(ship_bench ${CMAKE_CURRENT_SOURCE_DIR}/ship_bench.cc)
+  target_link_libraries(ship_bench PRIVATE shipctl_bench_common shipctl_common benchmark::benchmark)
+endif()
 
 if(TARGET shipctl_client)
   add_executable(ship_load

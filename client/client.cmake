@@ -3,7 +3,8 @@
 file(GLOB client_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
 list(FILTER client_srcs EXCLUDE REGEX "_main\\.cc$")
 add_library(shipctl_client STATIC ${client_srcs})
-target_include_directories(shipctl_client PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(shipctl_client PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/shipctl>)
 target_link_libraries(shipctl_client PUBLIC shipctl_common_grpc shipctl_proto gRPC::grpc++ protobuf::libprotobuf
   absl::status absl::statusor absl::strings absl::time absl::random_random absl::flags)
 

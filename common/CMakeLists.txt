@@ -32,7 +32,8 @@ add_library(shipctl_common STATIC
   ${CMAKE_CURRENT_SOURCE_DIR}/file.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/text_proto.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/version.cc)
-target_include_directories(shipctl_common PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(shipctl_common PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/shipctl>)
 target_include_directories(shipctl_common PRIVATE ${shipctl_version_dir})
 target_link_libraries(shipctl_common PUBLIC protobuf::libprotobuf
   absl::status absl::statusor absl::strings absl::flags absl::flags_parse absl::flags_usage
@@ -88,7 +89,8 @@ add_custom_command(
   COMMENT "protoc grpc/health/v1/health.proto"
   VERBATIM)
 add_library(shipctl_health_proto STATIC ${shipctl_health_srcs})
-target_include_directories(shipctl_health_proto PUBLIC ${shipctl_health_dir})
+target_include_directories(shipctl_health_proto PUBLIC $<BUILD_INTERFACE:${shipctl_health_dir}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/shipctl>)
 target_link_libraries(shipctl_health_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 target_compile_options(shipctl_health_proto PRIVATE -w)
 

@@ -57,7 +57,8 @@ endfunction()
 
 shipctl_protoc("${SHIPCTL_API_PROTOS}" api_srcs)
 add_library(shipctl_proto STATIC ${api_srcs})
-target_include_directories(shipctl_proto PUBLIC ${gen_dir})
+target_include_directories(shipctl_proto PUBLIC $<BUILD_INTERFACE:${gen_dir}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/shipctl>)
 target_link_libraries(shipctl_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 # Generated code is not ours to lint.
 target_compile_options(shipctl_proto PRIVATE -w)
