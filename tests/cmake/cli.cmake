@@ -27,6 +27,13 @@ endforeach()
 shipctl_cli_test(ship_server_bad_value 2 - ship_server --max_sessions=many)
 shipctl_cli_test(ship_client_bad_value 2 - ship_client --timeout_s=abc list)
 shipctl_cli_test(ship_sim_bad_value 2 - ship_sim --in_process --horizon=x)
+shipctl_cli_test(ship_sim_missing_vessel_file 2 - ship_sim --in_process
+  --scenario=${PROJECT_SOURCE_DIR}/sim/scenarios/paper.textproto --vessel=/nonexistent/vessel.textproto)
+shipctl_cli_test(ship_sim_bad_vessel_file 2 - ship_sim --in_process
+  --scenario=${PROJECT_SOURCE_DIR}/sim/scenarios/paper.textproto
+  --vessel=${PROJECT_SOURCE_DIR}/sim/scenarios/paper.textproto)
+shipctl_cli_test(ship_sim_bad_controller 2 - ship_sim --in_process
+  --scenario=${PROJECT_SOURCE_DIR}/sim/scenarios/paper.textproto --controller=pid)
 shipctl_cli_test(ship_load_bad_value 2 - ship_load --sessions=x)
 shipctl_cli_test(ship_health_probe_bad_value 2 - ship_health_probe --timeout_s=-1)
 shipctl_cli_test(ship_server_stray_argument 2 - ship_server extra)
