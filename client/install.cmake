@@ -13,13 +13,18 @@
 # the scenario and vessel files. examples/client/ is a consumer.
 include(CMakePackageConfigHelpers)
 
-set(shipctl_binaries ship_server ship_health_probe ship_client ship_sim ship_load)
-if(TARGET ship_identify)
-  list(APPEND shipctl_binaries ship_identify)
-endif()
-foreach(b ${shipctl_binaries})
+# Components: runtime (what the image and the package ship: the service, its
+# probe, the CLI client, the simulator and the identification tool, with the
+# scenario and vessel files), bench (ship_load, ship_bench), dev (the client
+# library, headers, protos and the CMake package).
+foreach(b ship_server ship_health_probe ship_client ship_sim ship_identify)
   if(TARGET ${b})
     install(TARGETS ${b} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT runtime)
+  endif()
+endforeach()
+foreach(b ship_load ship_bench)
+  if(TARGET ${b})
+    install(TARGETS ${b} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT bench)
   endif()
 endforeach()
 

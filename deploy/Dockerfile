@@ -28,15 +28,13 @@ COPY sim sim
 COPY bench bench
 COPY tests tests
 COPY scripts scripts
-ARG TARGETS="ship_server ship_health_probe ship_client ship_sim"
-RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release \
- && cmake --build /build --target ${TARGETS} \
- && install -d /out/usr/local/bin /out/usr/share/shipctl/scenarios \
- && for b in ${TARGETS}; do \
-      install -m 0755 -s "$(find /build -type f -name "$b" -perm -u+x -not -path '*/CMakeFiles/*' | head -1)" \
-        /out/usr/local/bin/; \
-    done \
- && install -m 0644 sim/scenarios/*.textproto /out/usr/share/shipctl/scenarios/
+# Neither tests nor benchmarks: GoogleTest and Google Benchmark are not needed. The runtime
+# component is the binaries (/usr/local/bin) and the scenario and vessel files
+# (/usr/local/share/shipctl/).
+RUN cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF \
+      -DSHIPCTL_BUILD_BENCH=OFF \
+ && cmake --build /build \
+ && DESTDIR=/out cmake --install /build --prefix /usr/local --component runtime --strip
 
 # ---- runtime ------------------------------------------------------------------------------------
 FROM debian:bookworm-slim

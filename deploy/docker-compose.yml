@@ -151,7 +151,7 @@ services:
     command:
       - /usr/local/bin/ship_sim
       - --server=haproxy:50051
-      - --scenario=/usr/share/shipctl/scenarios/paper.textproto
+      - --scenario=/usr/local/share/shipctl/scenarios/paper.textproto
       - --report_json=/var/lib/shipctl/paper_report.json
       - --csv=/var/lib/shipctl/paper.csv
     volumes:

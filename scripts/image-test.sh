@@ -145,13 +145,14 @@ trap 'exit 130' INT TERM
 
 mkdir "$root"
 tar -C "$root" -xf "$tarball"
+# What deploy/Dockerfile installs: the runtime component, under /usr/local.
+DESTDIR="$root" cmake --install "$BUILD_DIR" --prefix /usr/local --component runtime >/dev/null ||
+  fail "cmake --install $BUILD_DIR --component runtime failed"
 for b in "${BINARIES[@]}"; do
-  path=$(find "$BUILD_DIR" -type f -name "$b" -perm -u+x -not -path '*/CMakeFiles/*' | head -1)
-  [[ -n "$path" ]] || fail "$b was not found under $BUILD_DIR"
-  install -m 0755 "$path" "$root/usr/local/bin/$b"
+  [[ -x "$root/usr/local/bin/$b" ]] || fail "$b was not installed by cmake --install"
 done
-install -d "$root/usr/share/shipctl/scenarios"
-install -m 0644 sim/scenarios/*.textproto "$root/usr/share/shipctl/scenarios/"
+[[ -f "$root/usr/local/share/shipctl/scenarios/paper.textproto" ]] ||
+  fail "the scenarios were not installed by cmake --install"
 mount -t proc proc "$root/proc"
 mount -t sysfs -o ro sysfs "$root/sys"
 
@@ -199,7 +200,7 @@ log "ship_health_probe: SERVING"
 
 # 4. A client creates a session from the paper scenario and steps it.
 client() { as_user /usr/local/bin/ship_client --server="$addr" "$@"; }
-created=$(client create --scenario=/usr/share/shipctl/scenarios/paper.textproto 2>&1) ||
+created=$(client create --scenario=/usr/local/share/shipctl/scenarios/paper.textproto 2>&1) ||
   { printf '%s\n' "$created" >&2; fail "ship_client create failed"; }
 session=$(sed -n -E 's/.*session[_ ]?id"?[[:space:]]*[:=][[:space:]]*"?([A-Za-z0-9._:-]+).*/\1/Ip' \
   <<<"$created" | head -1)
@@ -211,7 +212,7 @@ log "ship_client: session $session created and stepped"
 
 # 5. The simulator against the server, as the compose file runs it (no plots: no Python here).
 if ! sim_out=$(as_user /usr/local/bin/ship_sim --server="$addr" \
-  --scenario=/usr/share/shipctl/scenarios/paper.textproto \
+  --scenario=/usr/local/share/shipctl/scenarios/paper.textproto \
   --report_json=/tmp/paper_report.json --csv=/tmp/paper.csv --quiet 2>&1); then
   printf '%s\n' "$sim_out" >&2
   fail "ship_sim --server=$addr failed in the image"
