@@ -326,6 +326,12 @@ absl::StatusOr<std::unique_ptr<control::StateObserver>> BuildObserver(
     e.ship = ship;
     e.position_sigma_m = c.ekf().position_sigma_m();
     e.heading_sigma_deg = c.ekf().heading_sigma_deg();
+    e.measurement_noise = c.ekf().measurement_noise() == v1::MEASUREMENT_NOISE_MODE_ADAPTIVE
+                              ? control::MeasurementNoise::kAdaptive
+                              : control::MeasurementNoise::kFixed;
+    e.noise_time_constant_s = c.ekf().noise_time_constant_s();
+    e.max_position_sigma_m = c.ekf().max_position_sigma_m();
+    e.max_heading_sigma_deg = c.ekf().max_heading_sigma_deg();
     e.velocity_process_sigma = c.ekf().velocity_process_sigma();
     e.yaw_rate_process_sigma = c.ekf().yaw_rate_process_sigma();
     e.disturbance_process_sigma = c.ekf().disturbance_process_sigma();

@@ -348,8 +348,52 @@ const Parameter kParameters[] = {
      .unit = "s",
      .doc = "Filter of the direct observer's differentiator (0: a plain backward difference; "
             "its lag is what the estimator must undo, and noisy poses call for the EKF)."},
-    EkfSigma("ekf.position_sigma_m", "m", 1.0, "Position measurement noise, per axis."),
-    EkfSigma("ekf.heading_sigma_deg", "deg", 0.5, "Heading measurement noise."),
+    // Before the sigmas: whether they were given decides the mode.
+    {.path = "ekf.measurement_noise",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return static_cast<double>(c.ekf().position_sigma_m() != 0 ||
+                                              c.ekf().heading_sigma_deg() != 0
+                                          ? v1::MEASUREMENT_NOISE_MODE_FIXED
+                                          : v1::MEASUREMENT_NOISE_MODE_ADAPTIVE);
+         },
+     .rule = "MEASUREMENT_NOISE_MODE_FIXED when ekf.position_sigma_m or ekf.heading_sigma_deg is "
+             "given, otherwise MEASUREMENT_NOISE_MODE_ADAPTIVE",
+     .doc = "How the EKF knows its measurement noise: ADAPTIVE estimates it online from the "
+            "innovations (per channel, within [1 mm, ekf.max_position_sigma_m] and [0.01 deg, "
+            "ekf.max_heading_sigma_deg], starting from the two sigmas), FIXED takes the sigmas "
+            "as given."},
+    EkfSigma("ekf.position_sigma_m", "m", 1.0,
+             "Position measurement noise, per axis (ADAPTIVE: the estimate's starting value)."),
+    EkfSigma("ekf.heading_sigma_deg", "deg", 0.5,
+             "Heading measurement noise (ADAPTIVE: the estimate's starting value)."),
+    {.path = "ekf.noise_time_constant_s",
+     .unit = "s",
+     .default_value = 15,
+     .max = 3600,
+     .min_open = true,
+     .range_with_ekf_only = true,
+     .doc = "ADAPTIVE: forgetting time of the measurement-noise estimate (an exponentially "
+            "weighted average of the innovations)."},
+    {.path = "ekf.max_position_sigma_m",
+     .unit = "m",
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return std::sqrt(c.ship().m33_kgm2() / c.ship().m11_kg());
+         },
+     .rule = "sqrt(ship.m33_kgm2 / ship.m11_kg) (the radius of gyration; 23 m at the paper's ship)",
+     .min = 0.01,
+     .max = 1e4,
+     .range_with_ekf_only = true,
+     .doc = "ADAPTIVE: ceiling of the estimated position noise (a fix scattered over the "
+            "vessel's own size is no position)."},
+    {.path = "ekf.max_heading_sigma_deg",
+     .unit = "deg",
+     .default_value = 10,
+     .min = 0.1,
+     .max = 180,
+     .range_with_ekf_only = true,
+     .doc = "ADAPTIVE: ceiling of the estimated heading noise."},
     // The process and initial noises are sized by the vessel: its peak
     // accelerations (bound / mass), steady speeds (bound / damping), bounds,
     // and per sqrt(s) by its damping time constants (m / d).

@@ -35,6 +35,9 @@ struct EkfState {
   Eigen::Matrix<double, kStates, 1> x = Eigen::Matrix<double, kStates, 1>::Zero();
   Eigen::Matrix<double, kStates, kStates> p = Eigen::Matrix<double, kStates, kStates>::Zero();
   Vector3d innovation = Vector3d::Zero();
+  // The estimated measurement variances [x m^2, y m^2, psi rad^2] of an
+  // adaptive filter; absent when the configuration fixes them.
+  std::optional<Vector3d> measurement_variance;
 };
 
 // What a StateObserver reports: monostate for one without snapshot support.

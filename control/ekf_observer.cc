@@ -59,6 +59,20 @@ absl::Status EkfObserverConfig::Validate() const {
   if (std::isnan(innovation_gate) || innovation_gate <= 0) {
     return absl::InvalidArgumentError("ekf: innovation gate must be > 0 (+inf: off)");
   }
+  if (measurement_noise == MeasurementNoise::kAdaptive) {
+    for (double v : {noise_time_constant_s, min_position_sigma_m, max_position_sigma_m,
+                     min_heading_sigma_deg, max_heading_sigma_deg}) {
+      if (!Positive(v)) {
+        return absl::InvalidArgumentError(
+            "ekf: adaptive noise: time constant and sigma bounds must be finite and > 0");
+      }
+    }
+    if (!(min_position_sigma_m < max_position_sigma_m) ||
+        !(min_heading_sigma_deg < max_heading_sigma_deg)) {
+      return absl::InvalidArgumentError(
+          "ekf: adaptive noise: each sigma's lower bound must be below its upper bound");
+    }
+  }
   for (double v : {current_process_sigma, initial_current_sigma}) {
     if (!std::isfinite(v) || v < 0) {
       return absl::InvalidArgumentError("ekf: current noise figures must be finite and >= 0");
@@ -77,6 +91,14 @@ EkfObserver::EkfObserver(const EkfObserverConfig& config) : config_(config) {
   const double hs = DegToRad(config_.heading_sigma_deg);
   r_diag_ << config_.position_sigma_m * config_.position_sigma_m,
       config_.position_sigma_m * config_.position_sigma_m, hs * hs;
+  const double hmin = DegToRad(config_.min_heading_sigma_deg);
+  const double hmax = DegToRad(config_.max_heading_sigma_deg);
+  r_min_ << config_.min_position_sigma_m * config_.min_position_sigma_m,
+      config_.min_position_sigma_m * config_.min_position_sigma_m, hmin * hmin;
+  r_max_ << config_.max_position_sigma_m * config_.max_position_sigma_m,
+      config_.max_position_sigma_m * config_.max_position_sigma_m, hmax * hmax;
+  if (adaptive()) r_diag_ = r_diag_.cwiseMax(r_min_).cwiseMin(r_max_);
+  r_start_ = r_diag_;
 }
 
 absl::StatusOr<std::unique_ptr<EkfObserver>> EkfObserver::Create(const EkfObserverConfig& config) {
@@ -100,8 +122,25 @@ void EkfObserver::Reset(double t0, const Vector3d& pose) {
   Publish();
 }
 
+StateVector EkfObserver::ProcessNoise() const {
+  if (!adaptive()) return qc_;
+  // The precision gains, from the estimated against the configured sigmas.
+  const double gain_surge = std::clamp(
+      std::sqrt(r_start_[kX] / std::max(r_diag_[kX], r_diag_[kY])), 1.0, kMaxPrecisionGain);
+  const double gain_yaw =
+      std::clamp(std::sqrt(r_start_[kPsi] / r_diag_[kPsi]), 1.0, kMaxPrecisionGain);
+  StateVector qc = qc_;
+  qc[kU] /= gain_surge * gain_surge;
+  qc[kV] /= gain_surge * gain_surge;
+  qc[kDu] *= gain_surge * gain_surge;
+  qc[kR] /= gain_yaw * gain_yaw;
+  qc[kDr] *= gain_yaw * gain_yaw;
+  return qc;
+}
+
 void EkfObserver::Predict(double dt, int substeps, const Vector2d& tau) {
   const ShipParams& sp = config_.ship;
+  const StateVector qc_now = ProcessNoise();
   const int n = substeps;
   const double h = dt / n;
   for (int i = 0; i < n; ++i) {
@@ -125,14 +164,14 @@ void EkfObserver::Predict(double dt, int substeps, const Vector2d& tau) {
     phi.diagonal().array() += 1.0;
     z_ += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
     // Trapezoidal Q_d = (Phi Qc Phi^T + Qc) h / 2.
-    const Covariance phi_qc = phi * qc_.asDiagonal();
+    const Covariance phi_qc = phi * qc_now.asDiagonal();
     p_ = phi * p_ * phi.transpose() + (0.5 * h) * (phi_qc * phi.transpose());
-    p_.diagonal() += (0.5 * h) * qc_;
+    p_.diagonal() += (0.5 * h) * qc_now;
   }
   p_ = (0.5 * (p_ + p_.transpose())).eval();  // eval: transpose aliasing
 }
 
-bool EkfObserver::Correct(const Vector3d& pose) {
+bool EkfObserver::Correct(const Vector3d& pose, double dt) {
   // H = [I_3, 0]: the covariance blocks can be read off directly.
   Vector3d innovation = pose - z_.head<3>();
   innovation[2] = WrapToPi(pose[2] - z_[kPsi]);
@@ -143,6 +182,18 @@ bool EkfObserver::Correct(const Vector3d& pose) {
   const double d2 = innovation.dot(ldlt.solve(innovation));
   if (!(d2 <= config_.innovation_gate)) return false;
   innovation_ = innovation;
+  // The adaptive estimate from this fix, applied after the update (which
+  // uses the R that gated it). diag(H P- H^T) = diag(S) - R.
+  Vector3d r_next = r_diag_;
+  if (adaptive()) {
+    const double w = -std::expm1(-dt / config_.noise_time_constant_s);
+    const Vector3d sd = s.diagonal();
+    const Vector3d nu2 =
+        innovation.cwiseAbs2().cwiseMin((EkfObserver::kAdaptiveClip * EkfObserver::kAdaptiveClip) * sd);
+    // R + w (nu^2 - H P- H^T - R), with H P- H^T = S - R.
+    r_next = r_diag_ + w * (nu2 - sd);
+    r_next = r_next.cwiseMax(r_min_).cwiseMin(r_max_);
+  }
   const Matrix10x3d pht = p_.leftCols<3>();
   const Matrix10x3d k = ldlt.solve(pht.transpose()).transpose();
   z_ += k * innovation_;
@@ -151,6 +202,7 @@ bool EkfObserver::Correct(const Vector3d& pose) {
   ikh.diagonal().array() += 1.0;
   p_ = ikh * p_ * ikh.transpose() + k * r_diag_.asDiagonal() * k.transpose();
   p_ = (0.5 * (p_ + p_.transpose())).eval();  // eval: transpose aliasing
+  r_diag_ = r_next;
   return true;
 }
 
@@ -161,6 +213,10 @@ void EkfObserver::Publish() {
   estimate_.has_disturbance = true;
   estimate_.current = z_.segment<2>(8);
   estimate_.has_current = config_.estimate_current;
+  estimate_.measurement_sigma = r_diag_.cwiseSqrt();
+  estimate_.has_measurement_sigma = true;
+  estimate_.disturbance_sigma =
+      kInputScale * Vector2d(p_(kDu, kDu), p_(kDr, kDr)).cwiseMax(0.0).cwiseSqrt();
 }
 
 absl::Status EkfObserver::Update(const PoseMeasurement& z, const Vector2d& applied_input) {
@@ -186,16 +242,18 @@ absl::Status EkfObserver::Update(const PoseMeasurement& z, const Vector2d& appli
   const StateVector z_before = z_;
   const Covariance p_before = p_;
   const Vector3d innovation_before = innovation_;
+  const Vector3d r_before = r_diag_;
   Predict(dt, *substeps, applied_input);
   bool gated = false;
-  if (!z.valid || !Correct(z.pose)) {
+  if (!z.valid || !Correct(z.pose, dt)) {
     gated = z.valid;
     innovation_.setZero();
   }
-  if (!z_.allFinite() || !p_.allFinite() || !innovation_.allFinite()) {
+  if (!z_.allFinite() || !p_.allFinite() || !innovation_.allFinite() || !r_diag_.allFinite()) {
     z_ = z_before;
     p_ = p_before;
     innovation_ = innovation_before;
+    r_diag_ = r_before;
     return absl::InvalidArgumentError("ekf: the updated estimate would not be finite");
   }
   t_ = z.t;
@@ -207,12 +265,15 @@ absl::Status EkfObserver::Update(const PoseMeasurement& z, const Vector2d& appli
 
 namespace {
 // The positional layout (state_codec.h), in the order RestoreState reads.
+// The adaptive noise estimate comes last, and only with kAdaptive, so that
+// the layout of kFixed (and of the snapshots written before it) is unchanged.
 void Put(StateWriter& w, const EkfState& s) {
   w.Put(s.initialized);
   w.Put(s.t);
   w.Put(s.x);
   w.Put(s.p);
   w.Put(s.innovation);
+  if (s.measurement_variance.has_value()) w.Put(*s.measurement_variance);
 }
 }  // namespace
 
@@ -223,6 +284,7 @@ ObserverState EkfObserver::GetState() const {
   s.x = z_;
   s.p = p_;
   s.innovation = innovation_;
+  if (adaptive()) s.measurement_variance = r_diag_;
   return s;
 }
 
@@ -230,6 +292,13 @@ absl::Status EkfObserver::SetState(const ObserverState& state) {
   const EkfState* s = std::get_if<EkfState>(&state);
   if (s == nullptr) {
     return absl::InvalidArgumentError("ekf: the snapshot holds another observer's state");
+  }
+  if (s->measurement_variance.has_value() != adaptive()) {
+    return absl::InvalidArgumentError(
+        adaptive() ? "ekf: the snapshot has no measurement-noise estimate, the configuration is "
+                     "adaptive"
+                   : "ekf: the snapshot has a measurement-noise estimate, the configuration "
+                     "fixes the noise");
   }
   std::vector<double> v;
   StateWriter w(&v);
@@ -246,14 +315,22 @@ absl::Status EkfObserver::RestoreState(StateReader& r) {
   StateVector z;
   Covariance p;
   Vector3d innovation;
+  Vector3d r_diag = r_diag_;
   r.Get(&initialized);
   r.Get(&t);
   r.Get(&z);
   r.Get(&p);
   r.Get(&innovation);
+  if (adaptive()) r.Get(&r_diag);
   if (!r.ok()) return r.Finish();
   if (!std::isfinite(t) || !z.allFinite() || !p.allFinite() || !innovation.allFinite()) {
     return absl::InvalidArgumentError("ekf: restored state is not finite");
+  }
+  // NaN fails both comparisons.
+  if (adaptive() && !((r_diag.array() >= r_min_.array()).all() &&
+                      (r_diag.array() <= r_max_.array()).all())) {
+    return absl::InvalidArgumentError(
+        "ekf: restored measurement-noise estimate is outside its configured bounds");
   }
   // Predict and Correct leave P exactly symmetric; allow for rounding only.
   const double scale = p.cwiseAbs().maxCoeff();
@@ -267,6 +344,7 @@ absl::Status EkfObserver::RestoreState(StateReader& r) {
   z_ = z;
   p_ = p;
   innovation_ = innovation;
+  r_diag_ = r_diag;
   Publish();
   return absl::OkStatus();
 }

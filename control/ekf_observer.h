@@ -60,6 +60,47 @@
 //
 // estimate_current = false keeps the 10 states, with zero process noise and
 // zero initial covariance on the current: it stays exactly zero.
+//
+// Measurement noise. kFixed uses position_sigma_m and heading_sigma_deg as
+// given. kAdaptive estimates R online (covariance matching, Mehra 1972;
+// Sage-Husa with a forgetting factor): per channel (x, y, psi), after each
+// fix that passes the gate,
+//   R_i <- R_i + w (min(nu_i^2, kAdaptiveClip^2 S_ii) - (H P- H^T)_ii - R_i),
+//   w = 1 - exp(-dt / noise_time_constant_s),
+// clamped to [floor^2, ceiling^2] (the min/max sigmas below). nu is the
+// innovation, P- the predicted covariance, S = H P- H^T + R the innovation
+// covariance that gated and weighted this fix: E[nu nu^T] = H P- H^T + R for
+// a consistent filter, so the average of the difference is R. The
+// configured sigmas are the starting values. A sample that is missing,
+// rejected by the pose gate (the controller hands it over as missing) or by
+// this filter's chi-square gate changes nothing; the clip at kAdaptiveClip
+// sigmas of S bounds what one accepted outlier can add (w 9 S_ii at most)
+// while biasing a Gaussian estimate by 0.5 % only. The floor keeps a
+// perfect sensor from making the filter singular (clean poses then give R at
+// or near the floor: the filter follows the fix). w is per second, not per
+// sample, so the forgetting time is the same at any sample rate. The
+// estimate survives Reset (it is the sensor's, not the state's), is part of
+// the snapshot, and is published (ObserverEstimate::measurement_sigma).
+//
+// Precision gains (kAdaptive). The process noises above are tuned for the
+// configured sensor; they set where the filter puts an unexplained
+// acceleration: into white velocity noise (above the split frequency
+// sigma_d / (m sigma_v)) or into the disturbance's random walk (below it). A
+// sensor more precise than configured resolves faster disturbance changes,
+// so with g = clamp(sigma_configured / sigma_estimated, 1, kMaxPrecisionGain)
+// (heading for the yaw channel, the larger position sigma for surge) the
+// disturbance's spectral density is multiplied and the matching velocity's
+// (r; u and v) divided by g^2: the split moves up by g^2, the estimate's
+// bandwidth grows as the sensor gets better. A noisier sensor than
+// configured keeps g = 1 (its R is larger, which alone slows the filter).
+// On the paper scenario with clean poses this is what makes d_hat worth
+// reporting (yaw error ~100 % of the signal without it, ~20 % with it); with
+// 1 m / 0.5 deg poses g stays near 1 and the filter is the fixed one's.
+//
+// Disturbance observability: ObserverEstimate::disturbance_sigma is the
+// filter's own standard deviation of d (sqrt of P's diagonal), which the
+// session reports so that a client can tell an estimate worth using from one
+// that is mostly prior.
 #ifndef SHIPCTL_CONTROL_EKF_OBSERVER_H_
 #define SHIPCTL_CONTROL_EKF_OBSERVER_H_
 
@@ -76,11 +117,22 @@
 
 namespace shipctl::control {
 
+enum class MeasurementNoise { kFixed, kAdaptive };
+
 struct EkfObserverConfig {
   ShipParams ship;
-  // Measurement noise (standard deviations).
+  // Measurement noise (standard deviations): the R of kFixed, the starting
+  // value of kAdaptive's estimate (see above).
   double position_sigma_m = 1.0;
   double heading_sigma_deg = 0.5;
+  MeasurementNoise measurement_noise = MeasurementNoise::kFixed;
+  // kAdaptive only: forgetting time of the estimate, s (> 0), and its
+  // bounds (0 < min < max; the starting values above are clamped into them).
+  double noise_time_constant_s = 15.0;
+  double min_position_sigma_m = 1e-3;
+  double max_position_sigma_m = 23.021728866442675;  // the paper ship's sqrt(m33 / m11)
+  double min_heading_sigma_deg = 0.01;
+  double max_heading_sigma_deg = 10.0;
   // Process noise, as standard deviations of continuous white noise per
   // sqrt(s) (square roots of spectral densities); > 0 except the current's
   // (>= 0). Velocity noise covers model mismatch in the kinetics; the
@@ -112,6 +164,13 @@ struct EkfObserverConfig {
 class EkfObserver : public StateObserver {
  public:
   static constexpr int kStates = 10;
+  // Innovations are clipped at this many sigmas of S before they enter the
+  // adaptive measurement-noise estimate.
+  static constexpr double kAdaptiveClip = 3.0;
+  // Largest factor by which kAdaptive widens a disturbance's random walk
+  // (and narrows the matching velocity noise) for a sensor more precise
+  // than configured.
+  static constexpr double kMaxPrecisionGain = 50.0;
   static_assert(kStates == EkfState::kStates);
   using StateVector = Eigen::Matrix<double, kStates, 1>;
   using Covariance = Eigen::Matrix<double, kStates, kStates>;
@@ -146,6 +205,9 @@ class EkfObserver : public StateObserver {
   // The last innovation [x, y, psi] (heading wrapped); zero after a missing
   // or gated sample.
   const Vector3d& innovation() const { return innovation_; }
+  // The measurement variances in use [x m^2, y m^2, psi rad^2]: the
+  // configured ones (kFixed) or the current estimate (kAdaptive).
+  const Vector3d& measurement_variance() const { return r_diag_; }
   // Valid samples rejected by the innovation gate since construction (a
   // diagnostic: not reset by Reset, not part of a snapshot).
   int64_t gated_samples() const { return gated_samples_; }
@@ -162,7 +224,11 @@ class EkfObserver : public StateObserver {
   // `substeps` from SubstepCount (bounded).
   void Predict(double dt, int substeps, const Vector2d& tau);
   // False (and nothing changes) when the innovation is outside the gate.
-  bool Correct(const Vector3d& pose);
+  // `dt` is the time since the previous update (the adaptive noise's weight).
+  bool Correct(const Vector3d& pose, double dt);
+  // Qc in use: qc_, with kAdaptive's precision gains (see above).
+  StateVector ProcessNoise() const;
+  bool adaptive() const { return config_.measurement_noise == MeasurementNoise::kAdaptive; }
   void Publish();
 
   EkfObserverConfig config_;
@@ -171,7 +237,10 @@ class EkfObserver : public StateObserver {
   StateVector z_ = StateVector::Zero();
   Covariance p_ = Covariance::Zero();
   StateVector qc_ = StateVector::Zero();  // diagonal of the spectral density
-  Vector3d r_diag_ = Vector3d::Zero();    // measurement variances
+  Vector3d r_diag_ = Vector3d::Zero();    // measurement variances (kAdaptive: the estimate)
+  Vector3d r_start_ = Vector3d::Zero();   // the configured variances (kAdaptive: clamped)
+  Vector3d r_min_ = Vector3d::Zero();     // kAdaptive's clamp of r_diag_
+  Vector3d r_max_ = Vector3d::Zero();
   Vector3d innovation_ = Vector3d::Zero();
   ObserverEstimate estimate_;
   int64_t gated_samples_ = 0;

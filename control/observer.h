@@ -30,6 +30,13 @@ struct ObserverEstimate {
   // Earth-fixed ocean current (north, east, m/s), when estimated.
   Vector2d current = Vector2d::Zero();
   bool has_current = false;
+  // The measurement noise the observer assumes, as standard deviations
+  // [x m, y m, psi rad] (the EKF's R, configured or estimated), when it has one.
+  Vector3d measurement_sigma = Vector3d::Zero();
+  bool has_measurement_sigma = false;
+  // The observer's own standard deviation of `disturbance` (N, N m), when it
+  // has one (the EKF's covariance); 0 otherwise.
+  Vector2d disturbance_sigma = Vector2d::Zero();
   // The last update's valid sample was rejected by the observer's own gate
   // (the EKF's chi-square test) and not used.
   bool measurement_gated = false;

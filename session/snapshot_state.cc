@@ -134,6 +134,9 @@ v1::ObserverState ToProto(const ObserverState& state) {
     Put(e->x, o->mutable_x());
     Put(e->p, o->mutable_p());
     Put(e->innovation, o->mutable_innovation());
+    if (e->measurement_variance.has_value()) {
+      Put(*e->measurement_variance, o->mutable_measurement_variance());
+    }
   }
   return p;
 }
@@ -162,6 +165,11 @@ absl::Status FromProto(const v1::ObserverState& p, Reader r, ObserverState* stat
       e.Vector("x", o.x(), &s.x);
       e.Vector("p", o.p(), &s.p);
       e.Vector("innovation", o.innovation(), &s.innovation);
+      if (!o.measurement_variance().empty()) {
+        control::Vector3d r;
+        e.Vector("measurement_variance", o.measurement_variance(), &r);
+        s.measurement_variance = r;
+      }
       *state = s;
       return e.status();
     }
