@@ -357,11 +357,14 @@ absl::StatusOr<std::unique_ptr<control::StateObserver>> BuildObserver(
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
-    const v1::ControllerConfig& c, std::shared_ptr<const control::Reference> reference) {
+    const v1::ControllerConfig& c, std::shared_ptr<const control::Reference> reference,
+    const control::StateObserver** observer_out) {
   absl::StatusOr<control::ShipParams> ship = ToShipParams(c.ship());
   if (!ship.ok()) return ship.status();
   auto observer = BuildObserver(c, *ship);
   if (!observer.ok()) return observer.status();
+  // The controller takes ownership of the object; its address stays.
+  if (observer_out != nullptr) *observer_out = observer->get();
 
   if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) {
     // Without a path every step's reference_preview (N = mpc.horizon poses)

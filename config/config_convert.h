@@ -11,6 +11,7 @@
 #include "control/controller.h"
 #include "control/limits.h"
 #include "control/mpc_controller.h"
+#include "control/observer.h"
 #include "control/pose_gate.h"
 #include "control/reference.h"
 #include "control/types.h"
@@ -94,9 +95,12 @@ control::MpcTuning ToMpcTuning(const v1::ControllerConfig& effective);
 // The pose gate part of an effective config (degrees converted to radians).
 control::PoseGateConfig ToPoseGateConfig(const v1::ControllerConfig& effective);
 
-// Builds the controller described by an *effective* configuration.
+// Builds the controller described by an *effective* configuration. When
+// `observer` is non-null it is set to the controller's state observer (owned
+// by the controller, valid as long as it), for diagnostics.
 absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
-    const v1::ControllerConfig& effective, std::shared_ptr<const control::Reference> reference);
+    const v1::ControllerConfig& effective, std::shared_ptr<const control::Reference> reference,
+    const control::StateObserver** observer = nullptr);
 
 }  // namespace shipctl
 

@@ -53,7 +53,9 @@ struct Parameter {
   // when `derive` is set.
   double default_value = 0;
   // A default computed from the fields before this one in the table (their
-  // values already filled and checked), and its rule in words.
+  // values already filled and checked), and its rule in words. Fields after
+  // it are still as given (ekf.measurement_noise reads whether the EKF's
+  // sigmas were given).
   double (*derive)(const v1::ControllerConfig& partial) = nullptr;
   absl::string_view rule = {};
   // Range of an accepted value (numbers only; an enum must name a value).

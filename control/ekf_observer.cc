@@ -7,11 +7,10 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include <Eigen/Cholesky>
-
 #include "control/angles.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
+#include <Eigen/Cholesky>
 
 namespace shipctl::control {
 namespace {
@@ -125,8 +124,8 @@ void EkfObserver::Reset(double t0, const Vector3d& pose) {
 StateVector EkfObserver::ProcessNoise() const {
   if (!adaptive()) return qc_;
   // The precision gains, from the estimated against the configured sigmas.
-  const double gain_surge = std::clamp(
-      std::sqrt(r_start_[kX] / std::max(r_diag_[kX], r_diag_[kY])), 1.0, kMaxPrecisionGain);
+  const double gain_surge = std::clamp(std::sqrt(r_start_[kX] / std::max(r_diag_[kX], r_diag_[kY])),
+                                       1.0, kMaxPrecisionGain);
   const double gain_yaw =
       std::clamp(std::sqrt(r_start_[kPsi] / r_diag_[kPsi]), 1.0, kMaxPrecisionGain);
   StateVector qc = qc_;
@@ -188,8 +187,8 @@ bool EkfObserver::Correct(const Vector3d& pose, double dt) {
   if (adaptive()) {
     const double w = -std::expm1(-dt / config_.noise_time_constant_s);
     const Vector3d sd = s.diagonal();
-    const Vector3d nu2 =
-        innovation.cwiseAbs2().cwiseMin((EkfObserver::kAdaptiveClip * EkfObserver::kAdaptiveClip) * sd);
+    const Vector3d nu2 = innovation.cwiseAbs2().cwiseMin(
+        (EkfObserver::kAdaptiveClip * EkfObserver::kAdaptiveClip) * sd);
     // R + w (nu^2 - H P- H^T - R), with H P- H^T = S - R.
     r_next = r_diag_ + w * (nu2 - sd);
     r_next = r_next.cwiseMax(r_min_).cwiseMin(r_max_);
@@ -327,8 +326,8 @@ absl::Status EkfObserver::RestoreState(StateReader& r) {
     return absl::InvalidArgumentError("ekf: restored state is not finite");
   }
   // NaN fails both comparisons.
-  if (adaptive() && !((r_diag.array() >= r_min_.array()).all() &&
-                      (r_diag.array() <= r_max_.array()).all())) {
+  if (adaptive() &&
+      !((r_diag.array() >= r_min_.array()).all() && (r_diag.array() <= r_max_.array()).all())) {
     return absl::InvalidArgumentError(
         "ekf: restored measurement-noise estimate is outside its configured bounds");
   }

@@ -2,18 +2,18 @@
 
 #include <cmath>
 #include <cstdint>
+#include <numbers>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
-
+#include "config/config_convert.h"
 #include "control/los_pid_controller.h"
 #include "control/mpc_controller.h"
 #include "control/pose_gate.h"
 #include "control/step_budget.h"
-#include "config/config_convert.h"
 #include "session/snapshot_state.h"
 
 namespace shipctl {
@@ -123,6 +123,7 @@ struct Session::Impl {
   v1::CreateSessionRequest request;
   std::shared_ptr<const control::Reference> reference;
   std::unique_ptr<control::Controller> controller;
+  const control::StateObserver* observer = nullptr;  // the controller's, for diagnostics
   bool has_stepped = false;
   uint64_t last_seq = 0;
   double last_t_s = 0.0;
@@ -164,10 +165,12 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Create(const v1::CreateSession
   }
   auto reference = ToReference(request.path());
   if (!reference.ok()) return reference.status();
-  auto controller = BuildController(*config, *reference);
+  const control::StateObserver* observer = nullptr;
+  auto controller = BuildController(*config, *reference, &observer);
   if (!controller.ok()) return controller.status();
 
   auto impl = std::make_unique<Impl>();
+  impl->observer = observer;
   impl->request = WithoutPathElements(request);
   *impl->request.mutable_config() = *config;
   impl->reference = *std::move(reference);
@@ -264,6 +267,14 @@ absl::StatusOr<v1::StepReply> Session::Step(const v1::StepRequest& req) {
   *reply.mutable_reference() = ToPose(r.reference);
   reply.set_pose_rejected(r.pose_rejected);
   reply.set_estimates_reset(r.estimates_reset);
+  if (s.observer != nullptr && s.observer->estimate().has_measurement_sigma) {
+    const control::ObserverEstimate& e = s.observer->estimate();
+    v1::ObserverNoise* n = reply.mutable_observer_noise();
+    n->set_position_sigma_x_m(e.measurement_sigma[0]);
+    n->set_position_sigma_y_m(e.measurement_sigma[1]);
+    n->set_heading_sigma_deg(e.measurement_sigma[2] * (180.0 / std::numbers::pi));
+    *n->mutable_d_hat_sigma() = ToInput(e.disturbance_sigma);
+  }
 
   s.has_stepped = true;
   s.last_seq = req.seq();

@@ -2,20 +2,24 @@
 // pose noise, a constant input-channel disturbance and an ocean current.
 #include "control/ekf_observer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdio>
 #include <limits>
 #include <numbers>
 #include <random>
+#include <string>
+#include <variant>
 #include <vector>
-
-#include <Eigen/Eigenvalues>
-#include <gtest/gtest.h>
 
 #include "control/angles.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
 #include "control/state_codec.h"
+#include <Eigen/Eigenvalues>
+#include <gtest/gtest.h>
+
 #include "tests/testing/allocation_counter.h"
 
 namespace shipctl::control {
@@ -466,6 +470,179 @@ TEST(EkfObserverTest, RestoreRejectsCorruptStateUnchanged) {
   ASSERT_TRUE(ekf.RestoreState(r).ok());
   EXPECT_EQ(ekf.state(), good.state());
   EXPECT_EQ(ekf.covariance(), good.covariance());
+}
+
+// Adaptive measurement noise (kAdaptive): a zig-zag with sensors of
+// `pos_sigma` m and `heading_sigma` rad, every `outlier_every`-th fix (0:
+// none) 100 m off; returns the published sigmas after `duration` s, and
+// checks on every step that they stay within the configured bounds.
+struct AdaptiveRun {
+  Vector3d sigma = Vector3d::Zero();       // [m, m, rad], at the end
+  Vector3d mean_sigma = Vector3d::Zero();  // averaged over the second half
+  bool bounded = true;
+};
+AdaptiveRun RunAdaptive(const EkfObserverConfig& c, double pos_sigma, double heading_sigma,
+                        unsigned seed, int outlier_every = 0, double duration = 600) {
+  const ShipParams p;
+  EkfObserver ekf(c);
+  std::mt19937 rng(seed);
+  Vector6d x = Vector6d::Zero();
+  x[kU] = 3.0;
+  ekf.Reset(0.0, x.head<3>());
+  AdaptiveRun out;
+  const Vector3d lo(c.min_position_sigma_m, c.min_position_sigma_m, c.min_heading_sigma_deg * kDeg);
+  const Vector3d hi(c.max_position_sigma_m, c.max_position_sigma_m, c.max_heading_sigma_deg * kDeg);
+  int averaged = 0;
+  for (int k = 1; k * 0.5 <= duration; ++k) {
+    const double t = 0.5 * k;
+    const Vector2d tau = ZigZag(t - 0.5);
+    x = Simulate(p, x, tau, Truth{}.d, Truth{}.current, 0.5);
+    PoseMeasurement z = Measure(t, x, rng, pos_sigma, heading_sigma);
+    if (outlier_every > 0 && k % outlier_every == 0) z.pose[0] += 100.0;
+    EXPECT_TRUE(ekf.Update(z, tau).ok());
+    const Vector3d s = ekf.estimate().measurement_sigma;
+    EXPECT_TRUE(ekf.estimate().has_measurement_sigma);
+    if (t > duration / 2) {
+      out.mean_sigma += s;
+      ++averaged;
+    }
+    if (!((s.array() >= lo.array() * (1 - 1e-12)).all() &&
+          (s.array() <= hi.array() * (1 + 1e-12)).all())) {
+      out.bounded = false;
+    }
+  }
+  out.sigma = ekf.estimate().measurement_sigma;
+  out.mean_sigma /= std::max(averaged, 1);
+  std::printf("truth %.3f m %.3f deg: mean sigma %.3f %.3f m %.3f deg, last %.3f %.3f m %.3f deg\n",
+              pos_sigma, heading_sigma / kDeg, out.mean_sigma[0], out.mean_sigma[1],
+              out.mean_sigma[2] / kDeg, out.sigma[0], out.sigma[1], out.sigma[2] / kDeg);
+  return out;
+}
+
+EkfObserverConfig Adaptive() {
+  EkfObserverConfig c;
+  c.measurement_noise = MeasurementNoise::kAdaptive;
+  return c;
+}
+
+TEST(EkfObserverTest, AdaptiveNoiseConvergesToTheSensorsSigma) {
+  // Started from the configured 1 m / 0.5 deg, sensors of 0.3 m / 0.2 deg
+  // and of 2 m / 1 deg. Averaged over 300-600 s the estimate is within 10 %
+  // of the truth (measured: 2-9 % low on position, the process noise's share
+  // of the innovations being larger than the truth's; within 4 % on
+  // heading); any one value within 30 % (a 15 s forgetting time at 2 Hz
+  // averages ~60 samples: ~10 % spread in sigma).
+  for (unsigned seed : {1u, 2u, 3u}) {
+    for (const Vector2d truth : {Vector2d(0.3, 0.2), Vector2d(2.0, 1.0)}) {
+      SCOPED_TRACE(::testing::Message() << "seed " << seed << " truth " << truth.transpose());
+      const AdaptiveRun r = RunAdaptive(Adaptive(), truth[0], truth[1] * kDeg, seed);
+      EXPECT_TRUE(r.bounded);
+      const Vector3d want(truth[0], truth[0], truth[1] * kDeg);
+      for (int i = 0; i < 3; ++i) {
+        EXPECT_NEAR(r.mean_sigma[i], want[i], 0.1 * want[i]) << i;
+        EXPECT_NEAR(r.sigma[i], want[i], 0.3 * want[i]) << i;
+      }
+    }
+  }
+}
+
+TEST(EkfObserverTest, AdaptiveNoiseStaysWithinItsBounds) {
+  // A perfect sensor: the estimate sits at the floor (1 mm, 0.01 deg) and the
+  // filter stays well defined.
+  EkfObserverConfig c = Adaptive();
+  const AdaptiveRun clean = RunAdaptive(c, 0.0, 0.0, 4);
+  EXPECT_TRUE(clean.bounded);
+  EXPECT_NEAR(clean.sigma[0], c.min_position_sigma_m, 1e-12);
+  EXPECT_NEAR(clean.sigma[1], c.min_position_sigma_m, 1e-12);
+  EXPECT_NEAR(clean.sigma[2], c.min_heading_sigma_deg * kDeg, 1e-12);
+  // A sensor far noisier than the ceilings: held at them.
+  c.max_position_sigma_m = 1.5;
+  c.max_heading_sigma_deg = 0.8;
+  const AdaptiveRun noisy = RunAdaptive(c, 4.0, 3.0 * kDeg, 5);
+  EXPECT_TRUE(noisy.bounded);
+  // At the ceiling or just below it (a fix near the prediction pulls it down).
+  EXPECT_GT(noisy.mean_sigma[0], 0.95 * 1.5);
+  EXPECT_GT(noisy.mean_sigma[2], 0.95 * 0.8 * kDeg);
+}
+
+TEST(EkfObserverTest, AdaptiveNoiseIgnoresGatedAndMissingFixes) {
+  // Every 50th fix 100 m off: gated, it must not inflate the estimate.
+  const AdaptiveRun with = RunAdaptive(Adaptive(), 0.5, 0.3 * kDeg, 6, 50);
+  const AdaptiveRun without = RunAdaptive(Adaptive(), 0.5, 0.3 * kDeg, 6, 0);
+  // (Measured: the same to 0.3 %; a 100 m fix taken would add 100 m^2 / 60.)
+  EXPECT_NEAR(with.mean_sigma[0], without.mean_sigma[0], 0.02 * without.mean_sigma[0]);
+  EXPECT_NEAR(with.mean_sigma[0], 0.5, 0.05);
+  EXPECT_NEAR(with.mean_sigma[2], without.mean_sigma[2], 0.02 * without.mean_sigma[2]);
+  // A missing sample (what the pose gate hands over for a rejected fix) and a
+  // gated one leave the estimate exactly as it was.
+  EkfObserver ekf = SettledAtOrigin(Adaptive());
+  const Vector3d before = ekf.measurement_variance();
+  PoseMeasurement z;
+  z.t = 10.5;
+  z.valid = false;
+  ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  EXPECT_EQ(ekf.measurement_variance(), before);
+  z.t = 11.0;
+  z.valid = true;
+  z.pose << 1e4, 0, 0;
+  ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  EXPECT_TRUE(ekf.estimate().measurement_gated);
+  EXPECT_EQ(ekf.measurement_variance(), before);
+}
+
+TEST(EkfObserverTest, FixedNoiseKeepsTheConfiguredSigmas) {
+  EkfObserverConfig c;
+  c.position_sigma_m = 0.7;
+  c.heading_sigma_deg = 0.4;
+  const AdaptiveRun r = RunAdaptive(c, 0.1, 0.1 * kDeg, 7, 0, 100);
+  EXPECT_EQ(r.sigma[0], 0.7);
+  EXPECT_EQ(r.sigma[1], 0.7);
+  EXPECT_DOUBLE_EQ(r.sigma[2], 0.4 * kDeg);
+}
+
+TEST(EkfObserverTest, AdaptiveSnapshotRestoresExactly) {
+  const ShipParams p;
+  std::mt19937 rng(9);
+  EkfObserver a(Adaptive()), b(Adaptive()), fixed;
+  Vector6d x = Vector6d::Zero();
+  x[kU] = 3.0;
+  a.Reset(0.0, x.head<3>());
+  for (int k = 1; k <= 300; ++k) {
+    const double t = 0.5 * k;
+    const Vector2d tau = ZigZag(t - 0.5);
+    x = Simulate(p, x, tau, Truth{}.d, Truth{}.current, 0.5);
+    const PoseMeasurement z = Measure(t, x, rng, 0.2, 0.1 * kDeg);
+    ASSERT_TRUE(a.Update(z, tau).ok());
+    if (k == 150) {
+      // Typed and flat alike; the estimate is not the starting value any more.
+      EXPECT_LT(a.measurement_variance()[0], 0.5);
+      ASSERT_TRUE(b.SetState(a.GetState()).ok());
+      EXPECT_EQ(b.measurement_variance(), a.measurement_variance());
+      std::vector<double> snapshot;
+      StateWriter w(&snapshot);
+      a.SaveState(w);
+      StateReader r(snapshot);
+      EkfObserver c(Adaptive());
+      ASSERT_TRUE(c.RestoreState(r).ok());
+      ASSERT_TRUE(r.Finish().ok());
+      EXPECT_EQ(c.measurement_variance(), a.measurement_variance());
+      // A filter of the other mode refuses it, naming why.
+      const absl::Status s = fixed.SetState(a.GetState());
+      EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+      EXPECT_NE(s.message().find("measurement-noise estimate"), std::string::npos) << s;
+      EXPECT_EQ(b.SetState(fixed.GetState()).code(), absl::StatusCode::kInvalidArgument);
+      // An estimate outside the bounds is refused.
+      EkfState bad = std::get<EkfState>(a.GetState());
+      (*bad.measurement_variance)[0] = 1e6;
+      EXPECT_EQ(c.SetState(bad).code(), absl::StatusCode::kInvalidArgument);
+      EXPECT_EQ(c.measurement_variance(), a.measurement_variance());
+    } else if (k > 150) {
+      ASSERT_TRUE(b.Update(z, tau).ok());
+      ASSERT_EQ(a.state(), b.state()) << k;
+      ASSERT_EQ(a.covariance(), b.covariance()) << k;
+      ASSERT_EQ(a.measurement_variance(), b.measurement_variance()) << k;
+    }
+  }
 }
 
 }  // namespace

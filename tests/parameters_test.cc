@@ -84,7 +84,9 @@ TEST(ParametersTest, TheDefaultsAreWhatEffectiveControllerConfigFills) {
     ASSERT_TRUE(e.ok()) << e.status();
     for (const Parameter& p : ControllerParameters()) {
       if (ekf && p.path == "observer") continue;
-      const double want = p.derive != nullptr ? p.derive(*e) : p.default_value;
+      // ekf.measurement_noise reads whether the sigmas after it were given.
+      const double want = p.derive != nullptr ? p.derive(p.path == "ekf.measurement_noise" ? c : *e)
+                                              : p.default_value;
       EXPECT_EQ(ParameterValue(*e, p.path), want) << p.path << (ekf ? " with the EKF" : "");
       // And the default lies in its range.
       EXPECT_TRUE(CheckRange(p, *e).ok()) << CheckRange(p, *e);

@@ -333,9 +333,19 @@ TEST(SnapshotStateTest, Format2SnapshotsRestoreAndGiveTheOriginalsNextReply) {
     ASSERT_TRUE(s3.ok()) << kind << ": " << s3.status();
     absl::StatusOr<v1::StepReply> got = (*s)->Step(request);
     ASSERT_TRUE(got.ok()) << kind << ": " << got.status();
-    ExpectSameReply(*got, reply, kind + " from format 2");
     absl::StatusOr<v1::StepReply> got3 = (*s3)->Step(request);
     ASSERT_TRUE(got3.ok()) << kind << ": " << got3.status();
+    // The replies were recorded before StepReply.observer_noise: the EKF's
+    // is the configured noise (a format-2 snapshot's EKF fixes it).
+    if (kind == "ltv_ekf") {
+      EXPECT_EQ(got->observer_noise().position_sigma_x_m(),
+                (*s)->effective_config().ekf().position_sigma_m());
+      EXPECT_EQ((*s)->effective_config().ekf().measurement_noise(),
+                v1::MEASUREMENT_NOISE_MODE_FIXED);
+    }
+    got->clear_observer_noise();
+    got3->clear_observer_noise();
+    ExpectSameReply(*got, reply, kind + " from format 2");
     ExpectSameReply(*got3, reply, kind + " from format 2 re-saved as 3");
     // A corrupt format-2 state is still refused.
     v1::SessionSnapshot bad = snap;
