@@ -70,8 +70,9 @@
 // clamped to [floor^2, ceiling^2] (the min/max sigmas below). nu is the
 // innovation, P- the predicted covariance, S = H P- H^T + R the innovation
 // covariance that gated and weighted this fix: E[nu nu^T] = H P- H^T + R for
-// a consistent filter, so the average of the difference is R. The
-// configured sigmas are the starting values. A sample that is missing,
+// a consistent filter, so the average of the difference is R (where the
+// process noise exceeds the truth's, a little low: 2-9 % in sigma on the
+// zig-zag test). The configured sigmas are the starting values. A sample that is missing,
 // rejected by the pose gate (the controller hands it over as missing) or by
 // this filter's chi-square gate changes nothing; the clip at kAdaptiveClip
 // sigmas of S bounds what one accepted outlier can add (w 9 S_ii at most)
@@ -97,10 +98,9 @@
 // reporting (yaw error ~100 % of the signal without it, ~20 % with it); with
 // 1 m / 0.5 deg poses g stays near 1 and the filter is the fixed one's.
 //
-// Disturbance observability: ObserverEstimate::disturbance_sigma is the
-// filter's own standard deviation of d (sqrt of P's diagonal), which the
-// session reports so that a client can tell an estimate worth using from one
-// that is mostly prior.
+// ObserverEstimate::disturbance_sigma is the filter's own standard deviation
+// of d (sqrt of P's diagonal), reported per step (StepReply.observer_noise):
+// what the filter believes under its random-walk model, not a measured error.
 #ifndef SHIPCTL_CONTROL_EKF_OBSERVER_H_
 #define SHIPCTL_CONTROL_EKF_OBSERVER_H_
 

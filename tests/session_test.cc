@@ -242,6 +242,39 @@ TEST(SessionTest, ReplyCarriesTheStep) {
   EXPECT_EQ(d.session().steps(), 2u);
 }
 
+// The EKF's noise figures in every reply: with no sigma given the estimate
+// starts at 1 m / 0.5 deg and falls to its floor (1 mm, 0.01 deg) on the
+// Driver's exact poses; given sigmas are reported as they are; the direct
+// observer reports none.
+TEST(SessionTest, ReplyCarriesTheEkfsNoiseFigures) {
+  v1::CreateSessionRequest adaptive = Request();
+  adaptive.mutable_config()->set_observer(v1::OBSERVER_KIND_EKF);
+  Driver d(Make(adaptive));
+  ASSERT_TRUE(d.Step().ok());
+  EXPECT_TRUE(d.last().has_observer_noise());
+  EXPECT_EQ(d.last().observer_noise().position_sigma_x_m(), 1.0);
+  EXPECT_NEAR(d.last().observer_noise().heading_sigma_deg(), 0.5, 1e-12);
+  EXPECT_GT(d.last().observer_noise().d_hat_sigma().yaw_nm(), 0.0);
+  for (int k = 0; k < 240; ++k) ASSERT_TRUE(d.Step().ok());  // 2 min
+  const v1::ObserverNoise& n = d.last().observer_noise();
+  EXPECT_NEAR(n.position_sigma_x_m(), 1e-3, 1e-9);
+  EXPECT_NEAR(n.position_sigma_y_m(), 1e-3, 1e-9);
+  EXPECT_NEAR(n.heading_sigma_deg(), 0.01, 1e-9);
+  EXPECT_GT(n.d_hat_sigma().surge_n(), 0.0);
+  EXPECT_GT(n.d_hat_sigma().yaw_nm(), 0.0);
+
+  v1::CreateSessionRequest fixed = adaptive;
+  fixed.mutable_config()->mutable_ekf()->set_position_sigma_m(0.7);
+  Driver f(Make(fixed));
+  for (int k = 0; k < 20; ++k) ASSERT_TRUE(f.Step().ok());
+  EXPECT_EQ(f.last().observer_noise().position_sigma_x_m(), 0.7);
+  EXPECT_NEAR(f.last().observer_noise().heading_sigma_deg(), 0.5, 1e-12);
+
+  Driver direct(Make(Request()));
+  ASSERT_TRUE(direct.Step().ok());
+  EXPECT_FALSE(direct.last().has_observer_noise());
+}
+
 TEST(SessionTest, SeqMayJumpForward) {
   Driver d(Make(Request()));
   ASSERT_TRUE(d.Step().ok());
