@@ -36,6 +36,11 @@ std::vector<Kind> Kinds() {
   return {
       {"ltv_direct", [](v1::ControllerConfig*) {}},
       {"ltv_ekf", [](v1::ControllerConfig* c) { c->set_observer(v1::OBSERVER_KIND_EKF); }},
+      {"ltv_ekf_fixed",
+       [](v1::ControllerConfig* c) {
+         c->set_observer(v1::OBSERVER_KIND_EKF);
+         c->mutable_ekf()->set_position_sigma_m(1.0);
+       }},
       {"paper",
        [](v1::ControllerConfig* c) {
          c->mutable_mpc()->set_linearization(v1::LINEARIZATION_MODE_PAPER);
@@ -147,7 +152,9 @@ TEST(SnapshotStateTest, EveryComponentRoundTripsExactly) {
       ASSERT_TRUE(st.has_mpc()) << name;
       const v1::MpcState& m = st.mpc();
       EXPECT_TRUE(m.has_gate()) << name;
-      EXPECT_EQ(m.observer().has_ekf(), name == "ltv_ekf") << name;
+      EXPECT_EQ(m.observer().has_ekf(), name.rfind("ltv_ekf", 0) == 0) << name;
+      EXPECT_EQ(m.observer().ekf().measurement_variance_size(), name == "ltv_ekf" ? 3 : 0)
+          << name;
       EXPECT_EQ(m.has_estimator(), name == "paper") << name;
       EXPECT_EQ(m.has_delay_compensated(), name == "ltv_direct" || name == "ga") << name;
       EXPECT_EQ(m.plan_size(), name == "ga" ? 16 : 40) << name;
@@ -219,6 +226,40 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
           root + ".observer.ekf.p: 99 values, expected 100");
       refused([&](v1::SessionSnapshot& s) { observer(s)->mutable_ekf()->set_x(3, kNaN); },
               root + ".observer.ekf.x[3] is not finite");
+      // The adaptive measurement-noise estimate (every EKF kind here has
+      // ADAPTIVE noise; ltv_ekf_fixed has none).
+      const bool adaptive =
+          (mpc ? good.state().mpc().observer().ekf() : good.state().los_pid().observer().ekf())
+              .measurement_variance_size() == 3;
+      EXPECT_EQ(adaptive, name != "ltv_ekf_fixed") << name;
+      if (adaptive) {
+        refused(
+            [&](v1::SessionSnapshot& s) {
+              observer(s)->mutable_ekf()->mutable_measurement_variance()->RemoveLast();
+            },
+            root + ".observer.ekf.measurement_variance: 2 values, expected 3");
+        refused(
+            [&](v1::SessionSnapshot& s) {
+              observer(s)->mutable_ekf()->set_measurement_variance(0, kNaN);
+            },
+            root + ".observer.ekf.measurement_variance[0] is not finite");
+        refused(
+            [&](v1::SessionSnapshot& s) {
+              observer(s)->mutable_ekf()->set_measurement_variance(2, 1e9);
+            },
+            "ekf: restored measurement-noise estimate is outside its configured bounds");
+        refused(
+            [&](v1::SessionSnapshot& s) {
+              observer(s)->mutable_ekf()->clear_measurement_variance();
+            },
+            "ekf: the snapshot has no measurement-noise estimate");
+      } else {
+        refused(
+            [&](v1::SessionSnapshot& s) {
+              observer(s)->mutable_ekf()->mutable_measurement_variance()->Resize(3, 1.0);
+            },
+            "ekf: the snapshot has a measurement-noise estimate");
+      }
       // Another observer's state than the configuration's.
       refused(
           [&](v1::SessionSnapshot& s) {
