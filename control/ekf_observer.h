@@ -124,6 +124,8 @@ struct EkfObserverConfig {
   // value of kAdaptive's estimate (see above).
   double position_sigma_m = 1.0;
   double heading_sigma_deg = 0.5;
+  // kFixed by default: this struct's sigmas are set, and the configuration
+  // table too takes FIXED when the sigmas are given (ADAPTIVE when not).
   MeasurementNoise measurement_noise = MeasurementNoise::kFixed;
   // kAdaptive only: forgetting time of the estimate, s (> 0), and its
   // bounds (0 < min < max; the starting values above are clamped into them).
