@@ -152,6 +152,44 @@ TEST(ConfigConvertTest, EkfAndLosPidFieldsReachTheController) {
   EXPECT_TRUE(md.Compare(e, Effective(e))) << diff;
 }
 
+// ekf.measurement_noise: ADAPTIVE when no sigma is given (a fixed point of
+// the effective config), FIXED when either is; the adaptive figures reach
+// the filter, and BuildController reports the controller's observer.
+TEST(ConfigConvertTest, EkfMeasurementNoiseModeFollowsTheGivenSigmas) {
+  v1::ControllerConfig c;
+  c.set_observer(v1::OBSERVER_KIND_EKF);
+  c.mutable_ekf()->set_noise_time_constant_s(40);
+  c.mutable_ekf()->set_max_heading_sigma_deg(3);
+  const v1::ControllerConfig e = Effective(c);
+  EXPECT_EQ(e.ekf().measurement_noise(), v1::MEASUREMENT_NOISE_MODE_ADAPTIVE);
+  EXPECT_EQ(e.ekf().position_sigma_m(), 1.0);  // the starting value
+  EXPECT_EQ(e.ekf().max_position_sigma_m(), std::sqrt(636e5 / 120e3));
+  EXPECT_EQ(Effective(e).ekf().measurement_noise(), v1::MEASUREMENT_NOISE_MODE_ADAPTIVE);
+  const control::StateObserver* observer = nullptr;
+  auto ctl = BuildController(e, nullptr, &observer);
+  ASSERT_TRUE(ctl.ok()) << ctl.status();
+  const auto* ekf = dynamic_cast<const control::EkfObserver*>(observer);
+  ASSERT_NE(ekf, nullptr);
+  EXPECT_EQ(ekf->config().measurement_noise, control::MeasurementNoise::kAdaptive);
+  EXPECT_EQ(ekf->config().noise_time_constant_s, 40.0);
+  EXPECT_EQ(ekf->config().max_heading_sigma_deg, 3.0);
+  EXPECT_EQ(ekf->config().max_position_sigma_m, e.ekf().max_position_sigma_m());
+  for (const bool heading : {false, true}) {
+    v1::ControllerConfig f;
+    f.set_observer(v1::OBSERVER_KIND_EKF);
+    heading ? f.mutable_ekf()->set_heading_sigma_deg(0.3)
+            : f.mutable_ekf()->set_position_sigma_m(0.3);
+    EXPECT_EQ(Effective(f).ekf().measurement_noise(), v1::MEASUREMENT_NOISE_MODE_FIXED);
+  }
+  c.mutable_ekf()->set_noise_time_constant_s(-1);
+  EXPECT_EQ(EffectiveControllerConfig(c).status().code(), absl::StatusCode::kInvalidArgument);
+  const v1::ControllerConfig direct = Effective(v1::ControllerConfig());
+  auto direct_ctl = BuildController(direct, nullptr, &observer);
+  ASSERT_TRUE(direct_ctl.ok()) << direct_ctl.status();
+  EXPECT_NE(observer, nullptr);
+  EXPECT_EQ(dynamic_cast<const control::EkfObserver*>(observer), nullptr);
+}
+
 TEST(ConfigConvertTest, QpIterationCapDefaultScalesWithTheControlHorizon) {
   v1::ControllerConfig c;
   c.mutable_mpc()->set_horizon(200);
