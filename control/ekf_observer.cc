@@ -7,10 +7,11 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include <Eigen/Cholesky>
+
 #include "control/angles.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
-#include <Eigen/Cholesky>
 
 namespace shipctl::control {
 namespace {

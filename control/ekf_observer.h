@@ -110,9 +110,10 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include <Eigen/Core>
+
 #include "control/observer.h"
 #include "control/types.h"
-#include <Eigen/Core>
 
 namespace shipctl::control {
 

@@ -9,11 +9,12 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
-#include "config/config_convert.h"
+
 #include "control/los_pid_controller.h"
 #include "control/mpc_controller.h"
 #include "control/pose_gate.h"
 #include "control/step_budget.h"
+#include "config/config_convert.h"
 #include "session/snapshot_state.h"
 
 namespace shipctl {

@@ -13,13 +13,13 @@
 #include <variant>
 #include <vector>
 
+#include <Eigen/Eigenvalues>
+#include <gtest/gtest.h>
+
 #include "control/angles.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
 #include "control/state_codec.h"
-#include <Eigen/Eigenvalues>
-#include <gtest/gtest.h>
-
 #include "tests/testing/allocation_counter.h"
 
 namespace shipctl::control {
