@@ -252,6 +252,24 @@ TEST_F(RedisSessionStoreTest, ARedisThatHangsTimesOut) {
   EXPECT_TRUE(store_->Ping().ok());
 }
 
+// unix:///path/redis.sock reaches the same Redis (TCP keepalive, which a
+// unix socket refuses, is only set on TCP connections).
+TEST_F(RedisSessionStoreTest, AUnixSocketReachesTheSameStore) {
+  ASSERT_TRUE(store_->Insert(Session("u1", 100), kLong).ok());
+  absl::StatusOr<RedisAddress> address = ParseRedisUrl(redis().unix_url());
+  ASSERT_TRUE(address.ok()) << address.status();
+  RedisStoreOptions options;
+  options.address = *address;
+  options.key_prefix = "test:";
+  absl::StatusOr<std::unique_ptr<RedisSessionStore>> over_unix =
+      RedisSessionStore::Create(std::move(options));
+  ASSERT_TRUE(over_unix.ok()) << over_unix.status();
+  EXPECT_TRUE((*over_unix)->Ping().ok()) << (*over_unix)->Ping();
+  absl::StatusOr<StoredSession> loaded = (*over_unix)->Load("u1");
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ(loaded->state, "state-0");
+}
+
 TEST_F(RedisSessionStoreTest, PrefixesSeparateTwoDeployments) {
   std::unique_ptr<RedisSessionStore> other = MakeStore("other:");
   ASSERT_TRUE(store_->Insert(Session("p", 1), kLong).ok());

@@ -309,7 +309,11 @@ absl::StatusOr<std::unique_ptr<RedisSessionStore::Connection>> RedisSessionStore
   if (c->context == nullptr) return failed("out of memory");
   if (c->context->err != 0) return failed(c->context->errstr);
   if (redisSetTimeout(c->context, tv) != REDIS_OK) return failed("cannot set the timeout");
-  redisEnableKeepAlive(c->context);
+  // TCP keepalive notices a peer that vanished without closing; on a unix
+  // socket it fails (and would leave the context in error for every call).
+  if (a.unix_path.empty() && redisEnableKeepAlive(c->context) != REDIS_OK) {
+    return failed(c->context->errstr);
+  }
   const auto setup = [&](const std::vector<std::string>& args) -> absl::StatusOr<Reply> {
     Reply r{std::unique_ptr<redisReply, Reply::Free>(Command(c->context, args))};
     if (r.reply == nullptr) return failed(c->context->errstr);

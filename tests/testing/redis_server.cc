@@ -83,6 +83,10 @@ absl::Status RedisServer::Launch() {
                                          "127.0.0.1",
                                          "--dir",
                                          dir_,
+                                         "--unixsocket",
+                                         absl::StrCat(dir_, "/redis.sock"),
+                                         "--unixsocketperm",
+                                         "700",
                                          "--save",
                                          "",
                                          "--appendonly",
@@ -110,6 +114,8 @@ absl::Status RedisServer::Launch() {
 }
 
 std::string RedisServer::url() const { return absl::StrCat("redis://127.0.0.1:", port_); }
+
+std::string RedisServer::unix_url() const { return absl::StrCat("unix://", dir_, "/redis.sock"); }
 
 absl::Status RedisServer::Stop() {
   if (pid_ <= 0) return absl::OkStatus();

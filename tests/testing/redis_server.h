@@ -1,5 +1,5 @@
 // Test support: a real redis-server (Debian's redis-server package) on a free
-// loopback port, in a temporary directory of its own, with AOF on
+// loopback port and a unix socket, in a temporary directory of its own, with AOF on
 // (appendfsync always, as deploy/ runs it). Stopped at destruction.
 #ifndef SHIPCTL_TESTS_TESTING_REDIS_SERVER_H_
 #define SHIPCTL_TESTS_TESTING_REDIS_SERVER_H_
@@ -27,6 +27,8 @@ class RedisServer {
   int port() const { return port_; }
   // "redis://127.0.0.1:<port>", as --session_store takes it.
   std::string url() const;
+  // "unix://<dir>/redis.sock": the same server on its unix socket.
+  std::string unix_url() const;
 
   // SIGTERM (Redis flushes its AOF and exits) and waits for the exit.
   absl::Status Stop();
