@@ -500,8 +500,8 @@ TEST(ListenerLimitsTest, KubernetesConfigAgreesWithTheBinary) {
   std::remove(help_log.c_str());
   ASSERT_TRUE(absl::StrContains(help, "--threads")) << help;
 
-  const std::string deployment = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/server.yaml");
-  const std::string configmap = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/configmap.yaml");
+  const std::string deployment = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/base/server.yaml");
+  const std::string configmap = ReadFile(SHIPCTL_SOURCE_DIR "/deploy/k8s/base/configmap.yaml");
   ASSERT_FALSE(deployment.empty());
   ASSERT_FALSE(configmap.empty());
   const std::regex flag(R"(- --([a-z_]+))");

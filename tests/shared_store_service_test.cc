@@ -113,8 +113,9 @@ TEST_F(SharedStoreServiceTest, WithRedisGoneCallsAreUnavailableAndServingResumes
   EXPECT_EQ(client->CreateSession(StraightLineCreate()).status().code(),
             absl::StatusCode::kUnavailable);
   EXPECT_EQ(client->GetSession(id).status().code(), absl::StatusCode::kUnavailable);
-  // The server itself is fine.
-  absl::StatusOr<std::string> health = client->HealthCheck();
+  // The process itself is fine (liveness); readiness follows the store
+  // (ship_server_health_test).
+  absl::StatusOr<std::string> health = client->HealthCheck(ShipServer::kLivenessService);
   ASSERT_TRUE(health.ok());
   EXPECT_EQ(*health, "SERVING");
   const std::string down = a->metrics().TextFormat();

@@ -170,7 +170,11 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     if (!store.ok()) return store.status();
     metrics->EnableStore();
     if (absl::Status s = (*store)->Ping(); !s.ok()) {
-      LogLine(absl::StrCat("session store not reachable yet (serving anyway): ", s.message()));
+      // Not ready (readiness NOT_SERVING) until the monitor reaches it.
+      LogLine(absl::StrCat("session store not reachable yet (not ready until it is): ",
+                           s.message()));
+      std::lock_guard<std::mutex> health_lock(server->health_mu_);
+      server->store_up_ = false;
     }
     server->shared_store_ = *std::move(store);
     server->replica_id_ = options.replica_id.empty() ? DefaultReplicaId() : options.replica_id;
@@ -180,7 +184,8 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
       while (!self->store_monitor_cv_.wait_for(lock, std::chrono::seconds(1),
                                                [self] { return self->stop_store_monitor_; })) {
         lock.unlock();
-        self->shared_store_->Ping().IgnoreError();  // the gauge is set by on_op
+        // The gauge is set by on_op; readiness follows the ping.
+        self->SetStoreUp(self->shared_store_->Ping().ok());
         lock.lock();
       }
     });
@@ -300,9 +305,7 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     std::function<void(const std::string&)> on_failure = options.on_listener_failure;
     acceptor_options.on_failure = [self, on_failure](const std::string& why) {
       // Nobody can connect any more: tell the orchestrator at once.
-      if (grpc::HealthCheckServiceInterface* health = self->server_->GetHealthCheckService()) {
-        health->SetServingStatus(false);
-      }
+      self->MarkNotReady(/*also_liveness=*/true);
       if (on_failure) on_failure(why);
     };
     absl::StatusOr<std::unique_ptr<ConnectionAcceptor>> acceptor =
@@ -351,10 +354,13 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   server->port_ = bound_port;
   server->address_ = is_unix ? options.listen : JoinHostPort(host, bound_port);
 
-  grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService();
-  if (health != nullptr) {
-    health->SetServingStatus(true);
-    health->SetServingStatus(v1::ShipControl::service_full_name(), true);
+  if (grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService()) {
+    std::lock_guard<std::mutex> health_lock(server->health_mu_);
+    server->health_started_ = true;
+    const bool ready = server->store_up_ && !server->draining_;
+    health->SetServingStatus(kLivenessService, true);
+    health->SetServingStatus("", ready);
+    health->SetServingStatus(v1::ShipControl::service_full_name(), ready);
   }
   // Only now: gRPC drops a connection handed over before it has started.
   if (server->acceptor_ != nullptr) server->acceptor_->Start(std::move(connection_sink));
@@ -372,6 +378,29 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
 
 ShipServer::~ShipServer() { Shutdown(absl::ZeroDuration()); }
 
+void ShipServer::SetStoreUp(bool up) {
+  std::lock_guard<std::mutex> lock(health_mu_);
+  if (up == store_up_) return;
+  store_up_ = up;
+  LogLine(up ? "session store reachable again: ready" : "session store unreachable: not ready");
+  if (draining_ || !health_started_) return;
+  if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
+    health->SetServingStatus("", up);
+    health->SetServingStatus(v1::ShipControl::service_full_name(), up);
+  }
+}
+
+void ShipServer::MarkNotReady(bool also_liveness) {
+  std::lock_guard<std::mutex> lock(health_mu_);
+  draining_ = true;
+  if (!health_started_) return;
+  if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
+    health->SetServingStatus("", false);
+    health->SetServingStatus(v1::ShipControl::service_full_name(), false);
+    if (also_liveness) health->SetServingStatus(kLivenessService, false);
+  }
+}
+
 void ShipServer::Shutdown(absl::Duration drain_deadline) {
   std::lock_guard<std::mutex> lock(shutdown_mu_);
   if (shut_down_) return;
@@ -380,9 +409,7 @@ void ShipServer::Shutdown(absl::Duration drain_deadline) {
     // Streams learn first, so anyone who sees NOT_SERVING can rely on open
     // streams refusing further steps.
     service_->BeginShutdown();
-    if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
-      health->SetServingStatus(false);  // every service, "" included
-    }
+    MarkNotReady(/*also_liveness=*/false);
     // gRPC's listener stopped here; ours must stop before gRPC's
     // Shutdown, which drops connections handed over after it.
     if (acceptor_ != nullptr) acceptor_->Stop();

@@ -142,6 +142,18 @@ absl::Status SplitHostPort(const std::string& address, std::string* host, int* p
 
 class ShipServer {
  public:
+  // grpc.health.v1 service names (deploy/README.md, "Health").
+  // Readiness, "send me calls": "" (the default a plain probe asks) and
+  // shipctl.v1.ShipControl. SERVING from Start until a drain or a listener
+  // failure; with a session_store also NOT_SERVING while the store monitor's
+  // ping fails, SERVING again once it answers.
+  // Liveness, "the process runs and its gRPC threads answer":
+  // kLivenessService, SERVING from Start until the server is destroyed or
+  // its listener fails; a drain or a store outage leaves it SERVING, so a
+  // liveness probe does not restart a replica that is draining or waiting
+  // for its store.
+  static constexpr char kLivenessService[] = "shipctl.liveness";
+
   // Validates the options, binds and starts serving (health SERVING).
   // InvalidArgument for bad options, FailedPrecondition for plaintext on a
   // non-loopback address without allow_insecure_remote, Unavailable when the
@@ -177,7 +189,7 @@ class ShipServer {
   SharedSessionStore* shared_store() { return shared_store_.get(); }
   const std::string& replica_id() const { return replica_id_; }
 
-  // Health -> NOT_SERVING, open Control streams end with UNAVAILABLE at their
+  // Readiness -> NOT_SERVING (liveness stays SERVING), open Control streams end with UNAVAILABLE at their
   // next message, stops accepting connections and waits for in-flight calls
   // up to `drain_deadline`, after which gRPC cancels what is left. As soon as
   // no call is in flight (health Watch streams do not count) the remaining
@@ -216,6 +228,17 @@ class ShipServer {
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<SnapshotWriter> snapshot_writer_;
   std::unique_ptr<prometheus::Exposer> exposer_;
+
+  // Readiness = started && !draining && store up; every change under
+  // health_mu_, so that the store monitor cannot turn a draining server
+  // SERVING again.
+  void SetStoreUp(bool up);
+  void MarkNotReady(bool also_liveness);
+  std::mutex health_mu_;
+  bool draining_ ABSL_GUARDED_BY(health_mu_) = false;
+  bool store_up_ ABSL_GUARDED_BY(health_mu_) = true;
+  // Set once server_ serves health (the monitor starts before it exists).
+  bool health_started_ ABSL_GUARDED_BY(health_mu_) = false;
 
   std::mutex shutdown_mu_;
   bool shut_down_ ABSL_GUARDED_BY(shutdown_mu_) = false;
