@@ -2,9 +2,10 @@
 """The deployment files agree with the binaries and with each other.
 
   check_deploy.py --source_dir DIR --ship_server BIN --ship_sim BIN --ship_health_probe BIN
-                  [--haproxy /usr/sbin/haproxy] [--update_haproxy_configmap]
+                  [--haproxy /usr/sbin/haproxy] [--kubectl kubectl] [--update_haproxy_configmap]
 
-Reads DIR/deploy: docker-compose.yml, every k8s/*.yaml, the Dockerfiles and haproxy/haproxy.cfg.
+Reads DIR/deploy: docker-compose.yml, the kustomize tree k8s/base + k8s/overlays/*, the
+Dockerfiles and haproxy/haproxy.cfg.
 
 - Every ship_server, ship_sim and ship_health_probe command line (compose commands and
   healthchecks, Kubernetes args and exec probes, Dockerfile CMD and HEALTHCHECK) passes only
@@ -14,6 +15,17 @@ Reads DIR/deploy: docker-compose.yml, every k8s/*.yaml, the Dockerfiles and hapr
   and check ports (expanded with each deployment's environment) match the --listen and
   --metrics_listen ports of the replicas they point at; HAProxy has one server per replica.
 - Redis keeps an append-only file fsynced on every write (--appendonly yes --appendfsync always).
+- Kustomize: every resource a kustomization.yaml lists exists (and every manifest in base is
+  listed); each overlay's patches and replicas name resources of what it builds on. Each overlay
+  is rendered (by this script; when `kubectl` is installed its `kubectl kustomize` must render
+  the same objects) and checked like base, plus: ship_server's liveness and readiness probes ask
+  distinct grpc.health.v1 services (ShipServer::kLivenessService and ""), the grace period
+  outlasts preStop + --drain_deadline_s and so does the liveness probe's failure budget; every
+  image is pinned (a tag, not latest; the shipctl images at the project version); containers
+  run as non-root with a read-only root and no capabilities; no prometheus.io annotations
+  (overlays/monitoring has ServiceMonitors, whose ports must exist); NetworkPolicy ports exist;
+  in prod every Deployment/StatefulSet has a PodDisruptionBudget and every container requests
+  and limits cpu and memory.
 - The HAProxy ConfigMap holds deploy/haproxy/haproxy.cfg verbatim (--update_haproxy_configmap
   rewrites it), and `haproxy -c` accepts the file with the compose, the Kubernetes and a
   loopback (tests/cluster) environment, the last without a single warning.
@@ -26,6 +38,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -34,7 +47,12 @@ import yaml
 
 BINARIES = ("ship_server", "ship_sim", "ship_health_probe")
 HAPROXY_CFG = "deploy/haproxy/haproxy.cfg"
-HAPROXY_CONFIGMAP = "deploy/k8s/haproxy-configmap.yaml"
+HAPROXY_CONFIGMAP = "deploy/k8s/base/haproxy-configmap.yaml"
+K8S_BASE = "deploy/k8s/base"
+K8S_OVERLAYS = "deploy/k8s/overlays"
+# Overlays that must carry a PodDisruptionBudget and resources for every workload.
+PROD_OVERLAYS = ("prod", "monitoring")
+READINESS_SERVICES = ("", "shipctl.v1.ShipControl")
 WORKLOAD_KINDS = ("Deployment", "StatefulSet", "DaemonSet", "ReplicaSet", "Job", "Pod")
 
 
@@ -381,13 +399,9 @@ def probes(container):
             yield kind, container[kind]
 
 
-def check_k8s(src, known, haproxy, cfg_text):
-    k8s_dir = os.path.join(src, "deploy/k8s")
-    docs = []
-    for fname in sorted(os.listdir(k8s_dir)):
-        if fname.endswith((".yaml", ".yml")):
-            with open(os.path.join(k8s_dir, fname)) as f:
-                docs += [(fname, d) for d in yaml.safe_load_all(f) if d]
+def check_k8s(docs, known, haproxy, cfg_text, overlay=False):
+    """The checks of one rendering, [(file, object)]. In an overlay HAProxy's ring may name more
+    replicas than run (the missing pods have no DNS record and stay DOWN)."""
     configmaps = {d["metadata"]["name"]: d.get("data") or {} for _, d in docs if d.get("kind") == "ConfigMap"}
     workloads = [(f, d) for f, d in docs if d.get("kind") in WORKLOAD_KINDS]
     services = {d["metadata"]["name"]: (f, d) for f, d in docs if d.get("kind") == "Service"}
@@ -521,7 +535,7 @@ def check_k8s(src, known, haproxy, cfg_text):
             s = sts[0]
             ordinal = int(m.group(2))
             grpc, metrics, _ = s["ship_server"]
-            if ordinal >= s["doc"]["spec"].get("replicas", 1) and not disabled:
+            if ordinal >= s["doc"]["spec"].get("replicas", 1) and not disabled and not overlay:
                 P.add(f"{where}: haproxy server {sname} -> {host}: {s['doc']['metadata']['name']} has "
                       f"{s['doc']['spec'].get('replicas', 1)} replicas")
             if (m.group(1), ordinal) in replicas:
@@ -545,13 +559,357 @@ def check_k8s(src, known, haproxy, cfg_text):
                     if (name, n) not in enabled:
                         P.add(f"{where}: pod {name}-{n} is in no enabled haproxy server line "
                               f"(SHIPCTL_R{n + 1}_ADDR; r4 and r5 are disabled spare slots)")
-        haproxy_check(haproxy, cfg_text, env, f"{where} environment")
+        if not overlay:   # the overlays do not change HAProxy's environment
+            haproxy_check(haproxy, cfg_text, env, f"{where} environment")
     for x in info.values():
         if x["doc"]["kind"] != "StatefulSet" and x["ship_server"] and \
                 x["doc"]["spec"].get("replicas", 1) > 1:
             P.add(f"{x['file']}: {x['doc']['kind']} {x['doc']['metadata']['name']} runs several "
                   f"ship_server replicas without stable names for HAProxy's servers")
     return n_commands
+
+
+# ---- kustomize --------------------------------------------------------------------------------
+
+def load_yaml_docs(path, label):
+    try:
+        with open(path) as f:
+            return [(label, d) for d in yaml.safe_load_all(f) if d]
+    except (OSError, yaml.YAMLError) as e:
+        P.add(f"{label}: cannot read: {e}")
+        return []
+
+
+def obj_key(doc):
+    return (doc.get("kind"), (doc.get("metadata") or {}).get("name"))
+
+
+def merge_patch(base, patch):
+    """A strategic merge patch, as far as these manifests need it: maps merge, lists of maps
+    with a `name` merge by name (containers, env, ports, volumes), other lists are replaced."""
+    if isinstance(base, dict) and isinstance(patch, dict):
+        out = dict(base)
+        for k, v in patch.items():
+            if v is None:
+                out.pop(k, None)
+            else:
+                out[k] = merge_patch(base[k], v) if k in base else v
+        return out
+    if isinstance(base, list) and isinstance(patch, list) and patch and \
+            all(isinstance(x, dict) and "name" in x for x in base + patch):
+        out = list(base)
+        for item in patch:
+            at = [i for i, x in enumerate(out) if x["name"] == item["name"]]
+            if at:
+                out[at[0]] = merge_patch(out[at[0]], item)
+            else:
+                out.append(item)
+        return out
+    return patch
+
+
+def render_kustomization(src, rel, seen=()):
+    """[(file, object)] that `kubectl kustomize <rel>` builds, for the fields these files use:
+    resources (files and directories), patches (files or inline, strategic merge, their target
+    from the patch's kind and name or from `target`), replicas and images."""
+    label = rel[len("deploy/k8s/"):] if rel.startswith("deploy/k8s/") else rel
+    path = os.path.join(src, rel, "kustomization.yaml")
+    if rel in seen:
+        P.add(f"{label}: kustomization includes itself")
+        return []
+    if not os.path.exists(path):
+        P.add(f"{label}: no kustomization.yaml")
+        return []
+    with open(path) as f:
+        k = yaml.safe_load(f) or {}
+    known_fields = {"apiVersion", "kind", "resources", "patches", "replicas", "images"}
+    for field in sorted(set(k) - known_fields):
+        P.add(f"{label}/kustomization.yaml: field {field} is not understood by tests/check_deploy.py "
+              f"(it renders overlays without kustomize): use {sorted(known_fields)}")
+    docs = []
+    for r in k.get("resources") or []:
+        rpath = os.path.normpath(os.path.join(rel, r))
+        full = os.path.join(src, rpath)
+        if os.path.isdir(full):
+            docs += render_kustomization(src, rpath, seen + (rel,))
+        elif os.path.isfile(full):
+            docs += load_yaml_docs(full, f"{label}/{r}")
+        else:
+            P.add(f"{label}/kustomization.yaml: resource {r} does not exist")
+    if rel == K8S_BASE:
+        listed = {os.path.normpath(r) for r in k.get("resources") or []}
+        for fname in sorted(os.listdir(os.path.join(src, rel))):
+            if fname.endswith((".yaml", ".yml")) and fname != "kustomization.yaml" and fname not in listed:
+                P.add(f"{label}/{fname} is not in {label}/kustomization.yaml's resources")
+    keys = {obj_key(d): i for i, (_, d) in enumerate(docs)}
+    for patch in k.get("patches") or []:
+        if "path" in patch:
+            pdocs = load_yaml_docs(os.path.join(src, rel, patch["path"]), f"{label}/{patch['path']}")
+        else:
+            pdocs = [(f"{label}/kustomization.yaml patch", d)
+                     for d in yaml.safe_load_all(patch.get("patch") or "") if d]
+        target = patch.get("target") or {}
+        for where, pd in pdocs:
+            key = (target.get("kind", pd.get("kind")), target.get("name", obj_key(pd)[1]))
+            if key not in keys:
+                P.add(f"{where}: patch targets {key[0]} {key[1]}, which is no resource of {label}")
+                continue
+            fname, doc = docs[keys[key]]
+            body = {k2: v for k2, v in pd.items() if k2 not in ("apiVersion", "kind", "metadata")}
+            docs[keys[key]] = (fname, merge_patch(doc, body))
+    for r in k.get("replicas") or []:
+        hits = [i for i, (_, d) in enumerate(docs) if obj_key(d)[1] == r.get("name")
+                and d.get("kind") in ("Deployment", "StatefulSet", "ReplicaSet")]
+        if not hits:
+            P.add(f"{label}/kustomization.yaml: replicas for {r.get('name')}, which is no workload of {label}")
+        for i in hits:
+            fname, doc = docs[i]
+            docs[i] = (fname, merge_patch(doc, {"spec": {"replicas": r["count"]}}))
+    for img in k.get("images") or []:
+        used = False
+        for i, (fname, doc) in enumerate(docs):
+            if doc.get("kind") not in WORKLOAD_KINDS:
+                continue
+            spec = pod_spec(doc)
+            for group in ("initContainers", "containers"):
+                for c in spec.get(group) or []:
+                    name, tag = image_parts(c.get("image", ""))
+                    if name != img["name"]:
+                        continue
+                    used = True
+                    c["image"] = img.get("newName", name) + (
+                        "@" + img["digest"] if "digest" in img else ":" + str(img.get("newTag", tag)))
+        if not used:
+            P.add(f"{label}/kustomization.yaml: images entry {img['name']} matches no container")
+    return docs
+
+
+def kubectl_render(kubectl, src, rel):
+    r = subprocess.run([kubectl, "kustomize", os.path.join(src, rel)], capture_output=True,
+                       text=True, timeout=60)
+    if r.returncode != 0:
+        P.add(f"`kubectl kustomize {rel}` fails:\n{r.stdout}{r.stderr}")
+        return None
+    return [d for d in yaml.safe_load_all(r.stdout) if d]
+
+
+def image_parts(image):
+    """'reg/name:tag' -> ('reg/name', 'tag' or None); a digest counts as a tag."""
+    if "@" in image:
+        return image.split("@")[0], image.split("@")[1]
+    last = image.rsplit("/", 1)[-1]
+    if ":" in last:
+        return image[:image.rindex(":")], image[image.rindex(":") + 1:]
+    return image, None
+
+
+def project_version(src):
+    try:
+        with open(os.path.join(src, "CMakeLists.txt")) as f:
+            m = re.search(r"project\(\s*\w+\s+VERSION\s+([0-9.]+)", f.read())
+    except OSError:
+        m = None
+    if not m:
+        P.add("CMakeLists.txt: no project(... VERSION x.y.z): cannot check the image tags")
+    return m.group(1) if m else None
+
+
+def liveness_service(src):
+    """ShipServer::kLivenessService (server/service/ship_server.h)."""
+    path = os.path.join(src, "server/service/ship_server.h")
+    try:
+        with open(path) as f:
+            m = re.search(r'kLivenessService\[\]\s*=\s*"([^"]*)"', f.read())
+    except OSError:
+        m = None
+    if not m:
+        P.add("server/service/ship_server.h: no kLivenessService: cannot check the liveness probes")
+        return None
+    return m.group(1)
+
+
+def probe_service(probe, env):
+    """The grpc.health.v1 service a probe asks: grpc.service, or ship_health_probe --service;
+    None for a probe of another kind."""
+    if "grpc" in probe:
+        return str(probe["grpc"].get("service") or "")
+    if "exec" in probe:
+        argv = [expand_k8s(str(a), env) for a in probe["exec"].get("command") or []]
+        binary, args = ship_command(argv)
+        if binary == "ship_health_probe":
+            value = flag_values(args).get("service", "")
+            return "" if value is True else str(value)
+    return None
+
+
+def selects(selector, labels):
+    match = (selector or {}).get("matchLabels", selector or {})
+    return bool(match) and all(labels.get(k) == v for k, v in match.items())
+
+
+def check_k8s_policy(docs, render, version, live_service, prod):
+    """Probes, drain timing, images, security, PDBs, resources, ServiceMonitors and
+    NetworkPolicies of one rendering."""
+    configmaps = {d["metadata"]["name"]: d.get("data") or {} for _, d in docs if d.get("kind") == "ConfigMap"}
+    workloads = [(f, d) for f, d in docs if d.get("kind") in WORKLOAD_KINDS]
+    pdbs = [d for _, d in docs if d.get("kind") == "PodDisruptionBudget"]
+    services = [d for _, d in docs if d.get("kind") == "Service"]
+    for fname, w in workloads:
+        wname = w["metadata"]["name"]
+        spec = pod_spec(w)
+        pod_sc = spec.get("securityContext") or {}
+        labels = pod_labels(w)
+        for key, value in ((w.get("metadata") or {}).get("annotations") or {}).items():
+            if key.startswith("prometheus.io/"):
+                P.add(f"{fname}: {w['kind']} {wname} has annotation {key}: scraping is "
+                      f"overlays/monitoring's ServiceMonitors")
+        tmeta = (w.get("spec") or {}).get("template", {}).get("metadata") or {}
+        for key in (tmeta.get("annotations") or {}):
+            if key.startswith("prometheus.io/"):
+                P.add(f"{fname}: {w['kind']} {wname} pod annotation {key}: scraping is "
+                      f"overlays/monitoring's ServiceMonitors")
+        if prod and w["kind"] in ("Deployment", "StatefulSet") and \
+                not any(selects((p.get("spec") or {}).get("selector"), labels) for p in pdbs):
+            P.add(f"{render}: {w['kind']} {wname} has no PodDisruptionBudget")
+        for c in (spec.get("initContainers") or []) + spec.get("containers", []):
+            base = f"{fname}: {w['kind']} {wname} container {c['name']}"
+            name, tag = image_parts(str(c.get("image", "")))
+            if not tag or tag == "latest":
+                P.add(f"{base}: image {c.get('image')} is not pinned (give a version tag or a digest)")
+            elif os.path.basename(name).startswith("shipctl") and "sha256:" not in tag and tag != version:
+                P.add(f"{base}: image {c.get('image')}: the shipctl images are tagged with the project "
+                      f"version {version} (CMakeLists.txt)")
+            sc = c.get("securityContext") or {}
+            if not (sc.get("runAsNonRoot", pod_sc.get("runAsNonRoot"))):
+                P.add(f"{base}: not runAsNonRoot")
+            if not sc.get("readOnlyRootFilesystem"):
+                P.add(f"{base}: no readOnlyRootFilesystem")
+            if "ALL" not in ((sc.get("capabilities") or {}).get("drop") or []):
+                P.add(f"{base}: capabilities do not drop ALL")
+            if prod:
+                res = c.get("resources") or {}
+                for kind in ("requests", "limits"):
+                    for what in ("cpu", "memory"):
+                        if what not in (res.get(kind) or {}):
+                            P.add(f"{base}: no resources.{kind}.{what} in {render}")
+            argv = [str(a) for a in (c.get("command") or []) + (c.get("args") or [])]
+            env = container_env(c, configmaps, "default", f"{wname}-0")
+            binary, args = ship_command([expand_k8s(a, env) for a in argv])
+            if binary != "ship_server":
+                continue
+            values = flag_values(args)
+            ready, live = c.get("readinessProbe"), c.get("livenessProbe")
+            if not ready or not live:
+                P.add(f"{base}: ship_server needs both a readinessProbe and a livenessProbe")
+                continue
+            rs, ls = probe_service(ready, env), probe_service(live, env)
+            if rs is not None and rs == ls:
+                P.add(f"{base}: livenessProbe and readinessProbe ask the same health service "
+                      f"'{rs}': a drain would fail liveness (liveness: '{live_service}', readiness: '')")
+            else:
+                if ls is not None and live_service is not None and ls != live_service:
+                    P.add(f"{base}: livenessProbe asks health service '{ls}', ship_server's liveness "
+                          f"is '{live_service}'")
+                if rs is not None and rs not in READINESS_SERVICES:
+                    P.add(f"{base}: readinessProbe asks health service '{rs}', ship_server's readiness "
+                          f"is one of {list(READINESS_SERVICES)}")
+            startup = c.get("startupProbe")
+            if startup and probe_service(startup, env) in READINESS_SERVICES:
+                P.add(f"{base}: startupProbe asks readiness: a replica whose store is down would be "
+                      f"killed before it finished starting")
+            try:
+                drain = float(values.get("drain_deadline_s", 5))
+            except ValueError:
+                P.add(f"{base}: --drain_deadline_s={values.get('drain_deadline_s')} is no number")
+                continue
+            pre = ((c.get("lifecycle") or {}).get("preStop") or {})
+            pre_s = 0.0
+            if "sleep" in pre:
+                pre_s = float(pre["sleep"].get("seconds", 0))
+            elif "exec" in pre:
+                cmd = [str(a) for a in pre["exec"].get("command") or []]
+                if cmd and os.path.basename(cmd[0]) == "sleep" and len(cmd) == 2:
+                    pre_s = float(cmd[1])
+            if pre_s <= 0:
+                P.add(f"{base}: no preStop sleep: SIGTERM's drain would begin while the endpoints "
+                      f"still send calls")
+            grace = spec.get("terminationGracePeriodSeconds", 30)
+            if not grace > pre_s + drain:
+                P.add(f"{base}: terminationGracePeriodSeconds {grace} is not above preStop {pre_s:g} s + "
+                      f"--drain_deadline_s {drain:g}: the kubelet would SIGKILL the drain")
+            budget = live.get("periodSeconds", 10) * live.get("failureThreshold", 3)
+            if budget < pre_s + drain:
+                P.add(f"{base}: livenessProbe fails after {budget} s, within preStop {pre_s:g} s + "
+                      f"--drain_deadline_s {drain:g} (the drain closes the listener)")
+    # ServiceMonitors and NetworkPolicies name ports that exist.
+    for fname, d in docs:
+        if d.get("kind") == "ServiceMonitor":
+            sel = (d.get("spec") or {}).get("selector")
+            matched = [s for s in services if selects(sel, s["metadata"].get("labels") or {})]
+            if not matched:
+                P.add(f"{fname}: ServiceMonitor {d['metadata']['name']} selects no Service")
+            for e in (d.get("spec") or {}).get("endpoints") or []:
+                for s in matched:
+                    if e.get("port") not in [p.get("name") for p in s["spec"].get("ports") or []]:
+                        P.add(f"{fname}: ServiceMonitor {d['metadata']['name']} port {e.get('port')} "
+                              f"is no port of Service {s['metadata']['name']}")
+        if d.get("kind") == "NetworkPolicy":
+            sel = (d.get("spec") or {}).get("podSelector")
+            matched = [w for _, w in workloads if selects(sel, pod_labels(w))]
+            if not matched:
+                P.add(f"{fname}: NetworkPolicy {d['metadata']['name']} selects no pod")
+            for rule in (d.get("spec") or {}).get("ingress") or []:
+                for p in rule.get("ports") or []:
+                    for w in matched:
+                        if resolve_port(p.get("port"), pod_spec(w).get("containers", [])) is None:
+                            P.add(f"{fname}: NetworkPolicy {d['metadata']['name']} port {p.get('port')} "
+                                  f"is no container port of {w['metadata']['name']}")
+                for peer in rule.get("from") or []:
+                    if "podSelector" in peer and "namespaceSelector" not in peer and \
+                            not any(selects(peer["podSelector"], pod_labels(w)) for _, w in workloads):
+                        P.add(f"{fname}: NetworkPolicy {d['metadata']['name']} admits pods "
+                              f"{peer['podSelector']}, which no workload runs")
+
+
+def check_kustomize(src, known, haproxy, cfg_text, kubectl):
+    """Base and every overlay: rendered, then check_k8s and check_k8s_policy on each."""
+    version = project_version(src)
+    live_service = liveness_service(src)
+    if not kubectl:
+        print("deploy check: note: no kubectl, overlays rendered by this script only")
+    renders = [K8S_BASE]
+    overlays_dir = os.path.join(src, K8S_OVERLAYS)
+    if os.path.isdir(overlays_dir):
+        renders += [os.path.join(K8S_OVERLAYS, o) for o in sorted(os.listdir(overlays_dir))
+                    if os.path.isdir(os.path.join(overlays_dir, o))]
+    for o in ("prod", "dev"):
+        if os.path.join(K8S_OVERLAYS, o) not in renders:
+            P.add(f"{K8S_OVERLAYS}/{o} is missing")
+    n = 0
+    for rel in renders:
+        docs = render_kustomization(src, rel)
+        label = rel[len("deploy/k8s/"):]
+        if kubectl:
+            theirs = kubectl_render(kubectl, src, rel)
+            if theirs is not None:
+                mine = sorted((obj_key(d), json.dumps(d, sort_keys=True)) for _, d in docs)
+                ref = sorted((obj_key(d), json.dumps(d, sort_keys=True)) for d in theirs)
+                for (key, a), (_, b) in zip(mine, ref):
+                    if a != b:
+                        P.add(f"{label}: tests/check_deploy.py renders {key[0]} {key[1]} unlike "
+                              f"`kubectl kustomize` (extend render_kustomization)")
+                if [k for k, _ in mine] != [k for k, _ in ref]:
+                    P.add(f"{label}: objects {[k for k, _ in mine]} here, {[k for k, _ in ref]} "
+                          f"from `kubectl kustomize`")
+        overlay = rel != K8S_BASE
+        if overlay:
+            docs = [(f"{label}: {f}", d) for f, d in docs]
+        n_here = check_k8s(docs, known, haproxy, cfg_text, overlay=overlay)
+        if not overlay:
+            n += n_here
+        check_k8s_policy(docs, label, version, live_service,
+                         prod=os.path.basename(rel) in PROD_OVERLAYS)
+    return n
 
 
 # ---- Dockerfiles -----------------------------------------------------------------------------
@@ -600,6 +958,9 @@ def main():
         ap.add_argument(f"--{b}", help=f"the {b} binary (required unless only updating the ConfigMap)")
     ap.add_argument("--haproxy", default="/usr/sbin/haproxy",
                     help="haproxy binary for `haproxy -c`; skipped (with a note) when absent")
+    ap.add_argument("--kubectl", default=shutil.which("kubectl") or "",
+                    help="kubectl whose `kubectl kustomize` must render each overlay as this script "
+                         "does (default: kubectl on PATH; empty: this script's rendering only)")
     ap.add_argument("--update_haproxy_configmap", action="store_true",
                     help=f"rewrite {HAPROXY_CONFIGMAP} from {HAPROXY_CFG} first")
     a = ap.parse_args()
@@ -621,7 +982,7 @@ def main():
     known = {b: help_flags(getattr(a, b)) for b in BINARIES}
 
     n = check_compose(src, known, haproxy, cfg_text)
-    n += check_k8s(src, known, haproxy, cfg_text)
+    n += check_kustomize(src, known, haproxy, cfg_text, a.kubectl)
     n += check_dockerfiles(src, known)
     # The cluster tests' layout: three replicas on loopback ports, no name to resolve.
     loopback = {"SHIPCTL_HAPROXY_BIND": "127.0.0.1:50050", "SHIPCTL_HAPROXY_PID": "/dev/null"}

@@ -26,10 +26,6 @@ spec:
       labels:
         app.kubernetes.io/name: shipctl
         app.kubernetes.io/component: haproxy
-      annotations:
-        prometheus.io/scrape: "true"
-        prometheus.io/port: "8404"
-        prometheus.io/path: /metrics
     spec:
       # Longer than hard-stop-after (25 s, haproxy.cfg): the streams still open then are cut, and
       # their clients reconnect through the other instance, reaching the same replica.
@@ -44,7 +40,7 @@ spec:
           type: RuntimeDefault
       containers:
         - name: haproxy
-          image: shipctl-haproxy:dev  # deploy/haproxy/Dockerfile; replace with your registry's image
+          image: shipctl-haproxy:0.1.0  # deploy/haproxy/Dockerfile, tagged with the project version
           imagePullPolicy: IfNotPresent
           env:
             - name: POD_NAMESPACE

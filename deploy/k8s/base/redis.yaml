@@ -36,7 +36,7 @@ spec:
           type: RuntimeDefault
       containers:
         - name: redis
-          image: shipctl-redis:dev  # deploy/redis/Dockerfile; replace with your registry's image
+          image: shipctl-redis:0.1.0  # deploy/redis/Dockerfile, tagged with the project version
           imagePullPolicy: IfNotPresent
           args:
             - /usr/bin/redis-server

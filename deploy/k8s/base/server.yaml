@@ -34,16 +34,26 @@ spec:
       labels:
         app.kubernetes.io/name: shipctl
         app.kubernetes.io/component: server
-      annotations:
-        prometheus.io/scrape: "true"
-        prometheus.io/port: "9464"
-        prometheus.io/path: /metrics
     spec:
-      # Longer than --drain_deadline_s (20): on SIGTERM the server turns NOT_SERVING, finishes
-      # in-flight calls for up to 20 s (it exits as soon as none is left) and exits 0 before the
-      # kubelet would SIGKILL it. Exit 3: the listener failed; the kubelet restarts the container.
+      # Scraping: overlays/monitoring (a ServiceMonitor). Deleting a pod (deploy/README.md,
+      # "Kubernetes"): preStop sleeps 5 s while the endpoints controller and HAProxy's resolver
+      # drop the pod (it still serves), then SIGTERM: readiness NOT_SERVING, in-flight calls
+      # finish for up to --drain_deadline_s (20; it exits as soon as none is left), exit 0.
+      # The grace period counts from the start of preStop: 30 > 5 + 20, so the kubelet never
+      # SIGKILLs a drain. Exit 1: the listener failed; the kubelet restarts the container.
       terminationGracePeriodSeconds: 30
       automountServiceAccountToken: false
+      # Spread the replicas over nodes where the scheduler can: a node lost takes one replica.
+      affinity:
+        podAntiAffinity:
+          preferredDuringSchedulingIgnoredDuringExecution:
+            - weight: 100
+              podAffinityTerm:
+                topologyKey: kubernetes.io/hostname
+                labelSelector:
+                  matchLabels:
+                    app.kubernetes.io/name: shipctl
+                    app.kubernetes.io/component: server
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
@@ -53,16 +63,15 @@ spec:
           type: RuntimeDefault
       containers:
         - name: ship-server
-          image: shipctl:dev  # replace with your registry's image
+          image: shipctl:0.1.0  # the project version (CMakeLists.txt); overlays set the registry
           imagePullPolicy: IfNotPresent
           args:
             - /usr/local/bin/ship_server
             - --listen=0.0.0.0:50051
             - --allow_insecure_remote  # plaintext inside the cluster; for TLS see docs/security.md
             # Prometheus must reach the pod, so /metrics listens on every interface: plain HTTP, no
-            # authentication (ship_server logs a WARNING). Keep the pod network private or add a
-            # NetworkPolicy that admits only the scraper and HAProxy (its health check is
-            # GET /metrics on this port).
+            # authentication (ship_server logs a WARNING). networkpolicy.yaml admits only the
+            # monitoring namespace and HAProxy (its health check is GET /metrics on this port).
             - --metrics_listen=0.0.0.0:9464  # plain HTTP, unauthenticated (see above)
             - --session_store=$(SESSION_STORE)
             - --session_store_timeout_s=$(SESSION_STORE_TIMEOUT_S)
@@ -96,41 +105,41 @@ spec:
             limits:
               cpu: "2"
               memory: 1Gi
-          # Native gRPC probes (grpc.health.v1.Health/Check on the serving port).
+          # Native gRPC probes (grpc.health.v1.Health/Check from the kubelet, GA since Kubernetes
+          # 1.27): no process forked in the container per probe. They speak plaintext only; with
+          # TLS use exec probes of ship_health_probe --tls_ca=... --service=... instead.
+          # Liveness asks shipctl.liveness (the process runs and its gRPC threads answer; a drain
+          # or a Redis outage leaves it SERVING), readiness asks "" (NOT_SERVING while draining
+          # and while the session store is unreachable): deploy/README.md, "Health".
+          # Start-up: liveness, so a replica whose store is down still finishes starting.
           startupProbe:
             grpc:
               port: 50051
+              service: shipctl.liveness
             periodSeconds: 2
             failureThreshold: 30
           readinessProbe:
             grpc:
               port: 50051
+              service: ""
             periodSeconds: 5
             timeoutSeconds: 2
-            failureThreshold: 1  # NOT_SERVING during a drain takes the pod out at once
+            failureThreshold: 1  # NOT_SERVING takes the pod out of the endpoints at once
+          # The drain closes the listener, so a probe during it cannot connect: 3 x 10 s covers
+          # preStop + the whole drain (5 + 20 s), and a draining pod is never restarted.
           livenessProbe:
             grpc:
               port: 50051
+              service: shipctl.liveness
             periodSeconds: 10
             timeoutSeconds: 2
             failureThreshold: 3
+          lifecycle:
+            preStop:
+              exec:
+                command: ["/bin/sleep", "5"]
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
             capabilities:
               drop: ["ALL"]
----
-# Voluntary disruptions (node drains) take one replica at a time; its sessions move to the others.
-apiVersion: policy/v1
-kind: PodDisruptionBudget
-metadata:
-  name: shipctl-server
-  labels:
-    app.kubernetes.io/name: shipctl
-    app.kubernetes.io/component: server
-spec:
-  maxUnavailable: 1
-  selector:
-    matchLabels:
-      app.kubernetes.io/name: shipctl
-      app.kubernetes.io/component: server
