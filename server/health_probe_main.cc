@@ -2,8 +2,14 @@
 // only when it answers SERVING. For Docker HEALTHCHECK and Kubernetes exec
 // probes.
 //
-//   ship_health_probe --server=127.0.0.1:50051 [--service=shipctl.v1.ShipControl]
+//   ship_health_probe --server=127.0.0.1:50051                 readiness ("send me calls")
+//   ship_health_probe --server=127.0.0.1:50051 --service=shipctl.liveness   liveness
 //   ship_health_probe --server=ship:50051 --tls_ca=ca.pem [--tls_cert=c.pem --tls_key=c.key]
+//
+// ship_server's services (ShipServer::kLivenessService, deploy/README.md
+// "Health"): "" and shipctl.v1.ShipControl are readiness (NOT_SERVING while
+// draining or while its session store is unreachable), shipctl.liveness is
+// liveness (SERVING through drains and store outages).
 //
 // With --tls_ca the probe speaks TLS (and, with a client certificate, mTLS),
 // so a TLS-only server stays probe-able. Health needs no bearer token
@@ -30,7 +36,9 @@
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "Server address HOST:PORT");
 ABSL_FLAG(std::string, addr, "", "Deprecated name of --server (overrides it when given)");
-ABSL_FLAG(std::string, service, "", "Service to ask about; empty: the server as a whole");
+ABSL_FLAG(std::string, service, "",
+          "Health service to ask about; empty: the server as a whole (ship_server: readiness); "
+          "shipctl.liveness: ship_server's liveness");
 ABSL_FLAG(double, timeout_s, 2, "Deadline for the check, seconds");
 
 namespace {

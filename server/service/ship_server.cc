@@ -180,12 +180,17 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
     server->replica_id_ = options.replica_id.empty() ? DefaultReplicaId() : options.replica_id;
     ShipServer* self = server.get();
     server->store_monitor_ = std::thread([self] {
+      int failed_pings = 0;
       std::unique_lock<std::mutex> lock(self->store_monitor_mu_);
       while (!self->store_monitor_cv_.wait_for(lock, std::chrono::seconds(1),
                                                [self] { return self->stop_store_monitor_; })) {
         lock.unlock();
-        // The gauge is set by on_op; readiness follows the ping.
-        self->SetStoreUp(self->shared_store_->Ping().ok());
+        // The gauge is set by on_op. Readiness: up at the first answer, down
+        // only after kStoreDownPings failures in a row, so that a Redis
+        // restart of a second does not take every replica out of the
+        // endpoints (their return would take longer than the restart).
+        failed_pings = self->shared_store_->Ping().ok() ? 0 : failed_pings + 1;
+        if (failed_pings == 0 || failed_pings >= kStoreDownPings) self->SetStoreUp(failed_pings == 0);
         lock.lock();
       }
     });

@@ -145,14 +145,16 @@ class ShipServer {
   // grpc.health.v1 service names (deploy/README.md, "Health").
   // Readiness, "send me calls": "" (the default a plain probe asks) and
   // shipctl.v1.ShipControl. SERVING from Start until a drain or a listener
-  // failure; with a session_store also NOT_SERVING while the store monitor's
-  // ping fails, SERVING again once it answers.
+  // failure; with a session_store also NOT_SERVING once kStoreDownPings of
+  // the store monitor's pings (one a second) have failed in a row, or from
+  // Start while the store does not answer, SERVING again at its first answer.
   // Liveness, "the process runs and its gRPC threads answer":
   // kLivenessService, SERVING from Start until the server is destroyed or
   // its listener fails; a drain or a store outage leaves it SERVING, so a
   // liveness probe does not restart a replica that is draining or waiting
   // for its store.
   static constexpr char kLivenessService[] = "shipctl.liveness";
+  static constexpr int kStoreDownPings = 3;
 
   // Validates the options, binds and starts serving (health SERVING).
   // InvalidArgument for bad options, FailedPrecondition for plaintext on a
