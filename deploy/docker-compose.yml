@@ -25,7 +25,9 @@ x-replica: &replica
   read_only: true
   # Exit 3 (the listener failed) or a crash: start again; HAProxy takes it out meanwhile.
   restart: on-failure
-  # The image's HEALTHCHECK (ship_health_probe) gates the simulator.
+  # The image's HEALTHCHECK (ship_health_probe) gates the simulator. It asks readiness (the
+  # service "": NOT_SERVING while draining or while Redis is unreachable; deploy/README.md,
+  # "Health"), which is what depends_on: service_healthy means.
   healthcheck:
     test: ["CMD", "/usr/local/bin/ship_health_probe", "--server=127.0.0.1:50051", "--timeout_s=2"]
     interval: 5s

@@ -650,6 +650,10 @@ def render_kustomization(src, rel, seen=()):
                      for d in yaml.safe_load_all(patch.get("patch") or "") if d]
         target = patch.get("target") or {}
         for where, pd in pdocs:
+            if not isinstance(pd, dict):
+                P.add(f"{where}: not a strategic merge patch (a JSON 6902 patch?): "
+                      f"tests/check_deploy.py renders strategic merge patches only")
+                continue
             key = (target.get("kind", pd.get("kind")), target.get("name", obj_key(pd)[1]))
             if key not in keys:
                 P.add(f"{where}: patch targets {key[0]} {key[1]}, which is no resource of {label}")
