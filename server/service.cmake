@@ -7,6 +7,9 @@
 # hiredis (Debian libhiredis-dev): the shared session store on Redis.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(HIREDIS REQUIRED IMPORTED_TARGET hiredis)
+# civetweb (Debian libcivetweb-dev, under prometheus-cpp's pull library): the
+# /metrics HTTP endpoint.
+find_package(civetweb CONFIG REQUIRED)
 
 file(GLOB shipctl_service_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/service/*.cc)
 add_library(shipctl_service STATIC ${shipctl_service_srcs})
@@ -14,7 +17,7 @@ target_include_directories(shipctl_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(shipctl_service PUBLIC
   shipctl_session shipctl_proto shipctl_common_grpc shipctl_health_proto
   gRPC::grpc++ gRPC::grpc++_reflection
-  prometheus-cpp::core prometheus-cpp::pull PkgConfig::HIREDIS
+  prometheus-cpp::core civetweb::civetweb-cpp PkgConfig::HIREDIS
   absl::status absl::statusor absl::strings absl::str_format absl::flat_hash_map absl::time
   Threads::Threads)
 

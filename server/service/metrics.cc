@@ -7,8 +7,10 @@
 #include <utility>
 #include <vector>
 
+#include "CivetServer.h"
 #include "absl/strings/str_cat.h"
 #include "common/status_mapping.h"
+#include "common/version.h"
 #include "prometheus/text_serializer.h"
 
 namespace shipctl {
@@ -217,6 +219,15 @@ std::vector<prometheus::MetricFamily> Metrics::Collect() const {
   using prometheus::MetricType;
   std::vector<prometheus::MetricFamily> out;
 
+  auto build = Family("shipctl_build_info",
+                      "1, labelled with the version and git describe of this ship_server",
+                      MetricType::Gauge);
+  auto build_sample =
+      Sample({{"git", std::string(GitDescribe())}, {"version", std::string(ProjectVersion())}});
+  build_sample.gauge.value = 1;
+  build.metric.push_back(std::move(build_sample));
+  out.push_back(std::move(build));
+
   auto rpcs = Family("shipctl_rpcs_total",
                      "Finished RPCs by method and status code (a Control stream counts once)",
                      MetricType::Counter);
@@ -358,16 +369,56 @@ std::string Metrics::TextFormat() const {
   return out.str();
 }
 
-absl::StatusOr<std::unique_ptr<prometheus::Exposer>> ServeMetrics(
-    const std::string& listen, const std::shared_ptr<prometheus::Collectable>& collectable) {
-  std::unique_ptr<prometheus::Exposer> exposer;
+std::string TextFormat(const std::vector<std::shared_ptr<prometheus::Collectable>>& collectables) {
+  std::vector<prometheus::MetricFamily> families;
+  for (const auto& collectable : collectables) {
+    std::vector<prometheus::MetricFamily> some = collectable->Collect();
+    families.insert(families.end(), std::make_move_iterator(some.begin()),
+                    std::make_move_iterator(some.end()));
+  }
+  std::ostringstream out;
+  prometheus::TextSerializer().Serialize(out, families);
+  return out.str();
+}
+
+// ---------------------------------------------------------------- MetricsEndpoint
+
+class MetricsEndpoint::Handler final : public CivetHandler {
+ public:
+  explicit Handler(std::vector<std::shared_ptr<prometheus::Collectable>> collectables)
+      : collectables_(std::move(collectables)) {}
+
+  bool handleGet(CivetServer* /*server*/, mg_connection* conn) override {
+    const std::string body = TextFormat(collectables_);
+    mg_printf(conn,
+              "HTTP/1.1 200 OK\r\n"
+              "Content-Type: text/plain; version=0.0.4; charset=utf-8\r\n"
+              "Content-Length: %zu\r\n\r\n",
+              body.size());
+    mg_write(conn, body.data(), body.size());
+    return true;
+  }
+
+ private:
+  const std::vector<std::shared_ptr<prometheus::Collectable>> collectables_;
+};
+
+MetricsEndpoint::~MetricsEndpoint() = default;
+
+std::vector<int> MetricsEndpoint::ListeningPorts() const { return server_->getListeningPorts(); }
+
+absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
+    const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables) {
+  std::unique_ptr<MetricsEndpoint> endpoint(new MetricsEndpoint());
+  endpoint->handler_ = std::make_unique<MetricsEndpoint::Handler>(std::move(collectables));
   try {
-    exposer = std::make_unique<prometheus::Exposer>(listen, /*num_threads=*/1);
+    endpoint->server_ = std::make_unique<CivetServer>(
+        std::vector<std::string>{"listening_ports", listen, "num_threads", "1"});
   } catch (const std::exception& e) {
     return absl::UnavailableError(absl::StrCat("cannot serve metrics on ", listen, ": ", e.what()));
   }
-  exposer->RegisterCollectable(collectable);
-  return exposer;
+  endpoint->server_->addHandler("/metrics", endpoint->handler_.get());
+  return endpoint;
 }
 
 }  // namespace shipctl

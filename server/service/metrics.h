@@ -1,6 +1,7 @@
 // Server metrics, exposed in the Prometheus text format on a separate HTTP
-// port (--metrics_listen) through prometheus-cpp's Exposer:
+// port (--metrics_listen) by MetricsEndpoint below:
 //
+//   shipctl_build_info{version,git}            1; the version line's parts (common/version.h)
 //   shipctl_rpcs_total{method,code}            finished RPCs (a Control stream counts once)
 //   shipctl_rpc_duration_seconds{method}       unary RPC latency (histogram)
 //   shipctl_steps_total{transport,code}        control cycles, transport = unary | stream
@@ -26,6 +27,12 @@
 //                                              session over (this replica's copy dropped)
 //   shipctl_store_dropped_copies_total{reason} copies dropped after a refused write:
 //                                              fenced | gone | store_error
+// and the process_* series of process_metrics.h.
+//
+// The endpoint serves exactly these: not prometheus-cpp's Exposer, whose
+// endpoint adds its own exposer_* series (one a Summary whose quantiles are
+// NaN until its first observation). No series here is ever NaN: histograms
+// have fixed buckets and a sum that starts at 0.
 //
 // The values live in fixed arrays of atomics owned here (a prometheus
 // Collectable), not in prometheus-cpp's metric objects: recording is
@@ -46,11 +53,12 @@
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
 #include "prometheus/collectable.h"
-#include "prometheus/exposer.h"
 #include "prometheus/metric_family.h"
 #include <grpcpp/support/status.h>
 
 #include "shipctl/v1/control_service.pb.h"
+
+class CivetServer;
 
 namespace shipctl {
 
@@ -106,8 +114,8 @@ class LatencyHistogram {
   std::atomic<int64_t> sum_ns_{0};
 };
 
-// Thread-safe, lock-free recording. Owned by a shared_ptr so that the
-// Exposer can hold it weakly.
+// Thread-safe, lock-free recording. Owned by a shared_ptr, shared with the
+// MetricsEndpoint.
 class Metrics final : public prometheus::Collectable {
  public:
   Metrics();
@@ -170,10 +178,34 @@ class Metrics final : public prometheus::Collectable {
   std::array<std::array<std::atomic<uint64_t>, kShedReasonCount>, kRpcMethodCount> shed_{};
 };
 
-// Serves `collectable` at http://<listen>/metrics. `listen` is HOST:PORT (port
-// 0 picks one; see Exposer::GetListeningPorts). UNAVAILABLE if it cannot bind.
-absl::StatusOr<std::unique_ptr<prometheus::Exposer>> ServeMetrics(
-    const std::string& listen, const std::shared_ptr<prometheus::Collectable>& collectable);
+// Serves collectables at http://<listen>/metrics (GET; text format 0.0.4)
+// on one civetweb thread that calls their Collect() at each scrape.
+class MetricsEndpoint {
+ public:
+  ~MetricsEndpoint();
+  MetricsEndpoint(const MetricsEndpoint&) = delete;
+  MetricsEndpoint& operator=(const MetricsEndpoint&) = delete;
+
+  // The bound ports (the one picked for port 0).
+  std::vector<int> ListeningPorts() const;
+
+ private:
+  friend absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
+      const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables);
+  class Handler;
+  MetricsEndpoint() = default;
+  std::unique_ptr<Handler> handler_;
+  std::unique_ptr<CivetServer> server_;  // destroyed first: it calls handler_
+};
+
+// Serves `collectables` at http://<listen>/metrics, one exposition of all
+// their families in order. `listen` is HOST:PORT (port 0 picks one: see
+// ListeningPorts). UNAVAILABLE if it cannot bind.
+absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
+    const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables);
+
+// The text format of `collectables`' families, as /metrics serves them.
+std::string TextFormat(const std::vector<std::shared_ptr<prometheus::Collectable>>& collectables);
 
 }  // namespace shipctl
 

@@ -21,6 +21,7 @@
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/server_builder.h>
 
+#include "server/service/process_metrics.h"
 #include "server/service/redis_session_store.h"
 #include "server/service/session_limits.h"
 
@@ -264,11 +265,11 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
         !s.ok()) {
       return s;
     }
-    absl::StatusOr<std::unique_ptr<prometheus::Exposer>> exposer =
-        ServeMetrics(options.metrics_listen, server->metrics_);
-    if (!exposer.ok()) return exposer.status();
-    server->exposer_ = *std::move(exposer);
-    const std::vector<int> ports = server->exposer_->GetListeningPorts();
+    absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint = ServeMetrics(
+        options.metrics_listen, {server->metrics_, std::make_shared<ProcessMetrics>()});
+    if (!endpoint.ok()) return endpoint.status();
+    server->metrics_endpoint_ = *std::move(endpoint);
+    const std::vector<int> ports = server->metrics_endpoint_->ListeningPorts();
     server->metrics_address_ =
         JoinHostPort(metrics_host, ports.empty() ? metrics_port : ports.front());
   }
@@ -424,7 +425,7 @@ void ShipServer::Shutdown(absl::Duration drain_deadline) {
     snapshot_writer_->Stop();
     snapshot_writer_->Flush().IgnoreError();  // logged
   }
-  exposer_.reset();
+  metrics_endpoint_.reset();
 }
 
 }  // namespace shipctl

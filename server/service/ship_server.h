@@ -17,7 +17,6 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
-#include "prometheus/exposer.h"
 #include <grpcpp/grpcpp.h>
 
 #include "server/service/auth.h"
@@ -194,7 +193,7 @@ class ShipServer {
   int port_ = 0;
   std::string metrics_address_;
   bool plaintext_remote_ = false;
-  std::shared_ptr<Metrics> metrics_;  // shared with the Exposer (weakly)
+  std::shared_ptr<Metrics> metrics_;  // shared with the MetricsEndpoint
   // Before sessions_: the manager's on_session_removed uses it.
   std::unique_ptr<StateStore> state_store_;
   std::unique_ptr<SharedSessionStore> shared_store_;
@@ -215,7 +214,7 @@ class ShipServer {
   int max_connections_ = 0;
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<SnapshotWriter> snapshot_writer_;
-  std::unique_ptr<prometheus::Exposer> exposer_;
+  std::unique_ptr<MetricsEndpoint> metrics_endpoint_;
 
   std::mutex shutdown_mu_;
   bool shut_down_ ABSL_GUARDED_BY(shutdown_mu_) = false;
