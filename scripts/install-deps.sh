@@ -18,6 +18,7 @@ test_pkgs=(
   python3 python3-grpcio python3-protobuf python3-numpy python3-matplotlib
   mmdebstrap tini openssl
   python3-yaml haproxy redis-server
+  prometheus  # promtool: tests/run_metrics_contract_test.sh
 )
 
 pkgs=("${build_pkgs[@]}")
