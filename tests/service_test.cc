@@ -22,6 +22,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -32,6 +33,7 @@
 #include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 
+#include "common/version.h"
 #include "server/service/metrics.h"
 #include "server/service/ship_server.h"
 #include "server/service/status_mapping.h"
@@ -1004,6 +1006,42 @@ TEST_F(ServiceTest, MetricsCountRpcsSessionsAndSteps) {
   EXPECT_EQ(SampleValue(text, {"shipctl_active_sessions "}), 1);
   EXPECT_EQ(SampleValue(text, {"shipctl_open_streams "}), 0);
   EXPECT_GE(SampleValue(text, {"shipctl_solver_failures_total "}), 0);
+}
+
+// Right after start, before any observation: our series only (prometheus-cpp's
+// Exposer added exposer_* series, one a Summary whose quantiles were NaN until
+// its first observation), no NaN, the build info and the process metrics.
+TEST_F(ServiceTest, MetricsAtStartAreOursOnlyWithoutNaN) {
+  ShipServerOptions options;
+  options.metrics_listen = "127.0.0.1:0";
+  Start(options);
+  const std::string response = HttpGetMetrics(server_->metrics_address());
+  ASSERT_TRUE(absl::StrContains(response, "200 OK")) << response;
+  const size_t body_start = response.find("\r\n\r\n");
+  ASSERT_NE(body_start, std::string::npos);
+  const std::string body = response.substr(body_start + 4);
+  EXPECT_FALSE(absl::StrContains(body, "exposer_")) << body;
+  int samples = 0;
+  for (absl::string_view line : absl::StrSplit(body, '\n', absl::SkipEmpty())) {
+    if (line[0] == '#') continue;
+    ++samples;
+    EXPECT_TRUE(absl::StartsWith(line, "shipctl_") || absl::StartsWith(line, "process_")) << line;
+    double value = 0;
+    ASSERT_TRUE(absl::SimpleAtod(line.substr(line.rfind(' ') + 1), &value)) << line;
+    EXPECT_FALSE(std::isnan(value)) << line;
+  }
+  EXPECT_GT(samples, 0) << body;
+  EXPECT_TRUE(absl::StrContains(body, absl::StrCat("shipctl_build_info{git=\"", GitDescribe(),
+                                                   "\",version=\"", ProjectVersion(), "\"} 1\n")))
+      << body;
+  for (const char* name : {"process_cpu_seconds_total ", "process_resident_memory_bytes ",
+                           "process_open_fds ", "process_max_fds ", "process_start_time_seconds ",
+                           "process_threads "}) {
+    EXPECT_GE(SampleValue(body, {name}), 0) << name;
+  }
+  EXPECT_GT(SampleValue(body, {"process_resident_memory_bytes "}), 1 << 20);
+  // The in-process view (Metrics::TextFormat) carries the build info too.
+  EXPECT_TRUE(absl::StrContains(server_->metrics().TextFormat(), "shipctl_build_info{"));
 }
 
 TEST(SolverFailureTest, FallbackOrFailedSolveCounts) {
