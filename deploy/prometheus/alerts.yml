@@ -20,11 +20,12 @@ groups:
             for 10 min. Ships are steered on stale inputs.
 
       - alert: ShipctlStepTimeHigh
-        # 10 % of 0.1 s, the shortest controller sample time of the shipped vessels (Otter USV).
-        # The controller plans as if its input applied at the start of the sample; the step time
-        # plus the network round trip delays it, and past ~10 % of the sample time the delay is
-        # no longer small against the vessel's response. A fleet of slower vessels
-        # (Ta = 0.5 s, 1 s) can raise this threshold in proportion.
+        # 10 % of 0.1 s, the shortest controller sample time of the shipped vessels (Otter USV),
+        # and the p99 target of docs/performance.md for 10 Hz vessels. The controller plans as if
+        # its input applied at the start of the sample; the step time plus the network round
+        # trip delays it, and past ~10 % of the sample time that delay is no longer small against
+        # the vessel's response. A fleet of slower vessels only (Ta = 0.5 s, 1 s) can raise the
+        # threshold in proportion (50 ms, 100 ms).
         expr: >-
           histogram_quantile(0.99,
             sum by (instance, le) (rate(shipctl_step_duration_seconds_bucket[5m]))) > 0.01
