@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# ship_server's /metrics against deploy/: `promtool check rules` on the alert rules, then a real
-# ship_server on loopback, with a session store (a redis-server on a free loopback port, so
-# that the store series exist) and --metrics_listen=127.0.0.1:0, scraped right after start and again
-# after ship_sim --server drove a 20 s cut of the paper scenario through it. Both scrapes go to
-# tests/check_metrics_contract.py (promtool check metrics, no NaN, no library-internal series,
-# build info and process metrics, every metric the dashboard and the rules use exported).
+# ship_server's /metrics against deploy/: `promtool check rules` on the alert rules and `promtool
+# check config` on deploy/prometheus/prometheus.yml, then a real ship_server on loopback with a
+# session store (a redis-server on a free loopback port, so that the store series exist) and
+# --metrics_listen=127.0.0.1:0, scraped right after start and again after ship_sim --server drove
+# a 20 s cut of the paper scenario through it. Both scrapes go to tests/check_metrics_contract.py
+# (promtool check metrics, no NaN, no library-internal series, build info and process metrics,
+# every metric the dashboard and the rules query exported).
 # The scrapes are kept in OUT_DIR for tests/run_metrics_contract_canary_test.sh.
 # Skipped (77) without promtool (Debian package prometheus) or redis-server.
 #   run_metrics_contract_test.sh SOURCE_DIR SHIP_SERVER SHIP_SIM OUT_DIR
@@ -31,6 +32,7 @@ fail() {
 }
 
 "$promtool" check rules "$src/deploy/prometheus/alerts.yml" || fail "promtool check rules"
+"$promtool" check config "$src/deploy/prometheus/prometheus.yml" || fail "promtool check config"
 
 # redis-server has no port 0: take a free port from the kernel, then give it to redis.
 redis_port=$(/usr/bin/python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
