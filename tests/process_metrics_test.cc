@@ -11,8 +11,8 @@
 #include <string>
 #include <thread>
 
-#include "gtest/gtest.h"
 #include "absl/strings/match.h"
+#include "gtest/gtest.h"
 
 namespace shipctl {
 namespace {
@@ -112,10 +112,10 @@ TEST(ProcessMetricsTest, CollectsTheStandardFamilies) {
                                                                : f.metric[0].gauge.value;
     EXPECT_GE(v, 0) << f.name;
   }
-  EXPECT_EQ(names, (std::vector<std::string>{"process_cpu_seconds_total",
-                                             "process_resident_memory_bytes", "process_open_fds",
-                                             "process_max_fds", "process_start_time_seconds",
-                                             "process_threads"}));
+  EXPECT_EQ(names,
+            (std::vector<std::string>{"process_cpu_seconds_total", "process_resident_memory_bytes",
+                                      "process_open_fds", "process_max_fds",
+                                      "process_start_time_seconds", "process_threads"}));
   EXPECT_EQ(families[0].type, prometheus::MetricType::Counter);
   // Without /proc: nothing rather than zeros.
   EXPECT_TRUE(ProcessMetrics("/nonexistent-proc").Collect().empty());

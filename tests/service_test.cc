@@ -25,6 +25,7 @@
 #include "absl/strings/str_split.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "common/version.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "gtest/gtest.h"
 #include <google/protobuf/descriptor.h>
@@ -33,7 +34,6 @@
 #include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/grpcpp.h>
 
-#include "common/version.h"
 #include "server/service/metrics.h"
 #include "server/service/ship_server.h"
 #include "server/service/status_mapping.h"
@@ -1034,9 +1034,9 @@ TEST_F(ServiceTest, MetricsAtStartAreOursOnlyWithoutNaN) {
   EXPECT_TRUE(absl::StrContains(body, absl::StrCat("shipctl_build_info{git=\"", GitDescribe(),
                                                    "\",version=\"", ProjectVersion(), "\"} 1\n")))
       << body;
-  for (const char* name : {"process_cpu_seconds_total ", "process_resident_memory_bytes ",
-                           "process_open_fds ", "process_max_fds ", "process_start_time_seconds ",
-                           "process_threads "}) {
+  for (const char* name :
+       {"process_cpu_seconds_total ", "process_resident_memory_bytes ", "process_open_fds ",
+        "process_max_fds ", "process_start_time_seconds ", "process_threads "}) {
     EXPECT_GE(SampleValue(body, {name}), 0) << name;
   }
   EXPECT_GT(SampleValue(body, {"process_resident_memory_bytes "}), 1 << 20);

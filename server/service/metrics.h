@@ -191,7 +191,8 @@ class MetricsEndpoint {
 
  private:
   friend absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
-      const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables);
+      const std::string& listen,
+      std::vector<std::shared_ptr<prometheus::Collectable>> collectables);
   class Handler;
   MetricsEndpoint() = default;
   std::unique_ptr<Handler> handler_;

@@ -147,8 +147,7 @@ std::vector<prometheus::MetricFamily> ProcessMetrics::Collect() const {
   }
   add("process_start_time_seconds", "Start time of the process since unix epoch in seconds",
       MetricType::Gauge, stats->start_time_seconds);
-  add("process_threads", "Number of OS threads in the process", MetricType::Gauge,
-      stats->threads);
+  add("process_threads", "Number of OS threads in the process", MetricType::Gauge, stats->threads);
   return out;
 }
 
