@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <fstream>
 #include <numbers>
+#include <optional>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
@@ -15,6 +16,7 @@
 
 #include "control/angles.h"
 #include "config/config_convert.h"
+#include "sim/manoeuvre.h"
 #include "sim/scenario.h"
 
 namespace shipctl::sim {
@@ -26,6 +28,15 @@ using control::Vector6d;
 using Clock = std::chrono::steady_clock;
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+// The CSV's identification columns t_s,x_m,y_m,psi_rad,surge_n,yaw_nm (and
+// the newline): the pose as measured, the input as the plant applied it.
+std::string IdentificationColumns(double t, const control::PoseMeasurement& z,
+                                  const Vector2d& held) {
+  const std::string pose =
+      z.valid ? absl::StrFormat("%.6f,%.6f,%.8f", z.pose[0], z.pose[1], z.pose[2]) : ",,";
+  return absl::StrFormat("%.3f,%s,%.3f,%.3f\n", t, pose, held[0], held[1]);
+}
 
 void Score(TrackingMetrics& m, double pos_err, double psi_err_deg, const Vector2d& d_err,
            const Vector2d& d_true, const Vector3d& nu_err, double step_us, double rtt_us,
@@ -59,23 +70,40 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
   result.scenario = scenario;
   result.remote = link.remote();
 
+  // An open-loop manoeuvre (scenario.manoeuvre) takes the controller's place.
+  std::optional<ZigZagManoeuvre> manoeuvre;
+  if (scenario.has_manoeuvre()) {
+    absl::StatusOr<ZigZagManoeuvre> m = ZigZagManoeuvre::Create(scenario.manoeuvre());
+    if (!m.ok()) return m.status();
+    manoeuvre = *std::move(m);
+  } else if (*ref == nullptr) {
+    return absl::InvalidArgumentError("scenario: the path is empty");
+  }
+
   shipctl::v1::CreateSessionRequest create;
   *create.mutable_config() = scenario.controller();
   *create.mutable_path() = scenario.path();
   *create.mutable_initial_pose() = scenario.initial_pose();
   create.set_start_time_s(0.0);
   create.set_label(scenario.name());
-  absl::StatusOr<shipctl::v1::CreateSessionResponse> created = link.CreateSession(create);
-  if (!created.ok()) return created.status();
-  result.session_id = created->session_id();
-  result.effective_config = created->effective_config();
+  if (!manoeuvre.has_value()) {
+    absl::StatusOr<shipctl::v1::CreateSessionResponse> created = link.CreateSession(create);
+    if (!created.ok()) return created.status();
+    result.session_id = created->session_id();
+    result.effective_config = created->effective_config();
+  } else {
+    result.effective_config = scenario.controller();
+  }
 
   std::ofstream csv;
   if (!options.csv_path.empty()) {
     csv.open(options.csv_path);
     if (!csv) return absl::NotFoundError(absl::StrCat("cannot write ", options.csv_path));
     csv << "t,x,y,psi,u,v,r,x_ref,y_ref,psi_ref,u_hat,v_hat,r_hat,d_u,d_r,d_hat_u,d_hat_r,"
-           "tau_u,tau_r,u_mpc_u,u_mpc_r,tau_u_min,tau_u_max,tau_r_min,tau_r_max,pos_err,psi_err\n";
+           "tau_u,tau_r,u_mpc_u,u_mpc_r,tau_u_min,tau_u_max,tau_r_min,tau_r_max,pos_err,psi_err,"
+           // The identification log (ship_identify): the measured pose (empty
+           // when the sample is missing) and the input the plant applied.
+           "t_s,x_m,y_m,psi_rad,surge_n,yaw_nm\n";
   }
 
   const double ta = scenario.controller().sample_time_s();
@@ -98,6 +126,26 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
     const Vector6d x = world->plant->state();
     absl::StatusOr<control::PoseMeasurement> z = world->sensor->Measure(t, x.head<3>());
     if (!z.ok()) return z.status();
+
+    if (manoeuvre.has_value()) {
+      const Vector2d input =
+          manoeuvre->Input(t, z->valid ? std::optional<double>(z->pose[2]) : std::nullopt);
+      absl::StatusOr<Vector2d> held =
+          world->plant->Advance(input, ta, substeps, *world->disturbance, t);
+      if (!held.ok()) return held.status();
+      ++result.all.steps;
+      if (t >= metrics_start) ++result.window.steps;
+      if (csv.is_open()) {
+        const Vector2d d_true = world->disturbance->Force(t);
+        csv << absl::StrFormat(
+            "%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,nan,nan,nan,nan,nan,nan,%.3f,%.3f,nan,nan,%.3f,%.3f,"
+            "nan,nan,%.1f,%.1f,%.1f,%.1f,nan,nan,",
+            t, x[0], x[1], x[2], x[3], x[4], x[5], d_true[0], d_true[1], input[0], input[1],
+            bounds->min[0], bounds->max[0], bounds->min[1], bounds->max[1]);
+        csv << IdentificationColumns(t, *z, *held);
+      }
+      continue;
+    }
 
     shipctl::v1::StepRequest req;
     req.set_seq(static_cast<uint64_t>(k));
@@ -134,19 +182,19 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
       m->pose_rejections += reply->pose_rejected() ? 1 : 0;
       m->estimate_resets += reply->estimates_reset() ? 1 : 0;
     }
+    absl::StatusOr<Vector2d> held =
+        world->plant->Advance(applied, ta, substeps, *world->disturbance, t);
+    if (!held.ok()) return held.status();
     if (csv.is_open()) {
       csv << absl::StrFormat(
           "%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.3f,%.3f,%.3f,%.3f,"
-          "%.3f,%.3f,%.3f,%.3f,%.1f,%.1f,%.1f,%.1f,%.6f,%.6f\n",
+          "%.3f,%.3f,%.3f,%.3f,%.1f,%.1f,%.1f,%.1f,%.6f,%.6f,",
           t, x[0], x[1], x[2], x[3], x[4], x[5], rs.pose[0], rs.pose[1], rs.pose[2], nu_hat[0],
           nu_hat[1], nu_hat[2], d_true[0], d_true[1], d_hat[0], d_hat[1], applied[0], applied[1],
           reply->mpc_control().surge_n(), reply->mpc_control().yaw_nm(), bounds->min[0],
           bounds->max[0], bounds->min[1], bounds->max[1], pos_err, psi_err);
+      csv << IdentificationColumns(t, *z, *held);
     }
-
-    absl::StatusOr<Vector2d> held =
-        world->plant->Advance(applied, ta, substeps, *world->disturbance, t);
-    if (!held.ok()) return held.status();
 
     if (tty && Clock::now() - last_progress > std::chrono::milliseconds(250)) {
       last_progress = Clock::now();
@@ -157,7 +205,9 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
   }
   if (tty) std::fprintf(stderr, "\r%60s\r", "");
   result.wall_time_s = std::chrono::duration<double>(Clock::now() - wall_start).count();
-  if (absl::Status s = link.CloseSession(); !s.ok()) return s;
+  if (!manoeuvre.has_value()) {
+    if (absl::Status s = link.CloseSession(); !s.ok()) return s;
+  }
   return result;
 }
 

@@ -10,6 +10,7 @@
 #include "common/text_proto.h"
 #include "config/config_convert.h"
 #include "session/session.h"
+#include "sim/manoeuvre.h"
 
 namespace shipctl::sim {
 namespace {
@@ -113,6 +114,13 @@ absl::StatusOr<v1::Scenario> EffectiveScenario(const v1::Scenario& scenario) {
   if (!s.has_plant_saturation()) *s.mutable_plant_saturation() = s.controller().bounds();
   if (absl::StatusOr<control::InputBounds> b = ToInputBounds(s.plant_saturation()); !b.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("plant_saturation: ", b.status().message()));
+  }
+  if (s.has_manoeuvre()) {
+    // An open-loop run: the manoeuvre instead of a controller and its path.
+    if (absl::StatusOr<ZigZagManoeuvre> m = ZigZagManoeuvre::Create(s.manoeuvre()); !m.ok()) {
+      return m.status();
+    }
+    return s;
   }
   absl::StatusOr<std::shared_ptr<const control::Reference>> ref = ToReference(s.path());
   if (!ref.ok()) return ref.status();
