@@ -184,6 +184,10 @@ absl::StatusOr<ShipParams> EquationError(const Log& log, const std::vector<Local
     if (fits[i].ok) rows.push_back(i);
   }
   const int n = static_cast<int>(rows.size());
+  if (n < 2 * count) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "the log is too short: ", n, " samples with a smoothed pose in its estimation part"));
+  }
   MatrixXd a(3 * n, count);
   VectorXd b(3 * n);
   for (int k = 0; k < n; ++k) {
@@ -202,9 +206,16 @@ absl::StatusOr<ShipParams> EquationError(const Log& log, const std::vector<Local
     }
     su = std::sqrt(su / n);
     sr = std::sqrt(sr / n);
-    if (!(su > 0) || !(sr > 0)) {
+    if (!(su > 0)) {
       return absl::FailedPreconditionError(
-          "the log does not excite the model: the surge or the yaw input is zero throughout");
+          "the log does not excite the model: the surge force is zero throughout, so m11 and d11 "
+          "are not identifiable (surge needs surge-force changes)");
+    }
+    if (!(sr > 0)) {
+      return absl::FailedPreconditionError(
+          "the log does not excite the model: the yaw moment is zero throughout, so m33, d33 "
+          "(yaw) and m22, d22 (sway) are not identifiable (yaw needs yaw-moment changes, e.g. a "
+          "zig-zag)");
     }
     weight << 1 / su, 1 / su, 1 / sr;
   }
@@ -300,6 +311,29 @@ struct Coding {
     return i < kDiagonalCount ? IdentifiedParameter(p, i) : scale[i];
   }
 };
+
+Coding MakeCoding(const ShipParams& initial, int count, const std::vector<LocalFit>& fits,
+                  int estimation_end) {
+  Coding coding;
+  coding.base = initial;
+  coding.count = count;
+  coding.scale = VectorXd::Ones(kIdentifiedParameterCount);
+  double umax = 0, vmax = 0, rmax = 0;
+  for (int i = 0; i < estimation_end; ++i) {
+    if (!fits[i].ok) continue;
+    const Vector6d m = BodyMotion(fits[i]);
+    umax = std::max(umax, std::abs(m[0]));
+    vmax = std::max(vmax, std::abs(m[1]));
+    rmax = std::max(rmax, std::abs(m[2]));
+  }
+  const ShipParams& b = coding.base;
+  coding.scale[6] = 0.05 * std::sqrt(b.m22 * b.m33);
+  coding.scale[7] = coding.scale[8] = 0.05 * std::sqrt(b.d22 * b.d33);
+  coding.scale[9] = 0.1 * b.d11 / std::max(umax, 1e-3);
+  coding.scale[10] = 0.1 * b.d22 / std::max(vmax, 1e-3);
+  coding.scale[11] = 0.1 * b.d33 / std::max(rmax, 1e-4);
+  return coding;
+}
 
 struct Segment {
   int begin = 0, end = 0;  // samples [begin, end); begin has a pose
@@ -564,51 +598,71 @@ absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const Identificatio
   result.estimation_end_s += samples[0].t;
 
   double position_noise = 0, heading_noise = 0;
-  const std::vector<LocalFit> fits =
-      SmoothLog(log, options.smoothing_half_window_s, &position_noise, &heading_noise);
-  absl::StatusOr<ShipParams> initial = EquationError(log, fits, estimation_end, count);
-  if (!initial.ok()) return initial.status();
-
-  Coding coding;
-  coding.base = *initial;
-  coding.count = count;
-  coding.scale = VectorXd::Ones(kIdentifiedParameterCount);
-  {
-    double umax = 0, vmax = 0, rmax = 0;
-    for (int i = 0; i < estimation_end; ++i) {
-      if (!fits[i].ok) continue;
-      const Vector6d m = BodyMotion(fits[i]);
-      umax = std::max(umax, std::abs(m[0]));
-      vmax = std::max(vmax, std::abs(m[1]));
-      rmax = std::max(rmax, std::abs(m[2]));
-    }
-    const ShipParams& b = coding.base;
-    coding.scale[6] = 0.05 * std::sqrt(b.m22 * b.m33);
-    coding.scale[7] = coding.scale[8] = 0.05 * std::sqrt(b.d22 * b.d33);
-    coding.scale[9] = 0.1 * b.d11 / std::max(umax, 1e-3);
-    coding.scale[10] = 0.1 * b.d22 / std::max(vmax, 1e-3);
-    coding.scale[11] = 0.1 * b.d33 / std::max(rmax, 1e-4);
-  }
-  if (!coding.base.Validate().ok()) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("the identified model is not physical (equation error): ",
-                     coding.base.Validate().message()));
-  }
-
+  // The window holds at least 9 samples at the log's median sample time.
+  std::vector<double> dts;
+  for (int i = 1; i < log.size(); ++i) dts.push_back(log.t[i] - log.t[i - 1]);
+  std::nth_element(dts.begin(), dts.begin() + dts.size() / 2, dts.end());
+  const double half_window = std::max(options.smoothing_half_window_s, 4 * dts[dts.size() / 2]);
+  const std::vector<LocalFit> fits = SmoothLog(log, half_window, &position_noise, &heading_noise);
   const std::vector<Segment> segs = MakeSegments(log, 0, estimation_end, options.segment_s);
   Weights w{std::max(position_noise, 1e-4), std::max(heading_noise, 1e-5)};
+
+  // The equation error's best window depends on the hull: a short one lags
+  // fast dynamics least, a long one leaves the least noise in the
+  // accelerations of a slow hull (whose masses the noise would bias towards
+  // 0). Each of 1, 2, 4, 8 x the window starts the output error; the lowest
+  // cost wins.
+  Coding coding;
   Fit fit;
-  std::vector<Vector6d> x0 = InitialStates(log, fits, segs);
-  // Two passes: the second weights the residuals by the noise the first one left.
-  for (int pass = 0; pass < 2; ++pass) {
-    fit = LevenbergMarquardt(log, coding, true, segs, x0, options.integration_step_s, w,
-                             options.max_iterations);
-    result.iterations += fit.iterations;
+  std::vector<Vector6d> x0;
+  absl::Status first_error;
+  bool have_fit = false;
+  for (double factor : {1.0, 2.0, 4.0, 8.0}) {
+    if (factor > 1 && factor * half_window > 0.1 * log.t.back()) break;
+    std::vector<LocalFit> window_fits;
+    if (factor == 1) {
+      window_fits = fits;
+    } else {
+      double ignored_p = 0, ignored_h = 0;
+      window_fits = SmoothLog(log, factor * half_window, &ignored_p, &ignored_h);
+    }
+    absl::StatusOr<ShipParams> initial = EquationError(log, window_fits, estimation_end, count);
+    if (!initial.ok()) {
+      if (first_error.ok()) first_error = initial.status();
+      continue;
+    }
+    Coding candidate = MakeCoding(*initial, count, window_fits, estimation_end);
+    if (absl::Status v = candidate.base.Validate(); !v.ok()) {
+      if (first_error.ok()) {
+        first_error = absl::FailedPreconditionError(
+            absl::StrCat("the identified model is not physical (equation error): ", v.message()));
+      }
+      continue;
+    }
+    Fit f = LevenbergMarquardt(log, candidate, true, segs, InitialStates(log, window_fits, segs),
+                               options.integration_step_s, w, options.max_iterations);
+    result.iterations += f.iterations;
+    if (!have_fit || f.cost < fit.cost) {
+      fit = f;
+      coding = candidate;
+      have_fit = true;
+    }
+  }
+  if (!have_fit) return first_error;
+  coding.base = fit.params;
+  x0 = fit.x0;
+  // A second pass weights the residuals by the noise the first one left.
+  {
     PoseRms(log, fit.params, segs, fit.x0, options.integration_step_s, &result.fit_position_rms_m,
             &result.fit_heading_rms_rad);
     // Per axis: the position RMS is over both axes.
     w.position = std::max(result.fit_position_rms_m / std::sqrt(2.0), 1e-4);
     w.heading = std::max(result.fit_heading_rms_rad, 1e-5);
+    fit = LevenbergMarquardt(log, coding, true, segs, x0, options.integration_step_s, w,
+                             options.max_iterations);
+    result.iterations += fit.iterations;
+    PoseRms(log, fit.params, segs, fit.x0, options.integration_step_s, &result.fit_position_rms_m,
+            &result.fit_heading_rms_rad);
     coding.base = fit.params;
     x0 = fit.x0;
   }

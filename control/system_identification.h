@@ -75,7 +75,8 @@ struct IdentificationOptions {
   double validation_fraction = 0.25;
   // Output-error segment length (s), > 0.
   double segment_s = 40.0;
-  // Half width of the local polynomial fits (s), > 0.
+  // Half width of the local polynomial fits (s), > 0; at least 4 median
+  // sample times are taken.
   double smoothing_half_window_s = 2.0;
   // Longest RK4 step of the simulations (s), > 0.
   double integration_step_s = 0.05;
