@@ -13,7 +13,7 @@ function(shipctl_cli_test name expected regex target)
 endfunction()
 
 string(REPLACE "." "\\." shipctl_version_regex "${PROJECT_VERSION}")
-foreach(binary ship_server ship_health_probe ship_client ship_sim ship_load ship_bench)
+foreach(binary ship_server ship_health_probe ship_client ship_sim ship_load ship_bench ship_identify)
   shipctl_cli_test(${binary}_version 0 "^${binary} ${shipctl_version_regex} \\(.+\\)$"
     ${binary} --version)
   shipctl_cli_test(${binary}_unknown_flag 2 - ${binary} --no_such_flag=1)
@@ -35,6 +35,7 @@ shipctl_cli_test(ship_server_stray_argument 2 - ship_server extra)
 shipctl_cli_test(ship_client_missing_session 2 - ship_client get)
 shipctl_cli_test(ship_client_missing_command 2 - ship_client)
 shipctl_cli_test(ship_sim_missing_scenario 2 - ship_sim --in_process)
+shipctl_cli_test(ship_identify_missing_log 2 - ship_identify --out=/dev/null)
 shipctl_cli_test(ship_load_missing_server 2 - ship_load --duration_s=1)
 
 # --addr still works on the probe (deprecated name of --server): accepted, and
