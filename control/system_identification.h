@@ -17,7 +17,10 @@
 //              + dr_quad |r| r = tau_r
 //     so stacked weighted least squares gives theta in one solve. It is fast
 //     but biased: differentiating noisy poses twice leaves noise in the
-//     regressors (errors in variables) and smoothing lags fast dynamics.
+//     regressors (errors in variables, which biases a slow hull's masses
+//     towards 0) and smoothing lags fast dynamics. So it is solved at 1, 2,
+//     4 and 8 times the window, each result starts step 2, and the lowest
+//     output-error cost wins.
 //  2. Refinement by output error: Levenberg-Marquardt on the pose residuals
 //     of the model simulated (RK4, the input held per sample) over segments
 //     of the log, each segment with its own free initial state (multiple
