@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "absl/strings/str_cat.h"
@@ -693,15 +694,15 @@ absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const Identificatio
     if (i < kDiagonalCount) {
       const double value = IdentifiedParameter(result.params, i);
       if (!(se <= options.max_relative_standard_error * value)) {
-        unexcited.push_back(absl::StrFormat("%s (%s; %s)", kNames[i], Describe(i, value, se),
-                                            Hint(i)));
+        unexcited.push_back(absl::StrCat(Describe(i, value, se), " (", Hint(i), ")"));
       }
     }
   }
   if (!unexcited.empty()) {
     return absl::FailedPreconditionError(absl::StrCat(
-        "the log does not excite the model: the standard error of ", absl::StrJoin(unexcited, ", "),
-        absl::StrFormat(" exceeds %.0f %% of its value", 100 * options.max_relative_standard_error)));
+        "the log does not excite the model: the standard error exceeds ",
+        absl::StrFormat("%.0f", 100 * options.max_relative_standard_error),
+        " % of the value for ", absl::StrJoin(unexcited, ", ")));
   }
 
   // Validation on the held-out part: the parameters fixed, each segment's

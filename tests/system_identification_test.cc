@@ -322,7 +322,8 @@ TEST(SystemIdentificationTest, RefusesAStraightRunAtConstantInput) {
   ph->set_surge_n(1e5);
   s.mutable_initial_velocity()->set_u_mps(1e5 / 215e2);
   s.set_duration_s(400);
-  ExpectError(RunLog(s), absl::StatusCode::kFailedPrecondition, "the log does not excite the model");
+  ExpectError(RunLog(s), absl::StatusCode::kFailedPrecondition,
+              "the log does not excite the model: the yaw moment is zero throughout");
 }
 
 // Surge steps without a turn: surge is excited, yaw and sway are not, and
@@ -337,6 +338,22 @@ TEST(SystemIdentificationTest, RefusesALogWithoutTurnsNamingYaw) {
   EXPECT_THAT(std::string(r.status().message()), HasSubstr("the log does not excite the model"));
   EXPECT_THAT(std::string(r.status().message()), HasSubstr("m33"));
   EXPECT_THAT(std::string(r.status().message()), ::testing::Not(HasSubstr("m11")));
+}
+
+// Zig-zags at a crawl (0.05 m/s): yaw is excited, sway (driven by m11 u r)
+// is not, and its standard errors say so.
+TEST(SystemIdentificationTest, RefusesALogWithoutSpeedNamingSway) {
+  const sim::v1::VesselProfile v = LoadVessel("paper");
+  sim::v1::Scenario s = ZigZagScenario(v, 2);
+  for (auto& ph : *s.mutable_manoeuvre()->mutable_phases()) ph.set_surge_n(1e3);
+  absl::StatusOr<IdentificationResult> r = IdentifyShip(RunLog(s));
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kFailedPrecondition) << r.status();
+  EXPECT_THAT(std::string(r.status().message()),
+              HasSubstr("the log does not excite the model: the standard error exceeds 25 % of "
+                        "the value for "));
+  EXPECT_THAT(std::string(r.status().message()), HasSubstr("m22 = "));
+  EXPECT_THAT(std::string(r.status().message()), HasSubstr("(sway needs turns at speed)"));
 }
 
 // The yaw moment logged with the wrong sign: a negative yaw inertia and
