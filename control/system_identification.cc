@@ -8,11 +8,10 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
-#include <Eigen/Dense>
-
 #include "control/angles.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
+#include <Eigen/Dense>
 
 namespace shipctl::control {
 namespace {
@@ -74,9 +73,9 @@ absl::StatusOr<Log> Prepare(absl::Span<const IdentificationSample> samples) {
                                                      samples[i - 1].t, " s)"));
     }
     if (i > 0 && s.t - samples[i - 1].t > kMaxIntegrationSpanS) {
-      return absl::InvalidArgumentError(absl::StrCat("the log has a gap of ", s.t - samples[i - 1].t,
-                                                     " s before sample ", i, " (at most ",
-                                                     kMaxIntegrationSpanS, " s)"));
+      return absl::InvalidArgumentError(absl::StrCat("the log has a gap of ",
+                                                     s.t - samples[i - 1].t, " s before sample ", i,
+                                                     " (at most ", kMaxIntegrationSpanS, " s)"));
     }
     Vector3d pose = s.pose;
     if (s.pose_valid) {
@@ -250,7 +249,8 @@ absl::StatusOr<ShipParams> EquationError(const Log& log, const std::vector<Local
     se = (s2 * (vinv * vinv.transpose()).diagonal()).cwiseSqrt().cwiseQuotient(scale);
     Vector3d rms = Vector3d::Zero();
     for (int k = 0; k < n; ++k) {
-      for (int e = 0; e < 3; ++e) rms[e] += std::pow((a.row(3 * k + e) * theta)(0) - b[3 * k + e], 2);
+      for (int e = 0; e < 3; ++e)
+        rms[e] += std::pow((a.row(3 * k + e) * theta)(0) - b[3 * k + e], 2);
     }
     for (int e = 0; e < 3; ++e) {
       rms[e] = std::sqrt(rms[e] / n);
@@ -263,9 +263,9 @@ absl::StatusOr<ShipParams> EquationError(const Log& log, const std::vector<Local
   for (int i : {0, 2, 3, 5}) {
     if (theta[i] > 0) continue;
     if (std::abs(theta[i]) > 3 * se[i]) {
-      return absl::FailedPreconditionError(absl::StrCat(
-          "the identified model is not physical: ", Describe(i, theta[i], se[i]),
-          " is negative (is an input's sign or unit wrong?)"));
+      return absl::FailedPreconditionError(
+          absl::StrCat("the identified model is not physical: ", Describe(i, theta[i], se[i]),
+                       " is negative (is an input's sign or unit wrong?)"));
     }
     return absl::FailedPreconditionError(
         absl::StrCat("the log does not excite the model: ", Describe(i, theta[i], se[i]),
@@ -397,8 +397,8 @@ constexpr double kStateStep[6] = {1e-4, 1e-4, 1e-6, 1e-6, 1e-6, 1e-7};
 // Levenberg-Marquardt over the (coded) parameters, if fit_params, and every
 // segment's initial state.
 Fit LevenbergMarquardt(const Log& log, const Coding& coding, bool fit_params,
-                       const std::vector<Segment>& segs, std::vector<Vector6d> x0,
-                       double max_step, const Weights& w, int max_iterations) {
+                       const std::vector<Segment>& segs, std::vector<Vector6d> x0, double max_step,
+                       const Weights& w, int max_iterations) {
   const int np = fit_params ? coding.count : 0;
   const int ns = static_cast<int>(segs.size());
   const int nz = np + 6 * ns;
@@ -533,8 +533,7 @@ std::vector<Vector6d> InitialStates(const Log& log, const std::vector<LocalFit>&
 
 // RMS of position and heading error (unweighted) over segments.
 void PoseRms(const Log& log, const ShipParams& p, const std::vector<Segment>& segs,
-             const std::vector<Vector6d>& x0, double max_step, double* position,
-             double* heading) {
+             const std::vector<Vector6d>& x0, double max_step, double* position, double* heading) {
   double sp = 0, sh = 0;
   int n = 0;
   VectorXd r;
@@ -571,8 +570,8 @@ const char* Hint(int i) {
 const char* IdentifiedParameterName(int i) { return kNames[i]; }
 
 double& IdentifiedParameter(ShipParams& p, int i) {
-  double* fields[kIdentifiedParameterCount] = {&p.m11, &p.m22, &p.m33,     &p.d11,
-                                               &p.d22, &p.d33, &p.m23,     &p.d23,
+  double* fields[kIdentifiedParameterCount] = {&p.m11, &p.m22,     &p.m33,     &p.d11,
+                                               &p.d22, &p.d33,     &p.m23,     &p.d23,
                                                &p.d32, &p.du_quad, &p.dv_quad, &p.dr_quad};
   return *fields[i];
 }
@@ -699,10 +698,10 @@ absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const Identificatio
     }
   }
   if (!unexcited.empty()) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "the log does not excite the model: the standard error exceeds ",
-        absl::StrFormat("%.0f", 100 * options.max_relative_standard_error),
-        " % of the value for ", absl::StrJoin(unexcited, ", ")));
+    return absl::FailedPreconditionError(
+        absl::StrCat("the log does not excite the model: the standard error exceeds ",
+                     absl::StrFormat("%.0f", 100 * options.max_relative_standard_error),
+                     " % of the value for ", absl::StrJoin(unexcited, ", ")));
   }
 
   // Validation on the held-out part: the parameters fixed, each segment's

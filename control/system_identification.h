@@ -54,17 +54,16 @@
 
 #include "absl/status/statusor.h"
 #include "absl/types/span.h"
-
 #include "control/types.h"
 
 namespace shipctl::control {
 
 // One row of a log.
 struct IdentificationSample {
-  double t = 0;                        // s, strictly increasing
-  Vector3d pose = Vector3d::Zero();    // x (m), y (m), psi (rad; wrapped or not)
-  bool pose_valid = true;              // false: no pose at t, the input is still known
-  Vector2d tau = Vector2d::Zero();     // applied input (N, N m), held over [t, t_next)
+  double t = 0;                      // s, strictly increasing
+  Vector3d pose = Vector3d::Zero();  // x (m), y (m), psi (rad; wrapped or not)
+  bool pose_valid = true;            // false: no pose at t, the input is still known
+  Vector2d tau = Vector2d::Zero();   // applied input (N, N m), held over [t, t_next)
 };
 
 enum class IdentifiedModel {

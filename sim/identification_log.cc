@@ -35,9 +35,9 @@ absl::StatusOr<std::vector<control::IdentificationSample>> ParseIdentificationCs
     }
   }
   if (!missing.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "line ", line + 1, ": the header has no column ", absl::StrJoin(missing, ", "),
-        " (needs t_s, x_m, y_m, psi_rad, surge_n, yaw_nm)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("line ", line + 1, ": the header has no column ", absl::StrJoin(missing, ", "),
+                     " (needs t_s, x_m, y_m, psi_rad, surge_n, yaw_nm)"));
   }
   std::vector<control::IdentificationSample> samples;
   for (++line; line < lines.size(); ++line) {

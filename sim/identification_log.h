@@ -12,7 +12,6 @@
 
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
-
 #include "control/system_identification.h"
 
 namespace shipctl::sim {
@@ -26,8 +25,8 @@ absl::StatusOr<std::vector<control::IdentificationSample>> ParseIdentificationCs
     absl::string_view text);
 
 // The required columns, in the order ship_sim writes them.
-inline constexpr const char* kIdentificationColumns[] = {"t_s",     "x_m",   "y_m", "psi_rad",
-                                                          "surge_n", "yaw_nm"};
+inline constexpr const char* kIdentificationColumns[] = {"t_s",     "x_m",     "y_m",
+                                                         "psi_rad", "surge_n", "yaw_nm"};
 
 }  // namespace shipctl::sim
 

@@ -4,7 +4,6 @@
 #include <numbers>
 
 #include "absl/strings/str_cat.h"
-
 #include "control/angles.h"
 
 namespace shipctl::sim {
@@ -34,8 +33,8 @@ absl::StatusOr<ZigZagManoeuvre> ZigZagManoeuvre::Create(const v1::Manoeuvre& m) 
 
 control::Vector2d ZigZagManoeuvre::Input(double t, std::optional<double> measured_heading) {
   if (measured_heading.has_value()) {
-    last_heading_ = have_heading_ ? control::UnwrapNear(*measured_heading, last_heading_)
-                                  : *measured_heading;
+    last_heading_ =
+        have_heading_ ? control::UnwrapNear(*measured_heading, last_heading_) : *measured_heading;
     have_heading_ = true;
   }
   int phase = phase_ < 0 ? 0 : phase_;

@@ -138,8 +138,8 @@ absl::StatusOr<RunResult> RunClosedLoop(const v1::Scenario& scenario, ControlLin
       if (csv.is_open()) {
         const Vector2d d_true = world->disturbance->Force(t);
         csv << absl::StrFormat(
-            "%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,nan,nan,nan,nan,nan,nan,%.3f,%.3f,nan,nan,%.3f,%.3f,"
-            "nan,nan,%.1f,%.1f,%.1f,%.1f,nan,nan,",
+            "%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,nan,nan,nan,nan,nan,nan,"
+            "%.3f,%.3f,nan,nan,%.3f,%.3f,nan,nan,%.1f,%.1f,%.1f,%.1f,nan,nan,",
             t, x[0], x[1], x[2], x[3], x[4], x[5], d_true[0], d_true[1], input[0], input[1],
             bounds->min[0], bounds->max[0], bounds->min[1], bounds->max[1]);
         csv << IdentificationColumns(t, *z, *held);

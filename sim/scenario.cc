@@ -10,6 +10,7 @@
 #include "common/text_proto.h"
 #include "config/config_convert.h"
 #include "session/session.h"
+
 #include "sim/manoeuvre.h"
 
 namespace shipctl::sim {

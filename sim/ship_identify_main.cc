@@ -25,9 +25,9 @@
 #include "common/command_line.h"
 #include "common/file.h"
 #include "common/text_proto.h"
-
 #include "config/config_convert.h"
 #include "control/system_identification.h"
+
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "sim/identification_log.h"
 
@@ -95,9 +95,8 @@ int main(int argc, char** argv) {
   const int count = options.model == shipctl::control::IdentifiedModel::kFull
                         ? shipctl::control::kIdentifiedParameterCount
                         : 6;
-  std::printf("%s: %zu samples, model %s, estimation t < %.1f s, %d iterations\n",
-              log_path.c_str(), samples->size(), model.c_str(), r->estimation_end_s,
-              r->iterations);
+  std::printf("%s: %zu samples, model %s, estimation t < %.1f s, %d iterations\n", log_path.c_str(),
+              samples->size(), model.c_str(), r->estimation_end_s, r->iterations);
   std::printf("%-9s %14s %12s %9s\n", "parameter", "value", "std. error", "relative");
   for (int i = 0; i < count; ++i) {
     const double v = shipctl::control::IdentifiedParameter(r->params, i);
@@ -122,8 +121,9 @@ int main(int argc, char** argv) {
     *vessel.mutable_ship() = ship;
     vessel.set_description(
         absl::StrCat(vessel.description(), " (ship identified from ", log_path, ")"));
-    out_text = absl::StrCat("# shipctl.sim.v1.VesselProfile, ship identified by ship_identify from ",
-                            log_path, " (model ", model, ")\n", shipctl::ToTextProto(vessel));
+    out_text =
+        absl::StrCat("# shipctl.sim.v1.VesselProfile, ship identified by ship_identify from ",
+                     log_path, " (model ", model, ")\n", shipctl::ToTextProto(vessel));
   }
   std::ofstream out(out_path);
   out << out_text;

@@ -9,12 +9,12 @@
 #include <fstream>
 #include <string>
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
 #include "common/file.h"
 #include "common/text_proto.h"
 #include "config/config_convert.h"
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "shipctl/v1/types.pb.h"
 
@@ -41,8 +41,8 @@ class ShipIdentifyTest : public ::testing::Test {
     csv_ = new std::string(::testing::TempDir() + "/ship_identify_zigzag.csv");
     std::string out;
     ASSERT_EQ(RunCommand(kBin + "/sim/ship_sim --in_process --quiet --scenario=" + kSrc +
-                      "/sim/scenarios/zigzag.textproto --csv=" + *csv_,
-                  &out),
+                             "/sim/scenarios/zigzag.textproto --csv=" + *csv_,
+                         &out),
               0)
         << out;
   }
@@ -53,7 +53,8 @@ std::string* ShipIdentifyTest::csv_ = nullptr;
 TEST_F(ShipIdentifyTest, IdentifiesThePapersShipFromTheZigZagRun) {
   const std::string vessel_file = ::testing::TempDir() + "/ship_identify_ship.textproto";
   std::string out;
-  ASSERT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + *csv_ + " --out=" + vessel_file, &out), 0)
+  ASSERT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + *csv_ + " --out=" + vessel_file, &out),
+            0)
       << out;
   EXPECT_THAT(out, HasSubstr("validation: position RMS"));
   EXPECT_THAT(out, HasSubstr("m22"));
@@ -78,9 +79,9 @@ TEST_F(ShipIdentifyTest, IdentifiesThePapersShipFromTheZigZagRun) {
 TEST_F(ShipIdentifyTest, WritesAVesselProfileWithTheIdentifiedShip) {
   const std::string vessel_file = ::testing::TempDir() + "/ship_identify_vessel.textproto";
   std::string out;
-  ASSERT_EQ(RunCommand(kBin + "/sim/ship_identify --model=full --log=" + *csv_ + " --out=" + vessel_file +
-                    " --vessel=" + kSrc + "/sim/vessels/paper.textproto",
-                &out),
+  ASSERT_EQ(RunCommand(kBin + "/sim/ship_identify --model=full --log=" + *csv_ + " --out=" +
+                           vessel_file + " --vessel=" + kSrc + "/sim/vessels/paper.textproto",
+                       &out),
             0)
       << out;
   EXPECT_THAT(out, HasSubstr("dr_quad"));
@@ -101,7 +102,8 @@ TEST_F(ShipIdentifyTest, ABadLogExitsOneWithTheReason) {
     for (int i = 0; i < 50 && std::getline(in, line); ++i) outf << line << "\n";
   }
   std::string out;
-  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + bad + " --out=/dev/null", &out), 1) << out;
+  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + bad + " --out=/dev/null", &out), 1)
+      << out;
   EXPECT_THAT(out, HasSubstr("INVALID_ARGUMENT: the log is too short: 49 samples with a pose"));
 }
 
@@ -109,14 +111,18 @@ TEST_F(ShipIdentifyTest, BadUsageExitsTwo) {
   std::string out;
   EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --out=/dev/null", &out), 2) << out;
   EXPECT_THAT(out, HasSubstr("--log=FILE is required"));
-  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + *csv_ + " --out=/dev/null --model=cubic", &out),
-            2)
+  EXPECT_EQ(
+      RunCommand(kBin + "/sim/ship_identify --log=" + *csv_ + " --out=/dev/null --model=cubic",
+                 &out),
+      2)
       << out;
   EXPECT_THAT(out, HasSubstr("--model must be diagonal or full, got 'cubic'"));
-  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=/nonexistent.csv --out=/dev/null", &out), 2);
+  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=/nonexistent.csv --out=/dev/null", &out),
+            2);
   const std::string header_only = ::testing::TempDir() + "/ship_identify_columns.csv";
   std::ofstream(header_only) << "t,x,y,psi\n0,0,0,0\n";
-  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + header_only + " --out=/dev/null", &out), 2);
+  EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + header_only + " --out=/dev/null", &out),
+            2);
   EXPECT_THAT(out, HasSubstr("the header has no column t_s, x_m, y_m, psi_rad, surge_n, yaw_nm"));
 }
 

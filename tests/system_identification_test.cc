@@ -15,12 +15,12 @@
 #include <string>
 #include <vector>
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
 #include "common/file.h"
 #include "common/text_proto.h"
 #include "config/config_convert.h"
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "sim/control_link.h"
 #include "sim/identification_log.h"
@@ -77,8 +77,8 @@ sim::v1::Scenario ZigZagScenario(const sim::v1::VesselProfile& v, uint64_t seed)
   for (int i = 0; i < 6; ++i) {
     sim::v1::ZigZagPhase* ph = s.mutable_manoeuvre()->add_phases();
     ph->set_start_s(i * phase_s);
-    ph->set_surge_n(std::min(SurgeFor(p, speed[i] * v.cruise_speed_mps()),
-                             0.95 * v.bounds().max().surge_n()));
+    ph->set_surge_n(
+        std::min(SurgeFor(p, speed[i] * v.cruise_speed_mps()), 0.95 * v.bounds().max().surge_n()));
     ph->set_yaw_nm(yaw[i] * v.bounds().max().yaw_nm());
     ph->set_switch_heading_deg(switch_deg[i]);
   }
@@ -224,19 +224,19 @@ TEST_P(RecoveryTest, RecoversTheVesselAndTracksWithIt) {
       << c.vessel << ": identified " << with_identified << " m, true " << with_truth << " m";
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Vessels, RecoveryTest,
-    ::testing::Values(Case{"paper", IdentifiedModel::kDiagonal, {}},
-                      Case{"paper", IdentifiedModel::kFull, {}},
-                      // The otter's m23 and the supply vessel's d32 come out at
-                      // 15-30 % standard error from these logs: checked
-                      // against it, not to 10 %.
-                      Case{"otter", IdentifiedModel::kFull, {10, 11}},
-                      Case{"supply", IdentifiedModel::kFull, {6, 7}}),
-    [](const ::testing::TestParamInfo<Case>& info) {
-      return info.param.vessel +
-             (info.param.model == IdentifiedModel::kFull ? "_full" : "_diagonal");
-    });
+INSTANTIATE_TEST_SUITE_P(Vessels, RecoveryTest,
+                         ::testing::Values(Case{"paper", IdentifiedModel::kDiagonal, {}},
+                                           Case{"paper", IdentifiedModel::kFull, {}},
+                                           // The otter's m23 and the supply vessel's d32 come out
+                                           // at 15-30 % standard error from these logs: checked
+                                           // against it, not to 10 %.
+                                           Case{"otter", IdentifiedModel::kFull, {10, 11}},
+                                           Case{"supply", IdentifiedModel::kFull, {6, 7}}),
+                         [](const ::testing::TestParamInfo<Case>& info) {
+                           return info.param.vessel + (info.param.model == IdentifiedModel::kFull
+                                                           ? "_full"
+                                                           : "_diagonal");
+                         });
 
 // The paper's zig-zag log with about a fifth of its rows dropped at random
 // (irregular sample times) and a tenth of the rest without a pose.
@@ -262,7 +262,8 @@ TEST(SystemIdentificationTest, IrregularSamplesAndMissingPoses) {
 
 // A short good log to break.
 std::vector<IdentificationSample> PaperLog() {
-  static const std::vector<IdentificationSample> log = RunLog(ZigZagScenario(LoadVessel("paper"), 9));
+  static const std::vector<IdentificationSample> log =
+      RunLog(ZigZagScenario(LoadVessel("paper"), 9));
   return log;
 }
 
@@ -286,16 +287,19 @@ TEST(SystemIdentificationTest, RefusesTooFewSamples) {
 TEST(SystemIdentificationTest, RefusesTooShortADuration) {
   std::vector<IdentificationSample> log = PaperLog();
   log.resize(110);  // 54.5 s at 2 Hz
-  ExpectError(log, absl::StatusCode::kInvalidArgument, "the log is too short: 54.5 s (at least 60 s)");
+  ExpectError(log, absl::StatusCode::kInvalidArgument,
+              "the log is too short: 54.5 s (at least 60 s)");
 }
 
 TEST(SystemIdentificationTest, RefusesNonFiniteValues) {
   std::vector<IdentificationSample> log = PaperLog();
   log[300].pose[1] = std::nan("");
-  ExpectError(log, absl::StatusCode::kInvalidArgument, "sample 300 (t = 150 s) has a value that is not finite");
+  ExpectError(log, absl::StatusCode::kInvalidArgument,
+              "sample 300 (t = 150 s) has a value that is not finite");
   log = PaperLog();
   log[40].tau[1] = std::numeric_limits<double>::infinity();
-  ExpectError(log, absl::StatusCode::kInvalidArgument, "sample 40 (t = 20 s) has a value that is not finite");
+  ExpectError(log, absl::StatusCode::kInvalidArgument,
+              "sample 40 (t = 20 s) has a value that is not finite");
   // A sample without a pose may carry anything there.
   log = PaperLog();
   log[300].pose[1] = std::nan("");
@@ -310,7 +314,8 @@ TEST(SystemIdentificationTest, RefusesTimeThatDoesNotIncrease) {
               "time is not strictly increasing at sample 201 (t = 100 s after 100.5 s)");
   log = PaperLog();
   log[201].t = log[200].t;
-  ExpectError(log, absl::StatusCode::kInvalidArgument, "time is not strictly increasing at sample 201");
+  ExpectError(log, absl::StatusCode::kInvalidArgument,
+              "time is not strictly increasing at sample 201");
 }
 
 // A straight run at constant input from steady speed: nothing is excited.
@@ -361,14 +366,16 @@ TEST(SystemIdentificationTest, RefusesALogWithoutSpeedNamingSway) {
 TEST(SystemIdentificationTest, RefusesANonPhysicalModel) {
   std::vector<IdentificationSample> log = PaperLog();
   for (IdentificationSample& s : log) s.tau[1] = -s.tau[1];
-  ExpectError(log, absl::StatusCode::kFailedPrecondition, "the identified model is not physical: m33 = -");
+  ExpectError(log, absl::StatusCode::kFailedPrecondition,
+              "the identified model is not physical: m33 = -");
 }
 
 TEST(SystemIdentificationTest, RefusesBadOptions) {
   const std::vector<IdentificationSample> log = PaperLog();
   IdentificationOptions o;
   o.validation_fraction = 0.9;
-  ExpectError(log, absl::StatusCode::kInvalidArgument, "validation_fraction must be in [0.1, 0.5]", o);
+  ExpectError(log, absl::StatusCode::kInvalidArgument, "validation_fraction must be in [0.1, 0.5]",
+              o);
   o = {};
   o.segment_s = 0;
   ExpectError(log, absl::StatusCode::kInvalidArgument, "segment_s", o);
