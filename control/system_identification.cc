@@ -53,6 +53,9 @@ absl::Status CheckOptions(const IdentificationOptions& o) {
         "must be finite and > 0");
   }
   if (o.max_iterations < 1) return absl::InvalidArgumentError("max_iterations must be >= 1");
+  if (!(o.max_residual_whiteness > 0)) {
+    return absl::InvalidArgumentError("max_residual_whiteness must be > 0");
+  }
   return absl::OkStatus();
 }
 
@@ -549,6 +552,36 @@ void PoseRms(const Log& log, const ShipParams& p, const std::vector<Segment>& se
   *heading = n > 0 ? std::sqrt(sh / n) : 0;
 }
 
+// Residual whiteness: the mean over x, y, psi of the squared autocorrelation
+// of the pose residuals at lags 1 .. kWhitenessLags within segments, times
+// the number of residuals per channel (a Ljung-Box statistic; about
+// kWhitenessLags for white residuals).
+constexpr int kWhitenessLags = 10;
+double ResidualWhiteness(const Log& log, const ShipParams& p, const std::vector<Segment>& segs,
+                         const std::vector<Vector6d>& x0, double max_step) {
+  double q = 0;
+  for (int c = 0; c < 3; ++c) {
+    double r0 = 0;
+    double rk[kWhitenessLags] = {};
+    int n = 0;
+    VectorXd r;
+    for (size_t j = 0; j < segs.size(); ++j) {
+      SegmentResiduals(log, p, segs[j], x0[j], max_step, Weights{}, &r);
+      const int m = static_cast<int>(r.size()) / 3;
+      for (int i = 0; i < m; ++i) {
+        r0 += r[3 * i + c] * r[3 * i + c];
+        for (int k = 1; k <= kWhitenessLags && i + k < m; ++k) {
+          rk[k - 1] += r[3 * i + c] * r[3 * (i + k) + c];
+        }
+      }
+      n += m;
+    }
+    if (!(r0 > 0)) continue;
+    for (int k = 0; k < kWhitenessLags; ++k) q += n * (rk[k] / r0) * (rk[k] / r0);
+  }
+  return q / 3;
+}
+
 const char* Hint(int i) {
   switch (i) {
     case 0:
@@ -702,6 +735,17 @@ absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const Identificatio
         absl::StrCat("the log does not excite the model: the standard error exceeds ",
                      absl::StrFormat("%.0f", 100 * options.max_relative_standard_error),
                      " % of the value for ", absl::StrJoin(unexcited, ", ")));
+  }
+
+  result.residual_whiteness =
+      ResidualWhiteness(log, result.params, segs, fit.x0, options.integration_step_s);
+  if (!(result.residual_whiteness <= options.max_residual_whiteness)) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "the model does not explain the log: its pose residuals are correlated (Ljung-Box %.0f "
+        "over lags 1-%d, about %d when white, limit %.0f): the ship had an input the log does not "
+        "have (a disturbance, a current) or the model's structure does not fit (try the full "
+        "model)",
+        result.residual_whiteness, kWhitenessLags, kWhitenessLags, options.max_residual_whiteness));
   }
 
   // Validation on the held-out part: the parameters fixed, each segment's

@@ -31,6 +31,9 @@
 //     over the initial states). Segments keep the simulated pose from
 //     drifting away (a heading error integrates into position), which keeps
 //     the cost near quadratic.
+//     Residuals that are not white mean the model does not explain the log
+//     (a disturbance the log has no column for, a structure that does not
+//     fit): such a fit is refused, since its standard errors would lie.
 //  3. Validation: on the held-out end of the log, the identified model is
 //     simulated over segments of the same length, each from its best-fit
 //     initial state (the parameters fixed), and compared with the measured
@@ -86,6 +89,11 @@ struct IdentificationOptions {
   // value is not identified by the log: FailedPrecondition.
   double max_relative_standard_error = 0.25;
   int max_iterations = 60;
+  // The fit's residuals must be about white: a Ljung-Box statistic
+  // (IdentificationResult::residual_whiteness) above this is a model that
+  // does not explain the log (FailedPrecondition), however small its
+  // standard errors. Good logs give 10-35, a disturbed one hundreds.
+  double max_residual_whiteness = 100;
 };
 
 // The logs IdentifyShip accepts at the least.
@@ -107,15 +115,19 @@ struct IdentificationResult {
   double fit_position_rms_m = 0;
   double fit_heading_rms_rad = 0;
   double estimation_end_s = 0;  // the held-out part starts here
-  int iterations = 0;           // Levenberg-Marquardt iterations
+  // Ljung-Box statistic of the fit's pose residuals over lags 1..10 (about
+  // 10 when they are white, as the model's own residuals are).
+  double residual_whiteness = 0;
+  int iterations = 0;  // Levenberg-Marquardt iterations
 };
 
 // Identifies the model from a log.
 // InvalidArgument: fewer than kMinIdentificationSamples samples with a pose,
 // shorter than kMinIdentificationDurationS, a non-finite value, time not
 // strictly increasing, or bad options. FailedPrecondition: the log does not
-// excite the model (the parameters and why are named), or the fit gives a
-// non-physical model (negative mass or damping, m23^2 >= m22 m33).
+// excite the model (the parameters and why are named), the fit gives a
+// non-physical model (negative mass or damping, m23^2 >= m22 m33), or its
+// residuals are not white (an input the log lacks, e.g. a disturbance).
 absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const IdentificationSample> log,
                                                   const IdentificationOptions& options = {});
 

@@ -208,6 +208,7 @@ TEST_P(RecoveryTest, RecoversTheVesselAndTracksWithIt) {
         << c.vessel << ": " << IdentifiedParameterName(i) << " identified " << g << " +- " << se
         << ", true " << w;
   }
+  EXPECT_LT(r->residual_whiteness, 50) << c.vessel;
   EXPECT_NEAR(r->position_noise_m, 0.05, 0.01);
   EXPECT_NEAR(r->heading_noise_rad * 180 / std::numbers::pi, 0.2, 0.04);
   // Both axes' noise is sqrt(2) x 0.05 m: a model that predicts the held-out
@@ -361,6 +362,15 @@ TEST(SystemIdentificationTest, RefusesALogWithoutSpeedNamingSway) {
   EXPECT_THAT(std::string(r.status().message()), HasSubstr("(sway needs turns at speed)"));
 }
 
+// The zig-zag under the paper's disturbance (up to 6e4 N m of yaw moment
+// that the log does not have): a fit whose residuals are far from white.
+TEST(SystemIdentificationTest, RefusesALogWithAnUnloggedDisturbance) {
+  sim::v1::Scenario s = ZigZagScenario(LoadVessel("paper"), 2);
+  s.add_disturbances()->mutable_paper()->set_scale(1);
+  ExpectError(RunLog(s), absl::StatusCode::kFailedPrecondition,
+              "the model does not explain the log: its pose residuals are correlated");
+}
+
 // The yaw moment logged with the wrong sign: a negative yaw inertia and
 // damping, which no ship has.
 TEST(SystemIdentificationTest, RefusesANonPhysicalModel) {
@@ -382,6 +392,9 @@ TEST(SystemIdentificationTest, RefusesBadOptions) {
   o = {};
   o.max_iterations = 0;
   ExpectError(log, absl::StatusCode::kInvalidArgument, "max_iterations must be >= 1", o);
+  o = {};
+  o.max_residual_whiteness = 0;
+  ExpectError(log, absl::StatusCode::kInvalidArgument, "max_residual_whiteness must be > 0", o);
 }
 
 }  // namespace
