@@ -371,6 +371,13 @@ TEST(SystemIdentificationTest, RefusesALogWithAnUnloggedDisturbance) {
               "the model does not explain the log: its pose residuals are correlated");
 }
 
+// The Otter's log explained by the diagonal model, which lacks its m23 and
+// quadratic damping: refused, the full model is the one that fits.
+TEST(SystemIdentificationTest, RefusesAModelStructureThatDoesNotFit) {
+  ExpectError(RunLog(ZigZagScenario(LoadVessel("otter"), 3)), absl::StatusCode::kFailedPrecondition,
+              "the model does not explain the log: its pose residuals are correlated");
+}
+
 // The yaw moment logged with the wrong sign: a negative yaw inertia and
 // damping, which no ship has.
 TEST(SystemIdentificationTest, RefusesANonPhysicalModel) {
