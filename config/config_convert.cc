@@ -326,6 +326,12 @@ absl::StatusOr<std::unique_ptr<control::StateObserver>> BuildObserver(
     e.ship = ship;
     e.position_sigma_m = c.ekf().position_sigma_m();
     e.heading_sigma_deg = c.ekf().heading_sigma_deg();
+    e.measurement_noise = c.ekf().measurement_noise() == v1::MEASUREMENT_NOISE_MODE_ADAPTIVE
+                              ? control::MeasurementNoise::kAdaptive
+                              : control::MeasurementNoise::kFixed;
+    e.noise_time_constant_s = c.ekf().noise_time_constant_s();
+    e.max_position_sigma_m = c.ekf().max_position_sigma_m();
+    e.max_heading_sigma_deg = c.ekf().max_heading_sigma_deg();
     e.velocity_process_sigma = c.ekf().velocity_process_sigma();
     e.yaw_rate_process_sigma = c.ekf().yaw_rate_process_sigma();
     e.disturbance_process_sigma = c.ekf().disturbance_process_sigma();
@@ -351,11 +357,14 @@ absl::StatusOr<std::unique_ptr<control::StateObserver>> BuildObserver(
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
-    const v1::ControllerConfig& c, std::shared_ptr<const control::Reference> reference) {
+    const v1::ControllerConfig& c, std::shared_ptr<const control::Reference> reference,
+    const control::StateObserver** observer_out) {
   absl::StatusOr<control::ShipParams> ship = ToShipParams(c.ship());
   if (!ship.ok()) return ship.status();
   auto observer = BuildObserver(c, *ship);
   if (!observer.ok()) return observer.status();
+  // The controller takes ownership of the object; its address stays.
+  if (observer_out != nullptr) *observer_out = observer->get();
 
   if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) {
     // Without a path every step's reference_preview (N = mpc.horizon poses)

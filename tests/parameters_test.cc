@@ -84,7 +84,9 @@ TEST(ParametersTest, TheDefaultsAreWhatEffectiveControllerConfigFills) {
     ASSERT_TRUE(e.ok()) << e.status();
     for (const Parameter& p : ControllerParameters()) {
       if (ekf && p.path == "observer") continue;
-      const double want = p.derive != nullptr ? p.derive(*e) : p.default_value;
+      // ekf.measurement_noise reads whether the sigmas after it were given.
+      const double want = p.derive != nullptr ? p.derive(p.path == "ekf.measurement_noise" ? c : *e)
+                                              : p.default_value;
       EXPECT_EQ(ParameterValue(*e, p.path), want) << p.path << (ekf ? " with the EKF" : "");
       // And the default lies in its range.
       EXPECT_TRUE(CheckRange(p, *e).ok()) << CheckRange(p, *e);
@@ -400,6 +402,9 @@ TEST(ParametersTest, TheControlLibraryStructsDefaultToTheTable) {
       {"ekf.initial_yaw_rate_sigma_radps", ekf.initial_yaw_rate_sigma},
       {"ekf.initial_disturbance_sigma", ekf.initial_disturbance_sigma},
       {"ekf.initial_current_sigma_mps", ekf.initial_current_sigma},
+      {"ekf.noise_time_constant_s", ekf.noise_time_constant_s},
+      {"ekf.max_position_sigma_m", ekf.max_position_sigma_m},
+      {"ekf.max_heading_sigma_deg", ekf.max_heading_sigma_deg},
       {"los_pid.lookahead_m", los.lookahead_m},
       {"los_pid.heading_kp", los.heading_kp},
       {"los_pid.heading_ki", los.heading_ki},
