@@ -8,10 +8,11 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include <Eigen/Dense>
+
 #include "control/angles.h"
 #include "control/discretization.h"
 #include "control/ship_model.h"
-#include <Eigen/Dense>
 
 namespace shipctl::control {
 namespace {

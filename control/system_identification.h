@@ -57,6 +57,7 @@
 
 #include "absl/status/statusor.h"
 #include "absl/types/span.h"
+
 #include "control/types.h"
 
 namespace shipctl::control {

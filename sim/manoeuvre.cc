@@ -4,6 +4,7 @@
 #include <numbers>
 
 #include "absl/strings/str_cat.h"
+
 #include "control/angles.h"
 
 namespace shipctl::sim {

@@ -7,8 +7,8 @@
 #include <optional>
 
 #include "absl/status/statusor.h"
-#include "control/types.h"
 
+#include "control/types.h"
 #include "shipctl/sim/v1/scenario.pb.h"
 
 namespace shipctl::sim {

@@ -10,7 +10,6 @@
 #include "common/text_proto.h"
 #include "config/config_convert.h"
 #include "session/session.h"
-
 #include "sim/manoeuvre.h"
 
 namespace shipctl::sim {

@@ -25,9 +25,9 @@
 #include "common/command_line.h"
 #include "common/file.h"
 #include "common/text_proto.h"
+
 #include "config/config_convert.h"
 #include "control/system_identification.h"
-
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "sim/identification_log.h"
 

@@ -9,10 +9,10 @@
 #include <string>
 
 #include "absl/strings/str_split.h"
-#include "common/file.h"
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "common/file.h"
 #include "sim/control_link.h"
 #include "sim/identification_log.h"
 #include "sim/runner.h"

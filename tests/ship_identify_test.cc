@@ -9,12 +9,12 @@
 #include <fstream>
 #include <string>
 
-#include "common/file.h"
-#include "common/text_proto.h"
-#include "config/config_convert.h"
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "common/file.h"
+#include "common/text_proto.h"
+#include "config/config_convert.h"
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "shipctl/v1/types.pb.h"
 

@@ -15,12 +15,12 @@
 #include <string>
 #include <vector>
 
-#include "common/file.h"
-#include "common/text_proto.h"
-#include "config/config_convert.h"
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "common/file.h"
+#include "common/text_proto.h"
+#include "config/config_convert.h"
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "sim/control_link.h"
 #include "sim/identification_log.h"
