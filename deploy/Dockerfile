@@ -1,4 +1,4 @@
-# shipctl: ship_server (+ ship_health_probe, ship_client, ship_sim) on debian:bookworm-slim.
+# shipctl: ship_server (+ ship_health_probe, ship_client, ship_sim, ship_identify) on debian:bookworm-slim.
 #
 #   docker build -f deploy/Dockerfile -t shipctl:dev .        # context: the repository root
 #   docker run --rm -p 127.0.0.1:50051:50051 -p 127.0.0.1:9464:9464 shipctl:dev

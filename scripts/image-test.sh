@@ -23,7 +23,7 @@ SRC_DIR=$PWD
 BUILD_DIR=${BUILD_DIR:-build}
 [[ "$BUILD_DIR" = /* ]] || BUILD_DIR="$SRC_DIR/$BUILD_DIR"
 SHIPCTL_UID=10001
-BINARIES=(ship_server ship_health_probe ship_client ship_sim)
+BINARIES=(ship_server ship_health_probe ship_client ship_sim ship_identify)
 SCENARIO=sim/scenarios/paper.textproto
 DRAIN_DEADLINE_S=5
 

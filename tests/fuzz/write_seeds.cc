@@ -258,6 +258,8 @@ int Main(int argc, char** argv) {
       std::fprintf(stderr, "%s\n", scenario.status().ToString().c_str());
       return 1;
     }
+    // An open-loop manoeuvre (sim/scenarios/zigzag.textproto) creates no session.
+    if (scenario->has_manoeuvre()) continue;
     v1::CreateSessionRequest create;  // as sim/runner.cc builds it
     *create.mutable_config() = scenario->controller();
     *create.mutable_path() = scenario->path();
