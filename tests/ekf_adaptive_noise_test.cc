@@ -10,29 +10,15 @@
 
 #include <gtest/gtest.h>
 
-#include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
+#include "tests/testing/closed_loop.h"
 
 namespace shipctl::sim {
 namespace {
 
-v1::Scenario Load(const std::string& name) {
-  absl::StatusOr<v1::Scenario> s =
-      LoadScenarioFile(std::string(SHIPCTL_SOURCE_DIR) + "/sim/scenarios/" + name);
-  EXPECT_TRUE(s.ok()) << s.status();
-  return s.ok() ? *s : v1::Scenario();
-}
-
-RunResult RunScenario(const v1::Scenario& scenario) {
-  absl::StatusOr<v1::Scenario> e = EffectiveScenario(scenario);
-  EXPECT_TRUE(e.ok()) << e.status();
-  if (!e.ok()) return RunResult();
-  std::unique_ptr<ControlLink> link = MakeInProcessLink();
-  absl::StatusOr<RunResult> r = RunClosedLoop(*e, *link, RunOptions{});
-  EXPECT_TRUE(r.ok()) << r.status();
-  return r.ok() ? *std::move(r) : RunResult();
-}
+using test_support::RepoScenarioOrFail;
+using test_support::RunInProcessOrFail;
 
 // The scenario with the EKF and no measurement-noise figure.
 v1::Scenario AdaptiveEkf(v1::Scenario s) {
@@ -43,18 +29,19 @@ v1::Scenario AdaptiveEkf(v1::Scenario s) {
 }
 
 TEST(EkfAdaptiveNoiseTest, NoSigmaGivenIsAdaptive) {
-  absl::StatusOr<v1::Scenario> e = EffectiveScenario(AdaptiveEkf(Load("paper.textproto")));
+  absl::StatusOr<v1::Scenario> e =
+      EffectiveScenario(AdaptiveEkf(RepoScenarioOrFail("paper.textproto")));
   ASSERT_TRUE(e.ok()) << e.status();
   EXPECT_EQ(e->controller().ekf().measurement_noise(),
             shipctl::v1::MEASUREMENT_NOISE_MODE_ADAPTIVE);
-  e = EffectiveScenario(Load("paper_noisy.textproto"));
+  e = EffectiveScenario(RepoScenarioOrFail("paper_noisy.textproto"));
   ASSERT_TRUE(e.ok()) << e.status();
   EXPECT_EQ(e->controller().ekf().measurement_noise(), shipctl::v1::MEASUREMENT_NOISE_MODE_FIXED);
 }
 
 TEST(EkfAdaptiveNoiseTest, CleanPosesTrackNearTheDirectObserverWithAUsefulDisturbance) {
-  const v1::Scenario direct = Load("paper.textproto");
-  const RunResult d = RunScenario(direct), a = RunScenario(AdaptiveEkf(direct));
+  const v1::Scenario direct = RepoScenarioOrFail("paper.textproto");
+  const RunResult d = RunInProcessOrFail(direct), a = RunInProcessOrFail(AdaptiveEkf(direct));
   ASSERT_GT(a.window.steps, 1000);
   EXPECT_EQ(a.window.bound_violations, 0);
   EXPECT_EQ(a.all.estimate_resets, 0);
@@ -72,13 +59,13 @@ TEST(EkfAdaptiveNoiseTest, CleanPosesTrackNearTheDirectObserverWithAUsefulDistur
 }
 
 TEST(EkfAdaptiveNoiseTest, NoisyPosesTrackAsWithTheTrueSigma) {
-  const v1::Scenario fixed = Load("paper_noisy.textproto");
+  const v1::Scenario fixed = RepoScenarioOrFail("paper_noisy.textproto");
   ASSERT_EQ(fixed.controller().ekf().position_sigma_m(), 1.0);  // the sensor's sigmas
   ASSERT_EQ(fixed.controller().ekf().heading_sigma_deg(), 0.5);
   for (const int seed : {1, 2, 3}) {
     v1::Scenario f = fixed;
     f.set_seed(seed);
-    const RunResult rf = RunScenario(f), ra = RunScenario(AdaptiveEkf(f));
+    const RunResult rf = RunInProcessOrFail(f), ra = RunInProcessOrFail(AdaptiveEkf(f));
     ASSERT_GT(ra.window.steps, 1000);
     EXPECT_EQ(ra.window.bound_violations, 0);
     EXPECT_EQ(ra.all.estimate_resets, 0);

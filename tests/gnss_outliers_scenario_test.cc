@@ -10,35 +10,22 @@
 
 #include <gtest/gtest.h>
 
-#include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
 #include "sim/sensors.h"
+#include "tests/testing/closed_loop.h"
 
 namespace shipctl::sim {
 namespace {
 
-v1::Scenario Load(const std::string& name) {
-  absl::StatusOr<v1::Scenario> s =
-      LoadScenarioFile(std::string(SHIPCTL_SOURCE_DIR) + "/sim/scenarios/" + name);
-  EXPECT_TRUE(s.ok()) << s.status();
-  return s.ok() ? *s : v1::Scenario();
-}
-
-RunResult RunScenario(const v1::Scenario& scenario) {
-  absl::StatusOr<v1::Scenario> e = EffectiveScenario(scenario);
-  EXPECT_TRUE(e.ok()) << e.status();
-  std::unique_ptr<ControlLink> link = MakeInProcessLink();
-  absl::StatusOr<RunResult> r = RunClosedLoop(*e, *link, RunOptions{});
-  EXPECT_TRUE(r.ok()) << r.status();
-  return r.ok() ? *std::move(r) : RunResult();
-}
+using test_support::RepoScenarioOrFail;
+using test_support::RunInProcessOrFail;
 
 TEST(GnssOutliersScenarioTest, TracksAsWellAsWithoutOutliers) {
-  const v1::Scenario with = Load("gnss_outliers.textproto");
+  const v1::Scenario with = RepoScenarioOrFail("gnss_outliers.textproto");
   v1::Scenario without = with;
   without.mutable_sensors()->set_outlier_probability(0);
-  const RunResult a = RunScenario(with), b = RunScenario(without);
+  const RunResult a = RunInProcessOrFail(with), b = RunInProcessOrFail(without);
   ASSERT_GT(a.all.steps, 1000);
   EXPECT_EQ(a.all.steps, b.all.steps);
   // The outliers were there and were rejected; none reset the estimates.

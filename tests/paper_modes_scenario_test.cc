@@ -9,32 +9,21 @@
 
 #include <gtest/gtest.h>
 
-#include "sim/control_link.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
+#include "tests/testing/closed_loop.h"
 
 namespace shipctl::sim {
 namespace {
 
 v1::Scenario PaperScenario(shipctl::v1::LinearizationMode mode, shipctl::v1::SolverKind solver,
                            int nc) {
-  absl::StatusOr<v1::Scenario> s =
-      LoadScenarioFile(std::string(SHIPCTL_SOURCE_DIR) + "/sim/scenarios/paper.textproto");
-  EXPECT_TRUE(s.ok()) << s.status();
-  shipctl::v1::MpcConfig* mpc = s->mutable_controller()->mutable_mpc();
+  v1::Scenario s = test_support::RepoScenarioOrFail("paper.textproto");
+  shipctl::v1::MpcConfig* mpc = s.mutable_controller()->mutable_mpc();
   mpc->set_linearization(mode);
   mpc->set_solver(solver);
   if (nc > 0) mpc->set_control_horizon(nc);
-  return s.ok() ? *s : v1::Scenario();
-}
-
-RunResult RunScenario(const v1::Scenario& scenario) {
-  absl::StatusOr<v1::Scenario> e = EffectiveScenario(scenario);
-  EXPECT_TRUE(e.ok()) << e.status();
-  std::unique_ptr<ControlLink> link = MakeInProcessLink();
-  absl::StatusOr<RunResult> r = RunClosedLoop(*e, *link, RunOptions{});
-  EXPECT_TRUE(r.ok()) << r.status();
-  return r.ok() ? *std::move(r) : RunResult();
+  return s;
 }
 
 void Print(const char* what, const RunResult& r) {
@@ -55,22 +44,22 @@ void ExpectTracks(const RunResult& r) {
 }
 
 TEST(PaperModesScenarioTest, TheLiteralFrozenModelDiverges) {
-  const RunResult r = RunScenario(
+  const RunResult r = test_support::RunInProcessOrFail(
       PaperScenario(shipctl::v1::LINEARIZATION_MODE_PAPER, shipctl::v1::SOLVER_KIND_QP, 0));
   Print("paper, QP", r);
   EXPECT_GT(r.window.position_error_m.rms(), 100.0);
 }
 
 TEST(PaperModesScenarioTest, TheJacobianOfTheFullModelTracksWithTheExactQp) {
-  const RunResult r = RunScenario(PaperScenario(shipctl::v1::LINEARIZATION_MODE_PAPER_JACOBIAN,
-                                                shipctl::v1::SOLVER_KIND_QP, 0));
+  const RunResult r = test_support::RunInProcessOrFail(PaperScenario(
+      shipctl::v1::LINEARIZATION_MODE_PAPER_JACOBIAN, shipctl::v1::SOLVER_KIND_QP, 0));
   Print("paper_jacobian, QP, Nc 5", r);
   ExpectTracks(r);
 }
 
 TEST(PaperModesScenarioTest, TheJacobianOfTheFullModelTracksWithTheGaAtNc1) {
-  const RunResult r = RunScenario(PaperScenario(shipctl::v1::LINEARIZATION_MODE_PAPER_JACOBIAN,
-                                                shipctl::v1::SOLVER_KIND_GA, 1));
+  const RunResult r = test_support::RunInProcessOrFail(PaperScenario(
+      shipctl::v1::LINEARIZATION_MODE_PAPER_JACOBIAN, shipctl::v1::SOLVER_KIND_GA, 1));
   Print("paper_jacobian, GA, Nc 1", r);
   ExpectTracks(r);
 }

@@ -11,6 +11,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/str_cat.h"
 #include "common/text_proto.h"
+#include "gtest/gtest.h"
 
 #include "sim/control_link.h"
 #include "sim/runner.h"
@@ -37,6 +38,21 @@ inline absl::StatusOr<sim::RunResult> RunInProcess(const sim::v1::Scenario& scen
   if (!effective.ok()) return effective.status();
   std::unique_ptr<sim::ControlLink> link = sim::MakeInProcessLink();
   return sim::RunClosedLoop(*effective, *link, sim::RunOptions{});
+}
+
+// For a test body: sim/scenarios/<file> of the source tree (SHIPCTL_SOURCE_DIR,
+// which every test defines), and the run of a scenario; a failure is a test
+// failure and gives an empty result.
+inline sim::v1::Scenario RepoScenarioOrFail(const std::string& file) {
+  absl::StatusOr<sim::v1::Scenario> s =
+      sim::LoadScenarioFile(std::string(SHIPCTL_SOURCE_DIR) + "/sim/scenarios/" + file);
+  EXPECT_TRUE(s.ok()) << s.status();
+  return s.ok() ? *std::move(s) : sim::v1::Scenario();
+}
+inline sim::RunResult RunInProcessOrFail(const sim::v1::Scenario& scenario) {
+  absl::StatusOr<sim::RunResult> r = RunInProcess(scenario);
+  EXPECT_TRUE(r.ok()) << r.status();
+  return r.ok() ? *std::move(r) : sim::RunResult();
 }
 
 }  // namespace shipctl::test_support
