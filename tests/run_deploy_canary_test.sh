@@ -25,23 +25,9 @@ fresh
 run || true
 cp "$tmp/out" "$tmp/clean"
 
-n=0
-plant() {  # name, expected message (grep -F), then a command that edits $tmp/tree
-  local name=$1 expect=$2
-  shift 2
-  fresh
-  "$@"
-  if run; then
-    echo "canary '$name' passed the check:"; cat "$tmp/out"; exit 1
-  fi
-  if ! grep -qF -- "$expect" "$tmp/out"; then
-    echo "canary '$name': the check failed without saying '$expect':"; cat "$tmp/out"; exit 1
-  fi
-  if grep -qF -- "$expect" "$tmp/clean"; then
-    echo "canary '$name': the unchanged tree already says '$expect'"; exit 1
-  fi
-  n=$((n + 1))
-}
+# shellcheck source=testing/canary.sh
+source "$src/tests/testing/canary.sh"
+canary_clean=$tmp/clean
 d=$tmp/tree/deploy
 
 plant compose-flag "r2 command: ship_server has no flag --no_such_flag_canary" \
@@ -82,4 +68,4 @@ if [[ -x /usr/sbin/haproxy ]]; then
   plant haproxy-syntax "\`haproxy -c\` fails" \
     bash -c "sed -i 's/hash-type consistent/hash-type consistant/' '$d/haproxy/haproxy.cfg' && /usr/bin/python3 '$check' --source_dir '$tmp/tree' --update_haproxy_configmap >/dev/null"
 fi
-echo "the deploy check catches all $n planted faults"
+echo "the deploy check catches all $canaries planted faults"

@@ -30,20 +30,8 @@ run() {
 fresh
 run || { echo "the unchanged files fail the check:"; cat "$tmp/out"; exit 1; }
 
-n=0
-plant() {  # name, expected message (grep -F), then a command that edits $tmp/t
-  local name=$1 expect=$2
-  shift 2
-  fresh
-  "$@"
-  if run; then
-    echo "canary '$name' passed the check:"; cat "$tmp/out"; exit 1
-  fi
-  if ! grep -qF -- "$expect" "$tmp/out"; then
-    echo "canary '$name': the check failed without saying '$expect':"; cat "$tmp/out"; exit 1
-  fi
-  n=$((n + 1))
-}
+# shellcheck source=testing/canary.sh
+source "$src/tests/testing/canary.sh"
 t=$tmp/t
 
 plant dashboard-unknown-metric "panel 'Sessions and streams': shipctl_open_streamz is not a metric ship_server exports" \
@@ -76,4 +64,4 @@ plant scrape-no-process-metric "at_start.txt: no process_open_fds" \
   sed -i '/^process_open_fds /d' "$t/at_start.txt"
 plant scrape-promtool-lint "promtool check metrics failed" \
   sed -i 's/shipctl_sessions_reaped_total/shipctl_sessions_reaped/' "$t/at_start.txt"
-echo "all $n canaries caught"
+echo "all $canaries canaries caught"
