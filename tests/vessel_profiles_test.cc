@@ -186,10 +186,16 @@ TEST(VesselProfilesTest, AProfileWithoutShipOrBoundsIsRefused) {
       "bounds", "is missing");
 }
 
-// Closed loop, defaults only: `weights` empty, or a grid point.
-RunResult Fly(const std::string& scenario, const std::string& weights = "") {
+// Closed loop, defaults only: `weights` empty, or a grid point. With
+// `sensor_sigmas` false the EKF is given no noise figure (it estimates them).
+RunResult Fly(const std::string& scenario, const std::string& weights = "",
+              bool sensor_sigmas = true) {
   absl::StatusOr<v1::Scenario> s = Scenario(scenario);
   if (!weights.empty()) s = test_support::WithControllerText(*s, "mpc { " + weights + " }");
+  if (s.ok() && !sensor_sigmas) {
+    s->mutable_controller()->mutable_ekf()->clear_position_sigma_m();
+    s->mutable_controller()->mutable_ekf()->clear_heading_sigma_deg();
+  }
   EXPECT_TRUE(s.ok()) << s.status();
   if (!s.ok()) return RunResult();
   absl::StatusOr<RunResult> r = test_support::RunInProcess(*s);
@@ -248,6 +254,23 @@ TEST(VesselProfilesTest, EachVesselTracksItsNoisyScenarioWithinOneAndAHalfOfTune
     EXPECT_LE(defaults, 1.5 * tuned) << c.scenario;
     EXPECT_LT(defaults, 1.5 * sigma) << c.scenario;
     EXPECT_LT(defaults, 0.1 * length) << c.scenario;
+  }
+}
+
+// The same noisy scenarios with no noise figure at all: the EKF estimates
+// its measurement noise (ekf.measurement_noise ADAPTIVE) and tracks within
+// 1.2x of the run given the sensors' sigmas. Measured: paper_noisy 0.433 m
+// (0.431 m given), otter_noisy 0.118 m (0.103 m), supply_noisy 1.240 m
+// (1.146 m).
+TEST(VesselProfilesTest, WithoutANoiseFigureTheNoisyScenariosTrackAsWithTheSensorsSigmas) {
+  for (const char* scenario : {"paper_noisy", "otter_noisy", "supply_noisy"}) {
+    const double given = Fly(scenario).window.position_error_m.rms();
+    const double adaptive = Fly(scenario, "", false).window.position_error_m.rms();
+    std::printf(
+        "%s: position RMS %.4f m without a noise figure, %.4f m with the sensors' (%.2fx)\n",
+        scenario, adaptive, given, adaptive / given);
+    EXPECT_GT(given, 0);
+    EXPECT_LE(adaptive, 1.2 * given) << scenario;
   }
 }
 
