@@ -65,7 +65,7 @@ if [[ $TABLES != vessels ]]; then
   row los_pid gnss_outliers --controller=los_pid
 
   if [[ ${DOCS_PLOTS:-0} == 1 ]]; then
-    for run in ltv_direct ltv_ekf paper_qp paper_ga_nc1 los_pid; do
+    for run in ltv_direct ltv_ekf paper_qp paper_ga_nc1 paper_jacobian_qp paper_jacobian_ga_nc1 los_pid; do
       mkdir -p "docs/img/paper/$run"
       cp "$OUT/plots/paper_$run/"*.png "docs/img/paper/$run/"
     done
