@@ -185,13 +185,22 @@ bool EkfObserver::Correct(const Vector3d& pose, double dt) {
   // The adaptive estimate from this fix, applied after the update (which
   // uses the R that gated it). diag(H P- H^T) = diag(S) - R.
   Vector3d r_next = r_diag_;
-  if (adaptive()) {
+  // Not after a gap longer than the forgetting time: the prediction's
+  // covariance has grown with it, the innovation then measures the drift of
+  // the state, not the sensor, and with a weight near 1 one fix would replace
+  // the whole estimate (nu^2 - H P- H^T, usually clamped to the floor).
+  if (adaptive() && dt <= config_.noise_time_constant_s) {
     const double w = -std::expm1(-dt / config_.noise_time_constant_s);
     const Vector3d sd = s.diagonal();
     const Vector3d nu2 = innovation.cwiseAbs2().cwiseMin(
         (EkfObserver::kAdaptiveClip * EkfObserver::kAdaptiveClip) * sd);
-    // R + w (nu^2 - H P- H^T - R), with H P- H^T = S - R.
-    r_next = r_diag_ + w * (nu2 - sd);
+    // R + w (R_sample - R), R_sample = nu^2 - H P- H^T (H P- H^T = S - R),
+    // the sample held at the floor: a fix whose innovation is small against
+    // the state's uncertainty (after dropouts) lowers R by at most the
+    // factor (1 - w), instead of sending it to the floor at once (the gate
+    // would then refuse every later fix, and R never rise again).
+    const Vector3d sample = (nu2 - (sd - r_diag_)).cwiseMax(r_min_);
+    r_next = r_diag_ + w * (sample - r_diag_);
     r_next = r_next.cwiseMax(r_min_).cwiseMin(r_max_);
   }
   const Matrix10x3d pht = p_.leftCols<3>();

@@ -553,14 +553,19 @@ void PoseRms(const Log& log, const ShipParams& p, const std::vector<Segment>& se
   *heading = n > 0 ? std::sqrt(sh / n) : 0;
 }
 
-// Residual whiteness: the mean over x, y, psi of the squared autocorrelation
-// of the pose residuals at lags 1 .. kWhitenessLags within segments, times
-// the number of residuals per channel (a Ljung-Box statistic; about
-// kWhitenessLags for white residuals).
+// Residual whiteness: the RMS over x, y, psi and lags 1 .. kWhitenessLags of
+// the pose residuals' autocorrelation within segments, less what n white
+// residuals per channel show by chance (a mean square of 1/n). An effect
+// size, not a test statistic: about 0 when the residuals are white, for a
+// short log as for a long one, and it does not grow with the log's length (a
+// Box-Pierce statistic, n times the mean square, would refuse every long log
+// of a real hull for a slight correlation).
 constexpr int kWhitenessLags = 10;
 double ResidualWhiteness(const Log& log, const ShipParams& p, const std::vector<Segment>& segs,
                          const std::vector<Vector6d>& x0, double max_step) {
   double q = 0;
+  int channels = 0;
+  double chance = 0;  // sum over channels of 1/n
   for (int c = 0; c < 3; ++c) {
     double r0 = 0;
     double rk[kWhitenessLags] = {};
@@ -577,10 +582,13 @@ double ResidualWhiteness(const Log& log, const ShipParams& p, const std::vector<
       }
       n += m;
     }
-    if (!(r0 > 0)) continue;
-    for (int k = 0; k < kWhitenessLags; ++k) q += n * (rk[k] / r0) * (rk[k] / r0);
+    if (!(r0 > 0) || n == 0) continue;
+    for (int k = 0; k < kWhitenessLags; ++k) q += (rk[k] / r0) * (rk[k] / r0);
+    ++channels;
+    chance += 1.0 / n;
   }
-  return q / 3;
+  if (channels == 0) return 0;
+  return std::sqrt(std::max(0.0, q / (channels * kWhitenessLags) - chance / channels));
 }
 
 const char* Hint(int i) {
@@ -742,11 +750,11 @@ absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const Identificatio
       ResidualWhiteness(log, result.params, segs, fit.x0, options.integration_step_s);
   if (!(result.residual_whiteness <= options.max_residual_whiteness)) {
     return absl::FailedPreconditionError(absl::StrFormat(
-        "the model does not explain the log: its pose residuals are correlated (Ljung-Box %.0f "
-        "over lags 1-%d, about %d when white, limit %.0f): the ship had an input the log does not "
-        "have (a disturbance, a current) or the model's structure does not fit (try the full "
+        "the model does not explain the log: its pose residuals are correlated (RMS "
+        "autocorrelation %.3f over lags 1-%d, limit %.3f): the ship had an input the log does "
+        "not have (a disturbance, a current) or the model's structure does not fit (try the full "
         "model)",
-        result.residual_whiteness, kWhitenessLags, kWhitenessLags, options.max_residual_whiteness));
+        result.residual_whiteness, kWhitenessLags, options.max_residual_whiteness));
   }
 
   // Validation on the held-out part: the parameters fixed, each segment's

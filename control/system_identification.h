@@ -90,11 +90,11 @@ struct IdentificationOptions {
   // value is not identified by the log: FailedPrecondition.
   double max_relative_standard_error = 0.25;
   int max_iterations = 60;
-  // The fit's residuals must be about white: a Ljung-Box statistic
+  // The fit's residuals must be about white: an RMS autocorrelation
   // (IdentificationResult::residual_whiteness) above this is a model that
   // does not explain the log (FailedPrecondition), however small its
-  // standard errors. Good logs give 10-35, a disturbed one hundreds.
-  double max_residual_whiteness = 100;
+  // standard errors. In (0, 1].
+  double max_residual_whiteness = 0.1;
 };
 
 // The logs IdentifyShip accepts at the least.
@@ -116,8 +116,11 @@ struct IdentificationResult {
   double fit_position_rms_m = 0;
   double fit_heading_rms_rad = 0;
   double estimation_end_s = 0;  // the held-out part starts here
-  // Ljung-Box statistic of the fit's pose residuals over lags 1..10 (about
-  // 10 when they are white, as the model's own residuals are).
+  // RMS over x, y, psi and lags 1..10 of the autocorrelation of the fit's
+  // pose residuals, less the 1/sqrt(n) that n white residuals per channel
+  // show by chance: about 0 when they are white (the right model's are the
+  // pose noise), up to 1. Independent of the log's length for a given
+  // correlation.
   double residual_whiteness = 0;
   int iterations = 0;  // Levenberg-Marquardt iterations
 };

@@ -24,6 +24,12 @@ absl::StatusOr<ZigZagManoeuvre> ZigZagManoeuvre::Create(const v1::Manoeuvre& m) 
     if (i > 0 && !(p.start_s() > m.phases(i - 1).start_s())) {
       return absl::InvalidArgumentError(absl::StrCat(where, "start_s must increase"));
     }
+    // A magnitude: the sign alternates. A negative one would turn the ship
+    // away from the switching heading for ever.
+    if (p.yaw_nm() < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(where, "yaw_nm is the zig-zag's magnitude and must be >= 0"));
+    }
     if (p.yaw_nm() != 0 && !(p.switch_heading_deg() > 0 && p.switch_heading_deg() < 180)) {
       return absl::InvalidArgumentError(
           absl::StrCat(where, "switch_heading_deg must be in (0, 180) for a zig-zag"));

@@ -108,7 +108,7 @@ int main(int argc, char** argv) {
               r->heading_noise_rad * 180 / 3.141592653589793);
   std::printf("fit:        position RMS %.4f m, heading RMS %.4f deg\n", r->fit_position_rms_m,
               r->fit_heading_rms_rad * 180 / 3.141592653589793);
-  std::printf("residual whiteness (Ljung-Box, lags 1-10; white ~10): %.1f\n",
+  std::printf("residual autocorrelation (RMS over lags 1-10, beyond chance; white ~0): %.3f\n",
               r->residual_whiteness);
   std::printf("validation: position RMS %.4f m, heading RMS %.4f deg (held-out t >= %.1f s)\n",
               r->validation_position_rms_m, r->validation_heading_rms_rad * 180 / 3.141592653589793,

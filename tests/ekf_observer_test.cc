@@ -533,7 +533,7 @@ TEST(EkfObserverTest, AdaptiveNoiseConvergesToTheSensorsSigma) {
   // heading); any one value within 30 % (a 15 s forgetting time at 2 Hz
   // averages ~60 samples: ~10 % spread in sigma).
   for (unsigned seed : {1u, 2u, 3u}) {
-    for (const Vector2d truth : {Vector2d(0.3, 0.2), Vector2d(2.0, 1.0)}) {
+    for (const Vector2d& truth : {Vector2d(0.3, 0.2), Vector2d(2.0, 1.0)}) {
       SCOPED_TRACE(::testing::Message() << "seed " << seed << " truth " << truth.transpose());
       const AdaptiveRun r = RunAdaptive(Adaptive(), truth[0], truth[1] * kDeg, seed);
       EXPECT_TRUE(r.bounded);
@@ -588,6 +588,51 @@ TEST(EkfObserverTest, AdaptiveNoiseIgnoresGatedAndMissingFixes) {
   ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
   EXPECT_TRUE(ekf.estimate().measurement_gated);
   EXPECT_EQ(ekf.measurement_variance(), before);
+}
+
+// After a dropout (the state's uncertainty has grown) or a long pause between
+// steps, the first fixes do not throw the estimate away: it falls by at most
+// the forgetting weight per fix, and the sensor's ordinary fixes that follow
+// are taken, not gated.
+TEST(EkfObserverTest, AdaptiveNoiseSurvivesDropoutsAndPauses) {
+  std::mt19937 rng(12);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  EkfObserver ekf(Adaptive());
+  ekf.Reset(0.0, Vector3d::Zero());
+  double t = 0;
+  PoseMeasurement z;
+  auto fix = [&](double dt) {
+    t += dt;
+    z.t = t;
+    z.valid = true;
+    z.pose << noise(rng), noise(rng), 0.2 * kDeg * noise(rng);  // 1 m, 0.2 deg, at rest
+    EXPECT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+    return !ekf.estimate().measurement_gated;
+  };
+  for (int k = 0; k < 1200; ++k) fix(0.5);
+  const double settled = ekf.measurement_variance()[0];
+  ASSERT_NEAR(std::sqrt(settled), 1.0, 0.3);
+  // 60 s without a fix, then fixes again.
+  for (int k = 0; k < 120; ++k) {
+    t += 0.5;
+    z.t = t;
+    z.valid = false;
+    ASSERT_TRUE(ekf.Update(z, Vector2d::Zero()).ok());
+  }
+  const double w = -std::expm1(-0.5 / Adaptive().noise_time_constant_s);
+  fix(0.5);
+  EXPECT_GE(ekf.measurement_variance()[0], (1 - w) * settled * (1 - 1e-12));
+  int taken = 0;
+  for (int k = 0; k < 40; ++k) taken += fix(0.5);
+  EXPECT_GE(taken, 38);
+  EXPECT_GT(std::sqrt(ekf.measurement_variance()[0]), 0.5);
+  // A 100 s pause between two steps: that fix leaves the estimate as it was.
+  const Vector3d before = ekf.measurement_variance();
+  fix(100.0);
+  EXPECT_EQ(ekf.measurement_variance(), before);
+  taken = 0;
+  for (int k = 0; k < 40; ++k) taken += fix(0.5);
+  EXPECT_GE(taken, 38);
 }
 
 TEST(EkfObserverTest, FixedNoiseKeepsTheConfiguredSigmas) {

@@ -81,6 +81,9 @@ TEST(ManoeuvreTest, RefusesBadPhases) {
   m.mutable_phases(1)->set_switch_heading_deg(0);
   EXPECT_EQ(error(m), "manoeuvre: phase 1: switch_heading_deg must be in (0, 180) for a zig-zag");
   m = TwoPhases();
+  m.mutable_phases(1)->set_yaw_nm(-1e5);
+  EXPECT_EQ(error(m), "manoeuvre: phase 1: yaw_nm is the zig-zag's magnitude and must be >= 0");
+  m = TwoPhases();
   m.mutable_phases(1)->set_yaw_nm(std::nan(""));
   EXPECT_EQ(error(m), "manoeuvre: phase 1: a value is not finite");
 }

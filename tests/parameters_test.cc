@@ -70,7 +70,9 @@ TEST(ParametersTest, EveryScalarFieldHasExactlyOneEntry) {
     EXPECT_FALSE(p.doc.empty()) << p.path;
     EXPECT_EQ(p.derive == nullptr, p.rule.empty())
         << p.path << ": a derived default needs its rule";
-    if (!p.min_field.empty()) EXPECT_TRUE(fields.count(std::string(p.min_field))) << p.path;
+    if (!p.min_field.empty()) {
+      EXPECT_TRUE(fields.count(std::string(p.min_field))) << p.path;
+    }
     EXPECT_EQ(FindParameter(p.path), &p);
   }
   EXPECT_EQ(FindParameter("mpc.no_such_field"), nullptr);

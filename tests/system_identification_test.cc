@@ -208,7 +208,8 @@ TEST_P(RecoveryTest, RecoversTheVesselAndTracksWithIt) {
         << c.vessel << ": " << IdentifiedParameterName(i) << " identified " << g << " +- " << se
         << ", true " << w;
   }
-  EXPECT_LT(r->residual_whiteness, 50) << c.vessel;
+  EXPECT_LT(r->residual_whiteness, 0.05) << c.vessel;
+  std::printf("%s residual autocorrelation %.4f\n", c.vessel.c_str(), r->residual_whiteness);
   EXPECT_NEAR(r->position_noise_m, 0.05, 0.01);
   EXPECT_NEAR(r->heading_noise_rad * 180 / std::numbers::pi, 0.2, 0.04);
   // Both axes' noise is sqrt(2) x 0.05 m: a model that predicts the held-out
