@@ -194,12 +194,17 @@ bool EkfObserver::Correct(const Vector3d& pose, double dt) {
     const Vector3d sd = s.diagonal();
     const Vector3d nu2 = innovation.cwiseAbs2().cwiseMin(
         (EkfObserver::kAdaptiveClip * EkfObserver::kAdaptiveClip) * sd);
-    // R + w (R_sample - R), R_sample = nu^2 - H P- H^T (H P- H^T = S - R),
-    // the sample held at the floor: a fix whose innovation is small against
-    // the state's uncertainty (after dropouts) lowers R by at most the
-    // factor (1 - w), instead of sending it to the floor at once (the gate
-    // would then refuse every later fix, and R never rise again).
-    const Vector3d sample = (nu2 - (sd - r_diag_)).cwiseMax(r_min_);
+    // R + w (R_sample - R), R_sample = nu^2 - H P- H^T (H P- H^T = S - R).
+    // Where the state is less certain than the sensor (H P- H^T > R, after
+    // dropouts) the sample is held at the floor, so that such a fix lowers R
+    // by at most the factor (1 - w) instead of sending it to the floor at
+    // once (the gate would then refuse every later fix, and R never rise
+    // again). Elsewhere it is not: holding it would bias R upwards.
+    const Vector3d hph = sd - r_diag_;
+    Vector3d sample = nu2 - hph;
+    for (int i = 0; i < 3; ++i) {
+      if (hph[i] > r_diag_[i]) sample[i] = std::max(sample[i], r_min_[i]);
+    }
     r_next = r_diag_ + w * (sample - r_diag_);
     r_next = r_next.cwiseMax(r_min_).cwiseMin(r_max_);
   }
