@@ -260,7 +260,7 @@ TEST(VesselProfilesTest, EachVesselTracksItsNoisyScenarioWithinOneAndAHalfOfTune
 // The same noisy scenarios with no noise figure at all: the EKF estimates
 // its measurement noise (ekf.measurement_noise ADAPTIVE) and tracks within
 // 1.2x of the run given the sensors' sigmas. Measured: paper_noisy 0.433 m
-// (0.431 m given), otter_noisy 0.118 m (0.103 m), supply_noisy 1.240 m
+// (0.431 m given), otter_noisy 0.118 m (0.103 m), supply_noisy 1.241 m
 // (1.146 m).
 TEST(VesselProfilesTest, WithoutANoiseFigureTheNoisyScenariosTrackAsWithTheSensorsSigmas) {
   for (const char* scenario : {"paper_noisy", "otter_noisy", "supply_noisy"}) {
