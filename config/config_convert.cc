@@ -363,8 +363,10 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   if (!ship.ok()) return ship.status();
   auto observer = BuildObserver(c, *ship);
   if (!observer.ok()) return observer.status();
-  // The controller takes ownership of the object; its address stays.
-  if (observer_out != nullptr) *observer_out = observer->get();
+  // The controller takes ownership of the object; its address stays. Handed
+  // out only once the controller exists (a failed build frees the observer).
+  const control::StateObserver* const observer_ptr = observer->get();
+  if (observer_out != nullptr) *observer_out = nullptr;
 
   if (c.kind() == v1::CONTROLLER_KIND_LOS_PID) {
     // Without a path every step's reference_preview (N = mpc.horizon poses)
@@ -393,6 +395,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
     l.gate = ToPoseGateConfig(c);
     auto ctl = control::LosPidController::Create(l, std::move(*observer), std::move(reference));
     if (!ctl.ok()) return ctl.status();
+    if (observer_out != nullptr) *observer_out = observer_ptr;
     return std::unique_ptr<control::Controller>(std::move(*ctl));
   }
 
@@ -444,6 +447,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   auto ctl = control::MpcController::Create(m, std::move(*observer), std::move(estimator),
                                             std::move(reference), std::move(delayed));
   if (!ctl.ok()) return ctl.status();
+  if (observer_out != nullptr) *observer_out = observer_ptr;
   return std::unique_ptr<control::Controller>(std::move(*ctl));
 }
 

@@ -23,7 +23,7 @@ x-replica: &replica
   # Longer than --drain_deadline_s, so that docker does not SIGKILL a draining server.
   stop_grace_period: 30s
   read_only: true
-  # Exit 3 (the listener failed) or a crash: start again; HAProxy takes it out meanwhile.
+  # Exit 1 (e.g. the listener failed) or a crash: start again; HAProxy takes it out meanwhile.
   restart: on-failure
   # The image's HEALTHCHECK (ship_health_probe) gates the simulator. It asks readiness (the
   # service "": NOT_SERVING while draining or while Redis is unreachable; deploy/README.md,

@@ -49,7 +49,7 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/testing/CMakeLists.txt)
 endif()
 
 # Tests of the gRPC service and of concurrency: also run under TSan (.ci/run).
-set(SHIPCTL_SERVICE_TEST_PATTERN "service|server|concurrency|client|session_manager|session_store")
+set(SHIPCTL_SERVICE_TEST_PATTERN "service|server|concurrency|client|session_manager|session_store|rpc_executor")
 
 # Heap-allocation counting. It replaces malloc for the whole process, so it is
 # linked only into the tests that count (an archive alone would not keep it

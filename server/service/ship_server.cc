@@ -351,8 +351,18 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
 
   server->server_ = builder.BuildAndStart();
   if (server->server_ == nullptr || (!is_unix && bound_port == 0)) {
-    // Nothing was started that needs a Shutdown; avoid the destructor's.
+    // Nothing was started that needs a Shutdown; avoid the destructor's. The
+    // store monitor is already running: stopped here, or its thread would
+    // still be joinable at destruction (std::terminate).
     if (server->server_ != nullptr) server->server_->Shutdown();
+    if (server->store_monitor_.joinable()) {
+      {
+        std::lock_guard<std::mutex> monitor_lock(server->store_monitor_mu_);
+        server->stop_store_monitor_ = true;
+      }
+      server->store_monitor_cv_.notify_all();
+      server->store_monitor_.join();
+    }
     std::lock_guard<std::mutex> lock(server->shutdown_mu_);
     server->shut_down_ = true;
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
