@@ -4,15 +4,17 @@
 // scenario runs without a controller session and logs what ship_identify reads.
 #include "sim/manoeuvre.h"
 
+#include <unistd.h>
+
 #include <cmath>
 #include <numbers>
 #include <string>
 
 #include "absl/strings/str_split.h"
+#include "common/file.h"
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include "common/file.h"
 #include "sim/control_link.h"
 #include "sim/identification_log.h"
 #include "sim/runner.h"
@@ -99,7 +101,7 @@ TEST(ManoeuvreTest, TheZigZagScenarioRunsOpenLoopAndLogsForIdentification) {
   absl::StatusOr<v1::Scenario> e = EffectiveScenario(*s);
   ASSERT_TRUE(e.ok()) << e.status();
   RunOptions o;
-  o.csv_path = ::testing::TempDir() + "/manoeuvre_test.csv";
+  o.csv_path = ::testing::TempDir() + "/manoeuvre_test." + std::to_string(::getpid()) + ".csv";
   std::unique_ptr<ControlLink> link = MakeInProcessLink();
   absl::StatusOr<RunResult> r = RunClosedLoop(*e, *link, o);
   ASSERT_TRUE(r.ok()) << r.status();

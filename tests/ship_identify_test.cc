@@ -3,18 +3,19 @@
 // writes parses as the ShipParameters (or vessel profile) it claims to be,
 // within 10 % of the paper's ship. Bad logs exit 1 with the reason, bad usage 2.
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <string>
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
 #include "common/file.h"
 #include "common/text_proto.h"
 #include "config/config_convert.h"
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "shipctl/v1/types.pb.h"
 
@@ -28,7 +29,8 @@ const std::string kSrc = SHIPCTL_SOURCE_DIR;
 
 // Runs a shell command; its exit code, its stdout and stderr in *output.
 int RunCommand(const std::string& command, std::string* output) {
-  const std::string file = ::testing::TempDir() + "/ship_identify_test.out";
+  const std::string file =
+      ::testing::TempDir() + "/ship_identify_" + std::to_string(::getpid()) + "_test.out";
   const int status = std::system((command + " > " + file + " 2>&1").c_str());
   absl::StatusOr<std::string> text = ReadFile(file);
   *output = text.ok() ? *text : "";
@@ -38,7 +40,8 @@ int RunCommand(const std::string& command, std::string* output) {
 class ShipIdentifyTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    csv_ = new std::string(::testing::TempDir() + "/ship_identify_zigzag.csv");
+    csv_ = new std::string(::testing::TempDir() + "/ship_identify_" + std::to_string(::getpid()) +
+                           "_zigzag.csv");
     std::string out;
     ASSERT_EQ(RunCommand(kBin + "/sim/ship_sim --in_process --quiet --scenario=" + kSrc +
                              "/sim/scenarios/zigzag.textproto --csv=" + *csv_,
@@ -51,7 +54,8 @@ class ShipIdentifyTest : public ::testing::Test {
 std::string* ShipIdentifyTest::csv_ = nullptr;
 
 TEST_F(ShipIdentifyTest, IdentifiesThePapersShipFromTheZigZagRun) {
-  const std::string vessel_file = ::testing::TempDir() + "/ship_identify_ship.textproto";
+  const std::string vessel_file =
+      ::testing::TempDir() + "/ship_identify_" + std::to_string(::getpid()) + "_ship.textproto";
   std::string out;
   ASSERT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + *csv_ + " --out=" + vessel_file, &out),
             0)
@@ -77,7 +81,8 @@ TEST_F(ShipIdentifyTest, IdentifiesThePapersShipFromTheZigZagRun) {
 }
 
 TEST_F(ShipIdentifyTest, WritesAVesselProfileWithTheIdentifiedShip) {
-  const std::string vessel_file = ::testing::TempDir() + "/ship_identify_vessel.textproto";
+  const std::string vessel_file =
+      ::testing::TempDir() + "/ship_identify_" + std::to_string(::getpid()) + "_vessel.textproto";
   std::string out;
   ASSERT_EQ(RunCommand(kBin + "/sim/ship_identify --model=full --log=" + *csv_ + " --out=" +
                            vessel_file + " --vessel=" + kSrc + "/sim/vessels/paper.textproto",
@@ -94,7 +99,8 @@ TEST_F(ShipIdentifyTest, WritesAVesselProfileWithTheIdentifiedShip) {
 }
 
 TEST_F(ShipIdentifyTest, ABadLogExitsOneWithTheReason) {
-  const std::string bad = ::testing::TempDir() + "/ship_identify_short.csv";
+  const std::string bad =
+      ::testing::TempDir() + "/ship_identify_" + std::to_string(::getpid()) + "_short.csv";
   {
     std::ifstream in(*csv_);
     std::ofstream outf(bad);
@@ -119,7 +125,8 @@ TEST_F(ShipIdentifyTest, BadUsageExitsTwo) {
   EXPECT_THAT(out, HasSubstr("--model must be diagonal or full, got 'cubic'"));
   EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=/nonexistent.csv --out=/dev/null", &out),
             2);
-  const std::string header_only = ::testing::TempDir() + "/ship_identify_columns.csv";
+  const std::string header_only =
+      ::testing::TempDir() + "/ship_identify_" + std::to_string(::getpid()) + "_columns.csv";
   std::ofstream(header_only) << "t,x,y,psi\n0,0,0,0\n";
   EXPECT_EQ(RunCommand(kBin + "/sim/ship_identify --log=" + header_only + " --out=/dev/null", &out),
             2);

@@ -15,17 +15,18 @@
 #include <string>
 #include <vector>
 
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
 #include "common/file.h"
 #include "common/text_proto.h"
 #include "config/config_convert.h"
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include "shipctl/sim/v1/vessel.pb.h"
 #include "sim/control_link.h"
 #include "sim/identification_log.h"
 #include "sim/runner.h"
 #include "sim/scenario.h"
+#include "tests/testing/temp_dir.h"
 
 namespace shipctl::control {
 namespace {
@@ -91,7 +92,9 @@ std::vector<IdentificationSample> RunLog(const sim::v1::Scenario& scenario) {
   EXPECT_TRUE(e.ok()) << e.status();
   if (!e.ok()) return {};
   sim::RunOptions o;
-  o.csv_path = ::testing::TempDir() + "/system_identification_" + scenario.name() + ".csv";
+  // A directory of its own: ctest runs this binary's tests in parallel.
+  const test_support::TempDir dir("system_identification");
+  o.csv_path = dir.path() + "/" + scenario.name() + ".csv";
   std::unique_ptr<sim::ControlLink> link = sim::MakeInProcessLink();
   absl::StatusOr<sim::RunResult> r = sim::RunClosedLoop(*e, *link, o);
   EXPECT_TRUE(r.ok()) << r.status();
