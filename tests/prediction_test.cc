@@ -160,24 +160,6 @@ TEST(PredictionTest, PaperJacobianModeFirstStepIsTheNonlinearEulerStep) {
   }
 }
 
-// Unlike kPaper, the Jacobian sees that turning moves the ship sideways: a
-// yaw moment now moves y_N the way the LTV prediction (and the plant) does.
-TEST(PredictionTest, PaperJacobianModeTurnsTheRightWay) {
-  const int n = 20, nc = 20;
-  Vector6d x0 = Vector6d::Zero();
-  x0[kU] = 4.0;
-  const std::vector<Vector2d> unom(n, Vector2d(8.6e4, 0.0));
-  Predictor ltv(Config(LinearizationMode::kLtv, n, nc));
-  ltv.Build(x0, unom, Vector2d::Zero(), Vector2d::Zero());
-  Predictor jacobian(Config(LinearizationMode::kPaperJacobian, n, nc));
-  jacobian.Build(x0, {}, Vector2d::Zero(), Vector2d::Zero());
-  const double ltv_sens = ltv.H()(3 * (n - 1) + 1, 1);
-  const double jacobian_sens = jacobian.H()(3 * (n - 1) + 1, 1);
-  EXPECT_GT(jacobian_sens, 0.0);
-  // Euler instead of RK4, frozen instead of along the plan: close, not equal.
-  EXPECT_NEAR(jacobian_sens, ltv_sens, 0.2 * ltv_sens);
-}
-
 // The paper's condensed form, eq. 16-17, from the augmented model of eq. 8
 // with explicit powers of A_bar:
 //   z_0 = [x_k; u_{k-1}],  y_{k+i} = C_bar A_bar^i z_0 + sum_{j<i} C_bar A_bar^{i-1-j} B_bar du_j.
@@ -363,6 +345,14 @@ TEST(PredictionTest, LtvModeFollowsTheHeadingIntoThePosition) {
   // The paper's model moves the ship the other way (sway from r).
   EXPECT_LT(paper_sens, 0.0);
   EXPECT_GT(ltv_sens, 0.0);  // a positive yaw moment turns to starboard: +y in NED
+  // kPaperJacobian, frozen at x_k like kPaper, sees it too: the Jacobian has
+  // d(J(psi) nu)/d psi. Euler instead of RK4, frozen instead of along the
+  // plan: close to the LTV sensitivity, not equal.
+  Predictor jacobian(Config(LinearizationMode::kPaperJacobian, n, nc));
+  jacobian.Build(x0, {}, Vector2d::Zero(), Vector2d::Zero());
+  const double jacobian_sens = jacobian.H()(3 * (n - 1) + 1, 1);
+  EXPECT_GT(jacobian_sens, 0.0);
+  EXPECT_NEAR(jacobian_sens, ltv_sens, 0.2 * ltv_sens);
 }
 
 // ---------------------------------------------------------------------------
