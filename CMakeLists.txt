@@ -32,6 +32,8 @@ find_package(absl CONFIG REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)
+# The server's logs (common/log.h); Debian's spdlog is built against its libfmt.
+find_package(spdlog CONFIG REQUIRED)
 find_package(Threads REQUIRED)
 include(GNUInstallDirs)
 

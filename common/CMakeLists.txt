@@ -1,6 +1,7 @@
 # Small helpers shared by the binaries and layers, written once:
 #  shipctl_common       files, text protos, the version line, command lines
 #                       (absl + protobuf only)
+#  shipctl_log          structured logs (JSON lines or text) over spdlog
 #  shipctl_common_grpc  absl <-> gRPC status mapping, TLS channel credentials
 #                       and the grpc.health.v1 client (+ shipctl_health_proto)
 
@@ -100,3 +101,8 @@ add_library(shipctl_common_grpc STATIC
   ${CMAKE_CURRENT_SOURCE_DIR}/status_mapping.cc)
 target_link_libraries(shipctl_common_grpc PUBLIC shipctl_common shipctl_health_proto gRPC::grpc++
   absl::status absl::statusor absl::strings)
+
+add_library(shipctl_log STATIC ${CMAKE_CURRENT_SOURCE_DIR}/log.cc)
+target_include_directories(shipctl_log PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
+target_link_libraries(shipctl_log PUBLIC absl::status absl::statusor absl::strings absl::time
+  absl::span PRIVATE spdlog::spdlog absl::synchronization)

@@ -10,7 +10,7 @@ set -euo pipefail
 build_pkgs=(
   build-essential cmake ninja-build pkg-config git
   libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
-  libabsl-dev libeigen3-dev prometheus-cpp-dev libcivetweb-dev libhiredis-dev
+  libabsl-dev libeigen3-dev prometheus-cpp-dev libcivetweb-dev libhiredis-dev libspdlog-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
 )
 test_pkgs=(

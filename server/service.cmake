@@ -15,7 +15,7 @@ file(GLOB shipctl_service_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/ser
 add_library(shipctl_service STATIC ${shipctl_service_srcs})
 target_include_directories(shipctl_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(shipctl_service PUBLIC
-  shipctl_session shipctl_proto shipctl_common_grpc shipctl_health_proto
+  shipctl_session shipctl_proto shipctl_common_grpc shipctl_health_proto shipctl_log
   gRPC::grpc++ gRPC::grpc++_reflection
   prometheus-cpp::core civetweb::civetweb-cpp PkgConfig::HIREDIS
   absl::status absl::statusor absl::strings absl::str_format absl::flat_hash_map absl::time

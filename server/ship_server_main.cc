@@ -30,6 +30,8 @@
 #include "absl/strings/str_format.h"
 #include "absl/time/time.h"
 #include "common/command_line.h"
+#include "common/log.h"
+#include "common/version.h"
 
 #include "server/service/auth.h"
 #include "server/service/ship_server.h"
@@ -113,6 +115,13 @@ ABSL_FLAG(double, session_store_timeout_s, 0.25,
 ABSL_FLAG(std::string, replica_id, "",
           "This replica's name in the session store (who holds a session) and its logs; "
           "empty: <hostname>:<pid>");
+ABSL_FLAG(std::string, log_level, "info", "Least level logged: debug, info, warn, error");
+ABSL_FLAG(std::string, log_format, "auto",
+          "Log records as json (one object a line), text, or auto: text when stderr is a "
+          "terminal, else json (docs/logging.md)");
+ABSL_FLAG(std::string, access_log, "",
+          "One record per RPC (method, session, principal, peer, code, latency; never a "
+          "token): '-' into the log on stderr, or a file to append to; empty: none");
 ABSL_FLAG(double, snapshot_interval_s, 1,
           "With --state_dir: write the sessions that changed this often (a kill -9 loses at "
           "most about this much session state)");
@@ -153,11 +162,23 @@ absl::Status CheckTokensFileMode(const std::string& path, std::string* warning) 
   }
   if ((mode & S_IRGRP) != 0) {
     *warning = absl::StrFormat(
-        "WARNING: tokens file '%s' is readable by its group (mode %04o, gid %d); make sure "
+        "tokens file '%s' is readable by its group (mode %04o, gid %d); make sure "
         "that group holds only the server's user",
         path, mode, static_cast<int>(st.st_gid));
   }
   return absl::OkStatus();
+}
+
+// A flag value that is refused: logged, exit 2 (as a bad flag's parse error).
+int BadFlag(const std::string& message) {
+  shipctl::LogError(message);
+  return shipctl::kExitUsage;
+}
+
+// A start-up failure: logged, exit 1.
+int StartFailure(absl::string_view message) {
+  shipctl::LogError(message);
+  return shipctl::kExitFailure;
 }
 
 int WaitForSignal(const sigset_t& signals) {
@@ -195,6 +216,24 @@ int main(int argc, char** argv) {
                                absl::StrCat("unexpected argument '", cl.positional[0], "'"));
   }
 
+  shipctl::LogOptions log_options;
+  log_options.name = "ship_server";
+  log_options.access_log = absl::GetFlag(FLAGS_access_log);
+  {
+    absl::StatusOr<shipctl::LogLevel> level = shipctl::ParseLogLevel(absl::GetFlag(FLAGS_log_level));
+    if (!level.ok()) return shipctl::UsageError("ship_server", std::string(level.status().message()));
+    log_options.level = *level;
+    absl::StatusOr<shipctl::LogFormat> format =
+        shipctl::ParseLogFormat(absl::GetFlag(FLAGS_log_format));
+    if (!format.ok()) {
+      return shipctl::UsageError("ship_server", std::string(format.status().message()));
+    }
+    log_options.format = *format;
+  }
+  if (absl::Status s = shipctl::InitLogging(log_options); !s.ok()) {
+    return StartFailure(s.message());
+  }
+
   // Block the shutdown signals before gRPC starts any thread (threads inherit
   // the mask), then take them synchronously with sigwait on this thread: no
   // async-signal-safety concerns.
@@ -225,16 +264,14 @@ int main(int argc, char** argv) {
   options.replica_id = absl::GetFlag(FLAGS_replica_id);
   const double session_store_timeout_s = absl::GetFlag(FLAGS_session_store_timeout_s);
   if (!(session_store_timeout_s > 0) || session_store_timeout_s > 60) {
-    std::fprintf(stderr, "ship_server: --session_store_timeout_s must be in (0, 60]\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--session_store_timeout_s must be in (0, 60]");
   }
   options.session_store_timeout = Seconds(session_store_timeout_s);
   options.max_connections = absl::GetFlag(FLAGS_max_connections);
   options.max_health_watchers = absl::GetFlag(FLAGS_max_health_watchers);
   const double handshake_timeout_s = absl::GetFlag(FLAGS_handshake_timeout_s);
   if (!(handshake_timeout_s > 0)) {
-    std::fprintf(stderr, "ship_server: --handshake_timeout_s must be > 0\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--handshake_timeout_s must be > 0");
   }
   options.handshake_timeout = Seconds(handshake_timeout_s);
   const double max_connection_idle_s = absl::GetFlag(FLAGS_max_connection_idle_s);
@@ -249,8 +286,7 @@ int main(int argc, char** argv) {
   };
   const double snapshot_interval_s = absl::GetFlag(FLAGS_snapshot_interval_s);
   if (!(snapshot_interval_s > 0) || snapshot_interval_s > 86400) {
-    std::fprintf(stderr, "ship_server: --snapshot_interval_s must be in (0, 86400]\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--snapshot_interval_s must be in (0, 86400]");
   }
   options.snapshot_interval = Seconds(snapshot_interval_s);
 
@@ -258,20 +294,16 @@ int main(int argc, char** argv) {
   const std::string tls_key = absl::GetFlag(FLAGS_tls_key);
   const std::string tls_client_ca = absl::GetFlag(FLAGS_tls_client_ca);
   if (tls_cert.empty() != tls_key.empty()) {
-    std::fprintf(stderr, "ship_server: --tls_cert and --tls_key go together\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--tls_cert and --tls_key go together");
   }
   if (!tls_client_ca.empty() && tls_cert.empty()) {
-    std::fprintf(stderr, "ship_server: --tls_client_ca needs --tls_cert and --tls_key\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--tls_client_ca needs --tls_cert and --tls_key");
   }
   if (!tls_cert.empty()) {
     absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
         shipctl::MakeServerTlsCredentials(tls_cert, tls_key, tls_client_ca);
     if (!credentials.ok()) {
-      std::fprintf(stderr, "ship_server: %s\n",
-                   std::string(credentials.status().message()).c_str());
-      return shipctl::kExitFailure;
+      return StartFailure(credentials.status().message());
     }
     options.credentials = *std::move(credentials);
   }
@@ -279,15 +311,13 @@ int main(int argc, char** argv) {
   if (const std::string tokens_file = absl::GetFlag(FLAGS_tokens_file); !tokens_file.empty()) {
     absl::StatusOr<shipctl::TokenTable> tokens = shipctl::TokenTable::Load(tokens_file);
     if (!tokens.ok()) {
-      std::fprintf(stderr, "ship_server: %s\n", std::string(tokens.status().message()).c_str());
-      return shipctl::kExitFailure;
+      return StartFailure(tokens.status().message());
     }
     std::string warning;
     if (absl::Status s = CheckTokensFileMode(tokens_file, &warning); !s.ok()) {
-      std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
-      return shipctl::kExitFailure;
+      return StartFailure(s.message());
     }
-    if (!warning.empty()) std::fprintf(stderr, "ship_server: %s\n", warning.c_str());
+    if (!warning.empty()) shipctl::LogWarning(warning, {{"tokens_file", tokens_file}});
     auth.tokens = std::make_shared<const shipctl::TokenTable>(*std::move(tokens));
   }
   auth.client_cert_principal = !tls_client_ca.empty();
@@ -295,17 +325,13 @@ int main(int argc, char** argv) {
   auth.default_quota.max_steps_per_s = absl::GetFlag(FLAGS_principal_max_steps_per_s);
   if (auth.default_quota.max_sessions < 0 || !(auth.default_quota.max_steps_per_s >= 0) ||
       auth.default_quota.max_steps_per_s > 1e9) {
-    std::fprintf(stderr,
-                 "ship_server: --principal_max_sessions must be >= 0 and "
-                 "--principal_max_steps_per_s in [0, 1e9]\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--principal_max_sessions must be >= 0 and "
+                   "--principal_max_steps_per_s in [0, 1e9]");
   }
   if ((auth.default_quota.max_sessions > 0 || auth.default_quota.max_steps_per_s > 0) &&
       auth.tokens == nullptr && !auth.client_cert_principal) {
-    std::fprintf(stderr,
-                 "ship_server: per-principal quotas need principals (--tokens_file or "
-                 "--tls_client_ca); without them use --max_sessions / --max_inflight_steps\n");
-    return shipctl::kExitUsage;
+    return BadFlag("per-principal quotas need principals (--tokens_file or "
+                   "--tls_client_ca); without them use --max_sessions / --max_inflight_steps");
   }
   if (auth.tokens != nullptr || auth.client_cert_principal) {
     options.authenticator = std::make_shared<const shipctl::Authenticator>(std::move(auth));
@@ -313,8 +339,7 @@ int main(int argc, char** argv) {
 
   const double drain_s = absl::GetFlag(FLAGS_drain_deadline_s);
   if (!(drain_s >= 0)) {
-    std::fprintf(stderr, "ship_server: --drain_deadline_s must be >= 0\n");
-    return shipctl::kExitUsage;
+    return BadFlag("--drain_deadline_s must be >= 0");
   }
 
   // Every connection is a descriptor: take all the system allows, so that the
@@ -323,62 +348,67 @@ int main(int argc, char** argv) {
 
   absl::StatusOr<std::unique_ptr<shipctl::ShipServer>> server = shipctl::ShipServer::Start(options);
   if (!server.ok()) {
-    std::fprintf(stderr, "ship_server: %s\n", std::string(server.status().message()).c_str());
-    return shipctl::kExitFailure;
+    return StartFailure(server.status().message());
   }
   if ((*server)->plaintext_remote()) {
-    std::fprintf(stderr, "ship_server: WARNING: serving plaintext (no TLS) on %s; %s\n",
-                 (*server)->address().c_str(),
-                 options.authenticator != nullptr
-                     ? "bearer tokens and control data cross the network in cleartext"
-                     : "no authentication either: anyone who can reach it can steer every session");
+    shipctl::LogWarning(
+        absl::StrCat("serving plaintext (no TLS) on a non-loopback address: ",
+                     options.authenticator != nullptr
+                         ? "bearer tokens and control data cross the network in cleartext"
+                         : "no authentication either: anyone who can reach it can steer every "
+                           "session"),
+        {{"address", (*server)->address()}});
   }
   const std::string port_file = absl::GetFlag(FLAGS_port_file);
   if (!port_file.empty()) {
     if (absl::Status s = WritePortFile(port_file, (*server)->address()); !s.ok()) {
-      std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
-      return shipctl::kExitFailure;
+      return StartFailure(s.message());
     }
   }
   if (!options.state_dir.empty()) {
-    std::fprintf(stderr, "ship_server: state_dir %s: %d sessions restored, %zu files skipped\n",
-                 options.state_dir.c_str(), (*server)->restored_sessions(),
-                 (*server)->state_problems().size());
+    shipctl::LogInfo("sessions restored",
+                     {{"state_dir", options.state_dir},
+                      {"restored", (*server)->restored_sessions()},
+                      {"files_skipped", (*server)->state_problems().size()}});
   }
   if (!(*server)->metrics_address().empty()) {
-    std::fprintf(stderr, "ship_server metrics on http://%s/metrics\n",
-                 (*server)->metrics_address().c_str());
+    shipctl::LogInfo("metrics endpoint",
+                     {{"url", absl::StrCat("http://", (*server)->metrics_address(), "/metrics")}});
     std::string metrics_host;
     int metrics_port = 0;
     if (shipctl::SplitHostPort(options.metrics_listen, &metrics_host, &metrics_port).ok() &&
         !shipctl::IsLoopbackHost(metrics_host)) {
-      std::fprintf(stderr,
-                   "ship_server: WARNING: /metrics is plain HTTP without authentication on "
-                   "non-loopback %s: anyone who can reach it reads session counts and load; keep "
-                   "it on a private network or bind 127.0.0.1\n",
-                   (*server)->metrics_address().c_str());
+      shipctl::LogWarning(
+          "/metrics is plain HTTP without authentication on a non-loopback address: anyone who "
+          "can reach it reads session counts and load; keep it on a private network or bind "
+          "127.0.0.1",
+          {{"address", (*server)->metrics_address()}});
     }
   }
   if ((*server)->acceptor() != nullptr) {
-    std::fprintf(stderr, "ship_server: up to %d connections (open-file limit %llu)\n",
-                 (*server)->max_connections(), static_cast<unsigned long long>(nofile));
+    shipctl::LogInfo("connection cap", {{"max_connections", (*server)->max_connections()},
+                                        {"open_file_limit", nofile}});
   }
-  std::fprintf(stderr, "ship_server listening on %s (%s, %s)\n", (*server)->address().c_str(),
-               options.credentials == nullptr ? "plaintext"
-               : tls_client_ca.empty()        ? "TLS"
-                                              : "mTLS",
-               options.authenticator == nullptr          ? "no authentication"
-               : options.authenticator->requires_token() ? "bearer tokens"
-                                                         : "client certificate identity");
-  std::fflush(stderr);
+  shipctl::LogInfo(
+      "listening",
+      {{"address", (*server)->address()},
+       {"transport", options.credentials == nullptr ? "plaintext"
+                     : tls_client_ca.empty()        ? "TLS"
+                                                    : "mTLS"},
+       {"authentication", options.authenticator == nullptr ? "none"
+                          : options.authenticator->requires_token() ? "bearer tokens"
+                                                                    : "client certificate"},
+       {"version", shipctl::ProjectVersion()},
+       {"git", shipctl::GitDescribe()}});
 
   const int sig = WaitForSignal(signals);
-  std::fprintf(stderr, "ship_server: %s, draining (deadline %gs)\n", strsignal(sig), drain_s);
+  shipctl::LogInfo("draining", {{"signal", strsignal(sig)}, {"deadline_s", drain_s}});
   // A second signal means "stop now"; the watcher is left running and dies
   // with the process.
   std::thread([signals] {
     WaitForSignal(signals);
-    std::fprintf(stderr, "ship_server: second signal, exiting without drain\n");
+    shipctl::LogWarning("second signal, exiting without drain");
+    shipctl::FlushLogs();
     _exit(1);
   }).detach();
 
@@ -386,9 +416,9 @@ int main(int argc, char** argv) {
   server->reset();
   if (!port_file.empty()) std::remove(port_file.c_str());
   if (listener_failed.load()) {
-    std::fprintf(stderr, "ship_server: stopped: the listener failed\n");
+    shipctl::LogError("stopped: the listener failed");
     return shipctl::kExitFailure;
   }
-  std::fprintf(stderr, "ship_server: stopped\n");
+  shipctl::LogInfo("stopped");
   return shipctl::kExitOk;
 }

@@ -38,6 +38,7 @@
 
 #include "shipctl/v1/control_service.grpc.pb.h"
 #include "tests/testing/requests.h"
+#include "tests/testing/server_process.h"
 
 #ifndef SHIPCTL_SHIP_SERVER_BIN
 #error "SHIPCTL_SHIP_SERVER_BIN must be defined (tests/cmake/server_binary.cmake)"
@@ -52,109 +53,17 @@ using Clock = std::chrono::steady_clock;
 using std::chrono::milliseconds;
 using std::chrono::seconds;
 
-std::string TempPath(const std::string& name) {
-  const char* dir = std::getenv("TMPDIR");
-  return absl::StrCat(dir != nullptr ? dir : "/tmp", "/shipctl_limits_", getpid(), "_", name);
-}
-
-std::string ReadFile(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// fork + exec, so that the child can get its own RLIMIT_NOFILE (soft and
-// hard) before it runs; between the two only async-signal-safe calls.
-pid_t Spawn(const std::vector<std::string>& argv, const std::string& log, rlim_t nofile) {
-  std::vector<char*> args;
-  for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
-  const int log_fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-  if (log_fd < 0) return -1;
-  const pid_t pid = fork();
-  if (pid == 0) {
-    dup2(log_fd, 1);
-    dup2(log_fd, 2);
-    if (nofile > 0) {
-      const rlimit lim{nofile, nofile};
-      if (setrlimit(RLIMIT_NOFILE, &lim) != 0) _exit(126);
-    }
-    execve(args[0], args.data(), environ);
-    _exit(127);
-  }
-  close(log_fd);
-  return pid;
-}
-
-int WaitFor(pid_t pid, milliseconds limit) {
-  const auto end = Clock::now() + limit;
-  for (;;) {  // looks once even for a zero limit
-    int status = 0;
-    const pid_t r = waitpid(pid, &status, WNOHANG);
-    if (r == pid) return status;
-    if (r < 0 || Clock::now() >= end) return -1;
-    std::this_thread::sleep_for(milliseconds(10));
-  }
-}
-
-class ServerProcess {
+// ship_server as a child process (tests/testing/server_process.h).
+class ServerProcess : public test_support::ServerProcess {
  public:
-  ServerProcess(const std::string& name, std::vector<std::string> extra, rlim_t nofile = 0)
-      : port_file_(TempPath(name + ".port")), log_(TempPath(name + ".log")) {
-    std::remove(port_file_.c_str());
-    std::remove(log_.c_str());
-    std::vector<std::string> argv = {SHIPCTL_SHIP_SERVER_BIN, "--listen=127.0.0.1:0",
-                                     "--port_file=" + port_file_};
-    argv.insert(argv.end(), extra.begin(), extra.end());
-    pid_ = Spawn(argv, log_, nofile);
-  }
-  ~ServerProcess() {
-    if (pid_ > 0 && !reaped_) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-    std::remove(port_file_.c_str());
-    std::remove(log_.c_str());
-  }
-  std::string WaitForAddress() {
-    for (int i = 0; i < 3000 && pid_ > 0; ++i) {
-      std::string text = ReadFile(port_file_);
-      if (absl::EndsWith(text, "\n")) return std::string(absl::StripTrailingAsciiWhitespace(text));
-      if (Exited()) return "";
-      std::this_thread::sleep_for(milliseconds(10));
-    }
-    return "";
-  }
-  int port() {
-    const std::string address = WaitForAddress();
-    int port = 0;
-    const size_t colon = address.rfind(':');
-    if (colon == std::string::npos || !absl::SimpleAtoi(address.substr(colon + 1), &port)) return 0;
-    return port;
-  }
-  void Signal(int sig) { kill(pid_, sig); }
-  // The wait status, or -1 when still running after `limit`.
-  int Wait(milliseconds limit) {
-    if (reaped_) return status_;
-    const int status = WaitFor(pid_, limit);
-    if (status != -1) {
-      reaped_ = true;
-      status_ = status;
-    }
-    return status;
-  }
-  bool Exited() { return Wait(milliseconds(0)) != -1; }
-  std::string Log() const { return ReadFile(log_); }
-  pid_t pid() const { return pid_; }
-
- private:
-  const std::string port_file_;
-  const std::string log_;
-  pid_t pid_ = -1;
-  bool reaped_ = false;
-  int status_ = -1;
+  explicit ServerProcess(const std::string& name, std::vector<std::string> extra = {},
+                         rlim_t nofile = 0)
+      : test_support::ServerProcess(SHIPCTL_SHIP_SERVER_BIN, name, std::move(extra), nofile) {}
 };
+using test_support::ReadFile;
+using test_support::TempPath;
+using test_support::Spawn;
+using test_support::WaitFor;
 
 using test_support::StraightLineCreate;
 
@@ -291,7 +200,8 @@ TEST(ListenerLimitsTest, ConnectionsBeyondTheCapAreResetAndTheCapFreesUp) {
     served = ServeOneClient(absl::StrCat("127.0.0.1:", port), milliseconds(500));
   }
   EXPECT_TRUE(served) << server.Log();
-  EXPECT_TRUE(absl::StrContains(server.Log(), "up to 4 connections")) << server.Log();
+  EXPECT_TRUE(absl::StrContains(server.Log(), R"("msg":"connection cap","max_connections":4,)"))
+      << server.Log();
 }
 
 TEST(ListenerLimitsTest, AConnectionThatNeverSendsItsPrefaceIsClosed) {
@@ -464,13 +374,14 @@ TEST(ListenerLimitsTest, TokensFileReadableByOthersIsRefusedByItsGroupWarned) {
   {
     ServerProcess server("tokens_group", {"--tokens_file=" + tokens});
     ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
-    EXPECT_TRUE(absl::StrContains(server.Log(), "WARNING: tokens file")) << server.Log();
+    EXPECT_TRUE(absl::StrContains(server.Log(), R"("level":"warn")")) << server.Log();
+    EXPECT_TRUE(absl::StrContains(server.Log(), "tokens file")) << server.Log();
   }
   WriteTokens(tokens, 0600);
   {
     ServerProcess server("tokens_own", {"--tokens_file=" + tokens});
     ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
-    EXPECT_FALSE(absl::StrContains(server.Log(), "WARNING")) << server.Log();
+    EXPECT_FALSE(absl::StrContains(server.Log(), R"("level":"warn")")) << server.Log();
   }
   std::remove(tokens.c_str());
 }
@@ -479,12 +390,13 @@ TEST(ListenerLimitsTest, MetricsOnANonLoopbackAddressAreWarnedAbout) {
   {
     ServerProcess server("metrics_any", {"--metrics_listen=0.0.0.0:0"});
     ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
-    EXPECT_TRUE(absl::StrContains(server.Log(), "WARNING: /metrics is plain HTTP")) << server.Log();
+    EXPECT_TRUE(absl::StrContains(server.Log(), R"("level":"warn")")) << server.Log();
+    EXPECT_TRUE(absl::StrContains(server.Log(), "/metrics is plain HTTP")) << server.Log();
   }
   {
     ServerProcess server("metrics_lo", {"--metrics_listen=127.0.0.1:0"});
     ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
-    EXPECT_FALSE(absl::StrContains(server.Log(), "WARNING")) << server.Log();
+    EXPECT_FALSE(absl::StrContains(server.Log(), R"("level":"warn")")) << server.Log();
   }
 }
 

@@ -55,8 +55,8 @@ for _ in $(seq 600); do
   sleep 0.05
 done
 [[ -s $work/server.port ]] || fail "ship_server did not start"
-# The bound metrics address is on stderr: "ship_server metrics on http://HOST:PORT/metrics".
-metrics_url=$(sed -n 's|^ship_server metrics on \(http://[^ ]*/metrics\)$|\1|p' "$work/server.log")
+# The bound metrics address is in the log (JSON lines): {"msg":"metrics endpoint","url":"http://HOST:PORT/metrics"}.
+metrics_url=$(sed -n 's|.*"msg":"metrics endpoint","url":"\(http://[^"]*/metrics\)".*|\1|p' "$work/server.log")
 [[ -n $metrics_url ]] || fail "ship_server did not say where its metrics are"
 
 scrape() {

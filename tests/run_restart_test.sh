@@ -107,7 +107,7 @@ else
 fi
 ls "$state"/*.snapshot >/dev/null 2>&1 || fail "no snapshot in the state directory"
 start_server second "$addr" "${persist[@]}"
-grep -q "1 sessions restored" "$work/second.log" || fail "the session was not restored"
+grep -q '"msg":"sessions restored".*"restored":1,' "$work/second.log" || fail "the session was not restored"
 wait "$sim_pid" || fail "ship_sim did not complete across the restart (status $?)"
 stop_server "$server_pid"
 

@@ -42,7 +42,7 @@ pid=$!
 for _ in $(seq 200); do [[ -s "$work/port" ]] && break; sleep 0.1; done
 [[ -s "$work/port" ]] || fail "server did not start"
 addr=$(tr -d '[:space:]' <"$work/port")
-grep -q "(mTLS, bearer tokens)" "$work/server.log" || fail "server log does not say mTLS + tokens"
+grep -q '"transport":"mTLS","authentication":"bearer tokens"' "$work/server.log" || fail "server log does not say mTLS + tokens"
 
 tls=(--tls_ca="$certs/ca.pem" --tls_cert="$certs/client-alice.pem"
   --tls_key="$certs/client-alice.key" --tls_server_name=localhost)

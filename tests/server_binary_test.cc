@@ -3,6 +3,7 @@
 // check the graceful shutdown (NOT_SERVING / refused, UNAVAILABLE on the
 // stream, exit 0 within the drain deadline).
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
@@ -12,6 +13,7 @@
 #include <cstdio>
 #include <fstream>
 #include <memory>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -19,13 +21,17 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "google/protobuf/struct.pb.h"
+#include "google/protobuf/util/json_util.h"
 #include "gtest/gtest.h"
 #include <grpcpp/grpcpp.h>
 
 #include "shipctl/v1/control_service.grpc.pb.h"
 #include "tests/testing/requests.h"
+#include "tests/testing/server_process.h"
 
 #ifndef SHIPCTL_SHIP_SERVER_BIN
 #error "SHIPCTL_SHIP_SERVER_BIN must be defined (tests/cmake/server_binary.cmake)"
@@ -41,59 +47,8 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-std::string TempPath(const std::string& name) {
-  const char* dir = std::getenv("TMPDIR");
-  return absl::StrCat(dir != nullptr ? dir : "/tmp", "/shipctl_", getpid(), "_", name);
-}
-
-std::string ReadFile(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// Starts `argv` with stdout and stderr appended to `log`.
-pid_t Spawn(const std::vector<std::string>& argv, const std::string& log) {
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  posix_spawn_file_actions_addopen(&actions, 2, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  std::vector<char*> args;
-  for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
-  pid_t pid = -1;
-  const int rc = posix_spawn(&pid, argv[0].c_str(), &actions, nullptr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  return rc == 0 ? pid : -1;
-}
-
-// Waits up to `limit` for `pid`; returns its wait status, or -1 on timeout.
-int WaitFor(pid_t pid, std::chrono::milliseconds limit) {
-  const auto end = Clock::now() + limit;
-  while (Clock::now() < end) {
-    int status = 0;
-    const pid_t r = waitpid(pid, &status, WNOHANG);
-    if (r == pid) return status;
-    if (r < 0) return -1;
-    std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  }
-  return -1;
-}
-
-// Runs a program to completion; its exit code, or -1.
-int RunToExit(const std::vector<std::string>& argv, const std::string& log) {
-  const pid_t pid = Spawn(argv, log);
-  if (pid < 0) return -1;
-  const int status = WaitFor(pid, std::chrono::seconds(30));
-  if (status == -1) {
-    kill(pid, SIGKILL);
-    waitpid(pid, nullptr, 0);
-    return -1;
-  }
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
+using test_support::RunToExit;
+using test_support::WaitFor;
 using test_support::StraightLineCreate;
 
 v1::StepRequest StepAt(const std::string& id, uint64_t k) { return test_support::StepOnLine(id, k); }
@@ -104,52 +59,15 @@ std::unique_ptr<grpc::ClientContext> Ctx(int seconds = 20) {
   return ctx;
 }
 
-// A ship_server child process on a free loopback port.
-class ServerProcess {
+// ship_server as a child process (tests/testing/server_process.h).
+class ServerProcess : public test_support::ServerProcess {
  public:
-  explicit ServerProcess(const std::string& name, std::vector<std::string> extra = {})
-      : port_file_(TempPath(name + ".port")), log_(TempPath(name + ".log")) {
-    std::remove(port_file_.c_str());
-    std::remove(log_.c_str());
-    std::vector<std::string> argv = {SHIPCTL_SHIP_SERVER_BIN, "--listen=127.0.0.1:0",
-                                     "--port_file=" + port_file_};
-    argv.insert(argv.end(), extra.begin(), extra.end());
-    pid_ = Spawn(argv, log_);
-  }
-  ~ServerProcess() {
-    if (pid_ > 0 && !reaped_) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-    std::remove(port_file_.c_str());
-    std::remove(log_.c_str());
-  }
-
-  // Waits (bounded) for the port file; the bound HOST:PORT or "".
-  std::string WaitForAddress() {
-    for (int i = 0; i < 3000 && pid_ > 0; ++i) {
-      std::string text = ReadFile(port_file_);
-      if (absl::EndsWith(text, "\n")) return std::string(absl::StripTrailingAsciiWhitespace(text));
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return "";
-  }
-  void Signal(int sig) { kill(pid_, sig); }
-  int Wait(std::chrono::milliseconds limit) {
-    const int status = WaitFor(pid_, limit);
-    if (status != -1) reaped_ = true;
-    return status;
-  }
-  std::string Log() const { return ReadFile(log_); }
-  const std::string& port_file() const { return port_file_; }
-  pid_t pid() const { return pid_; }
-
- private:
-  const std::string port_file_;
-  const std::string log_;
-  pid_t pid_ = -1;
-  bool reaped_ = false;
+  explicit ServerProcess(const std::string& name, std::vector<std::string> extra = {},
+                         rlim_t nofile = 0)
+      : test_support::ServerProcess(SHIPCTL_SHIP_SERVER_BIN, name, std::move(extra), nofile) {}
 };
+using test_support::ReadFile;
+using test_support::TempPath;
 
 grpc::health::v1::HealthCheckResponse::ServingStatus Health(
     const std::shared_ptr<grpc::Channel>& channel, grpc::Status* status) {
@@ -164,7 +82,7 @@ TEST(ServerBinaryTest, SigtermMidStreamDrainsAndExitsZero) {
   ASSERT_GT(server.pid(), 0);
   const std::string address = server.WaitForAddress();
   ASSERT_FALSE(address.empty()) << server.Log();
-  EXPECT_TRUE(absl::StrContains(server.Log(), "ship_server listening on " + address))
+  EXPECT_TRUE(absl::StrContains(server.Log(), R"("msg":"listening","address":")" + address))
       << server.Log();
 
   const std::string probe_log = TempPath("probe.log");
@@ -266,7 +184,8 @@ TEST(ServerBinaryTest, RefusesPlaintextOnNonLoopback) {
   // Allowed explicitly: it serves, with a warning.
   ServerProcess server("remote", {"--listen=0.0.0.0:0", "--allow_insecure_remote"});
   ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
-  EXPECT_TRUE(absl::StrContains(server.Log(), "WARNING: serving plaintext")) << server.Log();
+  EXPECT_TRUE(absl::StrContains(server.Log(), R"("level":"warn")")) << server.Log();
+  EXPECT_TRUE(absl::StrContains(server.Log(), "serving plaintext")) << server.Log();
   server.Signal(SIGTERM);
   const int status = server.Wait(std::chrono::seconds(15));
   ASSERT_NE(status, -1);
@@ -287,6 +206,156 @@ TEST(ServerBinaryTest, ProbeFailsWithoutServer) {
   }
   const std::string log = TempPath("probe_gone.log");
   EXPECT_EQ(RunToExit({SHIPCTL_HEALTH_PROBE_BIN, "--server=" + address, "--timeout_s=0.5"}, log), 1)
+      << ReadFile(log);
+  std::remove(log.c_str());
+}
+
+// The records of a log, each parsed as JSON; a line that is not valid JSON
+// fails the test.
+std::vector<google::protobuf::Struct> JsonRecords(const std::string& log) {
+  std::vector<google::protobuf::Struct> records;
+  for (absl::string_view line : absl::StrSplit(log, '\n', absl::SkipEmpty())) {
+    google::protobuf::Struct record;
+    const auto status = google::protobuf::util::JsonStringToMessage(std::string(line), &record);
+    EXPECT_TRUE(status.ok()) << "not a JSON line: " << line;
+    if (status.ok()) records.push_back(std::move(record));
+  }
+  return records;
+}
+
+std::string Str(const google::protobuf::Struct& record, const std::string& key) {
+  auto it = record.fields().find(key);
+  return it == record.fields().end() ? "" : it->second.string_value();
+}
+
+// The access records ("msg":"rpc") of `method` with final `code`.
+std::vector<google::protobuf::Struct> AccessRecords(
+    const std::vector<google::protobuf::Struct>& records, const std::string& method,
+    const std::string& code) {
+  std::vector<google::protobuf::Struct> out;
+  for (const auto& r : records) {
+    if (Str(r, "msg") == "rpc" && Str(r, "method") == method && Str(r, "code") == code) {
+      out.push_back(r);
+    }
+  }
+  return out;
+}
+
+std::unique_ptr<grpc::ClientContext> WithToken(const std::string& token) {
+  auto ctx = Ctx();
+  ctx->AddMetadata("authorization", "Bearer " + token);
+  return ctx;
+}
+
+// Not on a terminal, the server logs JSON lines; with --access_log=- every
+// call adds a record naming its method, session, principal, code and
+// latency; no token ever appears, whether accepted or refused.
+TEST(ServerBinaryTest, LogsAreJsonLinesWithAnAccessRecordPerCallAndNoToken) {
+  const std::string good = "good-token-0123456789abcdef";
+  const std::string bad = "wrong-token-0123456789abcdef";
+  const std::string tokens = TempPath("access.tokens");
+  {
+    std::ofstream out(tokens);
+    out << good << " alice\n";
+  }
+  ASSERT_EQ(chmod(tokens.c_str(), 0600), 0);
+  ServerProcess server("access", {"--tokens_file=" + tokens, "--access_log=-"});
+  const std::string address = server.WaitForAddress();
+  ASSERT_FALSE(address.empty()) << server.Log();
+  auto stub =
+      v1::ShipControl::NewStub(grpc::CreateChannel(address, grpc::InsecureChannelCredentials()));
+
+  v1::CreateSessionResponse created;
+  ASSERT_TRUE(stub->CreateSession(WithToken(good).get(), StraightLineCreate(), &created).ok());
+  const std::string id = created.session_id();
+  v1::StepReply reply;
+  ASSERT_TRUE(stub->Step(WithToken(good).get(), StepAt(id, 1), &reply).ok());
+  EXPECT_EQ(stub->Step(WithToken(bad).get(), StepAt(id, 2), &reply).error_code(),
+            grpc::StatusCode::UNAUTHENTICATED);
+  v1::GetSessionRequest get;
+  get.set_session_id("no-such-session");
+  v1::SessionInfo info;
+  EXPECT_EQ(stub->GetSession(WithToken(good).get(), get, &info).error_code(),
+            grpc::StatusCode::NOT_FOUND);
+  {
+    auto ctx = WithToken(good);
+    auto stream = stub->Control(ctx.get());
+    for (uint64_t k = 2; k <= 4; ++k) {
+      ASSERT_TRUE(stream->Write(StepAt(id, k)));
+      ASSERT_TRUE(stream->Read(&reply));
+    }
+    stream->WritesDone();
+    EXPECT_TRUE(stream->Finish().ok());
+  }
+  server.Signal(SIGTERM);
+  ASSERT_NE(server.Wait(std::chrono::seconds(15)), -1) << server.Log();
+
+  const std::string log = server.Log();
+  EXPECT_FALSE(absl::StrContains(log, good)) << log;
+  EXPECT_FALSE(absl::StrContains(log, bad)) << log;
+  const std::vector<google::protobuf::Struct> records = JsonRecords(log);
+  ASSERT_FALSE(records.empty()) << log;
+  for (const auto& r : records) {
+    EXPECT_EQ(Str(r, "logger"), "ship_server");
+    EXPECT_FALSE(Str(r, "ts").empty());
+    EXPECT_TRUE(Str(r, "level") == "info" || Str(r, "level") == "warn") << Str(r, "level");
+    EXPECT_FALSE(Str(r, "msg").empty());
+  }
+
+  const auto create = AccessRecords(records, "CreateSession", "OK");
+  ASSERT_EQ(create.size(), 1u) << log;
+  EXPECT_EQ(Str(create[0], "session"), id);
+  EXPECT_EQ(Str(create[0], "principal"), "alice");
+  EXPECT_TRUE(absl::StartsWith(Str(create[0], "peer"), "ipv4:127.0.0.1:")) << Str(create[0], "peer");
+  ASSERT_TRUE(create[0].fields().contains("latency_ms"));
+  EXPECT_GE(create[0].fields().at("latency_ms").number_value(), 0.0);
+
+  const auto step = AccessRecords(records, "Step", "OK");
+  ASSERT_EQ(step.size(), 1u) << log;
+  EXPECT_EQ(Str(step[0], "session"), id);
+  const auto refused = AccessRecords(records, "Step", "UNAUTHENTICATED");
+  ASSERT_EQ(refused.size(), 1u) << log;
+  EXPECT_EQ(Str(refused[0], "principal"), "");
+  EXPECT_EQ(Str(refused[0], "error"), "invalid bearer token");
+  const auto missing = AccessRecords(records, "GetSession", "NOT_FOUND");
+  ASSERT_EQ(missing.size(), 1u) << log;
+  EXPECT_EQ(Str(missing[0], "session"), "no-such-session");
+  const auto stream = AccessRecords(records, "Control", "OK");
+  ASSERT_EQ(stream.size(), 1u) << log;
+  EXPECT_EQ(Str(stream[0], "session"), id);
+  EXPECT_EQ(stream[0].fields().at("steps").number_value(), 3);
+  std::remove(tokens.c_str());
+}
+
+// --log_level drops what is below it; --log_format=text is for people; a bad
+// value is a usage error (exit 2) that names the choices.
+TEST(ServerBinaryTest, LogLevelAndFormatFlags) {
+  {
+    ServerProcess server("warn_only", {"--log_level=warn"});
+    ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
+    server.Signal(SIGTERM);
+    ASSERT_NE(server.Wait(std::chrono::seconds(15)), -1);
+    EXPECT_FALSE(absl::StrContains(server.Log(), "listening")) << server.Log();
+  }
+  {
+    ServerProcess server("text", {"--log_format=text"});
+    const std::string address = server.WaitForAddress();
+    ASSERT_FALSE(address.empty()) << server.Log();
+    server.Signal(SIGTERM);
+    ASSERT_NE(server.Wait(std::chrono::seconds(15)), -1);
+    const std::regex listening("\\d{4}-\\d\\d-\\d\\dT[0-9:.]+Z INFO  ship_server: listening address=" +
+                               address + " transport=plaintext .*");
+    bool found = false;
+    for (absl::string_view line : absl::StrSplit(server.Log(), '\n', absl::SkipEmpty())) {
+      EXPECT_FALSE(absl::StartsWith(line, "{")) << line;
+      found = found || std::regex_match(std::string(line), listening);
+    }
+    EXPECT_TRUE(found) << server.Log();
+  }
+  const std::string log = TempPath("bad_level.log");
+  std::remove(log.c_str());
+  EXPECT_EQ(RunToExit({SHIPCTL_SHIP_SERVER_BIN, "--log_level=loud"}, log), 2);
+  EXPECT_TRUE(absl::StrContains(ReadFile(log), "unknown log level 'loud' (debug, info, warn, error)"))
       << ReadFile(log);
   std::remove(log.c_str());
 }

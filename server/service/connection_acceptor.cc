@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/log.h"
 
 namespace shipctl {
 namespace {
@@ -159,7 +160,7 @@ void ConnectionAcceptor::Log(const std::string& line) {
   if (options_.log) {
     options_.log(line);
   } else {
-    std::fprintf(stderr, "ship_server: %s\n", line.c_str());
+    LogWarning(line);
   }
 }
 

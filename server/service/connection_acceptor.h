@@ -36,7 +36,7 @@ struct ConnectionAcceptorOptions {
   // >= 1: connections handed to gRPC and not yet closed by it.
   int max_connections = 2048;
   int backlog = 1024;
-  // Rate-limited log lines (refusals, accept errors); null: stderr.
+  // Rate-limited log lines (refusals, accept errors); null: logged as warnings (common/log.h).
   std::function<void(const std::string&)> log;
   // Called once, from the accept thread, if accepting cannot go on.
   std::function<void(const std::string&)> on_failure;

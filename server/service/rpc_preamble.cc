@@ -47,7 +47,23 @@ void Slot::Release() {
 
 grpc::Status RpcScope::Done(const absl::Status& status) {
   grpc::Status wire = ToGrpcStatus(status);
-  if (metrics_ != nullptr) metrics_->RecordRpc(method_, wire.error_code(), absl::Now() - start_);
+  const absl::Duration latency = absl::Now() - start_;
+  if (metrics_ != nullptr) metrics_->RecordRpc(method_, wire.error_code(), latency);
+  if (log_access_) {
+    const std::string peer = context_ != nullptr ? context_->peer() : std::string();
+    const absl::string_view code = StatusCodeName(wire.error_code());
+    const double latency_ms = absl::ToDoubleMilliseconds(latency);
+    const absl::string_view method = RpcMethodName(method_);
+    if (method_ == RpcMethod::kControl) {
+      LogAccess({{"method", method}, {"session", session_}, {"principal", principal_},
+                 {"peer", peer}, {"code", code}, {"latency_ms", latency_ms},
+                 {"steps", steps_}, {"error", wire.error_message()}});
+    } else {
+      LogAccess({{"method", method}, {"session", session_}, {"principal", principal_},
+                 {"peer", peer}, {"code", code}, {"latency_ms", latency_ms},
+                 {"error", wire.error_message()}});
+    }
+  }
   return wire;
 }
 

@@ -10,6 +10,7 @@
 #include <atomic>
 #include <functional>
 #include <memory>
+#include <type_traits>
 #include <string>
 #include <utility>
 
@@ -17,6 +18,7 @@
 #include "absl/status/statusor.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "common/log.h"
 #include "control/step_budget.h"
 #include <grpcpp/grpcpp.h>
 
@@ -67,18 +69,36 @@ class Slot {
   std::atomic<int>* count_;
 };
 
-// Times one RPC from its construction and counts it by its final code.
+// Times one RPC from its construction, counts it by its final code, and
+// writes its access-log record (common/log.h) when an access log is on:
+// method, session, principal, peer, code, latency, and for a stream its
+// steps; an error's message too (messages never quote a token).
 class RpcScope {
  public:
-  RpcScope(Metrics* metrics, RpcMethod method)
-      : metrics_(metrics), method_(method), start_(absl::Now()) {}
+  // `context` (may be null) gives the peer; it must outlive Done.
+  RpcScope(Metrics* metrics, RpcMethod method, const grpc::ServerContextBase* context = nullptr)
+      : metrics_(metrics), method_(method), context_(context), start_(absl::Now()) {}
+  // What the access record says of the call, once known (the session of a
+  // stream is that of its last step).
+  void set_session(const std::string& session_id) {
+    if (log_access_) session_ = session_id;
+  }
+  void set_principal(const std::string& principal) {
+    if (log_access_) principal_ = principal;
+  }
+  void count_step() { ++steps_; }
   // Records the call once, and returns its status for the wire.
   grpc::Status Done(const absl::Status& status);
 
  private:
   Metrics* const metrics_;
   const RpcMethod method_;
+  const grpc::ServerContextBase* const context_;
   const absl::Time start_;
+  const bool log_access_ = AccessLogEnabled();
+  std::string session_;
+  std::string principal_;
+  int64_t steps_ = 0;
 };
 
 // The checks every ShipControl call passes before any work, and who it is
@@ -139,7 +159,8 @@ inline void HandOff([[maybe_unused]] const void* reactor) {
 class UnaryReactor final : public grpc::ServerUnaryReactor {
  public:
   UnaryReactor(grpc::CallbackServerContext* context, Metrics* metrics, RpcMethod method)
-      : context_(context), rpc_(metrics, method) {}
+      : context_(context), rpc_(metrics, method, context) {}
+  RpcScope& rpc() { return rpc_; }
   // The retry hint of `status`, its metrics, then Finish. Touches nothing of
   // the call afterwards.
   void Done(const absl::Status& status);
@@ -162,17 +183,20 @@ absl::Status ExecutorBusy(const RpcExecutor& executor);
 // `body(const Caller&) -> absl::Status`, which fills the response, on
 // `executor` (refused at once when its threads are busy); then Done. The
 // body may use the request, the response and `context` (the call is not
-// finished while it runs).
+// finished while it runs). A body may take the call's RpcScope as a second
+// argument, to name the session for the access log (a Step's, a created one).
 template <typename Body>
 grpc::ServerUnaryReactor* ServeUnary(const RpcGate& gate, RpcExecutor& executor,
                                      grpc::CallbackServerContext* context, RpcMethod method,
                                      const std::string* session_id, Body body) {
   auto* reactor = new UnaryReactor(context, gate.metrics(), method);
+  if (session_id != nullptr) reactor->rpc().set_session(*session_id);
   absl::StatusOr<Caller> caller = gate.Admit(*context, method);
   if (!caller.ok()) {
     reactor->Done(caller.status());
     return reactor;
   }
+  reactor->rpc().set_principal(caller->principal);
   if (session_id != nullptr) {
     if (absl::Status s = RequireSessionId(*session_id); !s.ok()) {
       reactor->Done(s);
@@ -181,7 +205,12 @@ grpc::ServerUnaryReactor* ServeUnary(const RpcGate& gate, RpcExecutor& executor,
   }
   const bool started =
       executor.Start([reactor, caller = *std::move(caller), body = std::move(body)]() mutable {
-        const absl::Status status = body(static_cast<const Caller&>(caller));
+        absl::Status status;
+        if constexpr (std::is_invocable_v<Body&, const Caller&, RpcScope&>) {
+          status = body(static_cast<const Caller&>(caller), reactor->rpc());
+        } else {
+          status = body(static_cast<const Caller&>(caller));
+        }
         // The client may send its next call as soon as it has this reply.
         RpcExecutor::ReleaseCurrentTask();
         reactor->Done(status);

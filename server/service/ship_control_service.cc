@@ -40,12 +40,13 @@ grpc::ServerUnaryReactor* ShipControlService::CreateSession(grpc::CallbackServer
                                                             const v1::CreateSessionRequest* request,
                                                             v1::CreateSessionResponse* response) {
   return Serve(context, RpcMethod::kCreateSession, nullptr,
-               [this, request, response](const Caller& caller) {
+               [this, request, response](const Caller& caller, RpcScope& rpc) {
                  absl::StatusOr<v1::CreateSessionResponse> created = sessions_->Create(
                      *request, caller.principal, gate_.QuotaFor(caller.principal).max_sessions);
                  if (metrics_ != nullptr && IsQuotaExceeded(created.status())) {
                    metrics_->RecordShed(RpcMethod::kCreateSession, ShedReason::kPrincipalSessions);
                  }
+                 if (created.ok()) rpc.set_session(created->session_id());
                  return SetOr(std::move(created), response);
                });
 }
@@ -99,7 +100,8 @@ grpc::ServerUnaryReactor* ShipControlService::Step(grpc::CallbackServerContext* 
                                                    v1::StepReply* response) {
   // The session id is checked in RunStep, after the step's shedding.
   return Serve(context, RpcMethod::kStep, nullptr,
-               [this, context, request, response](const Caller& caller) {
+               [this, context, request, response](const Caller& caller, RpcScope& rpc) {
+                 rpc.set_session(request->session_id());
                  const control::StepBudget budget = CallBudget(*context);
                  const control::ScopedStepBudget scoped(&budget);
                  return SetOr(RunStep(*request, StepTransport::kUnary, caller), response);
@@ -119,7 +121,9 @@ class ShipControlService::ControlReactor final
     : public grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply> {
  public:
   ControlReactor(ShipControlService* service, grpc::CallbackServerContext* context)
-      : service_(service), context_(context), rpc_(service->metrics_, RpcMethod::kControl) {
+      : service_(service),
+        context_(context),
+        rpc_(service->metrics_, RpcMethod::kControl, context) {
     // Once per stream: every step on it acts for this caller.
     absl::StatusOr<Caller> caller = service_->gate_.Admit(*context_, RpcMethod::kControl);
     if (!caller.ok()) {
@@ -127,6 +131,7 @@ class ShipControlService::ControlReactor final
       return;
     }
     caller_ = *std::move(caller);
+    rpc_.set_principal(caller_.principal);
     stream_slot_.emplace(&service_->open_streams_, service_->limits_.max_streams);
     if (!stream_slot_->acquired()) {
       if (Metrics* metrics = service_->metrics_) {
@@ -196,6 +201,8 @@ class ShipControlService::ControlReactor final
       const control::ScopedStepBudget scoped(&budget);
       reply = service_->RunStep(request_, StepTransport::kStream, caller_);
     }
+    rpc_.set_session(request_.session_id());
+    if (reply.ok()) rpc_.count_step();
     // The client may send its next call as soon as it has this reply.
     RpcExecutor::ReleaseCurrentTask();
     if (!reply.ok()) {
@@ -297,7 +304,8 @@ grpc::ServerUnaryReactor* ShipControlService::ImportSession(grpc::CallbackServer
                                                             const v1::ImportSessionRequest* request,
                                                             v1::ImportSessionResponse* response) {
   return Serve(context, RpcMethod::kImportSession, nullptr,
-               [this, request, response](const Caller& caller) -> absl::Status {
+               [this, request, response](const Caller& caller, RpcScope& rpc) -> absl::Status {
+                 rpc.set_session(request->snapshot().session_id());
                  if (!request->has_snapshot()) {
                    return absl::InvalidArgumentError("snapshot is required");
                  }

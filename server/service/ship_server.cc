@@ -16,6 +16,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
+#include "common/log.h"
 #include <grpc/grpc.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
@@ -74,8 +75,9 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
   return absl::OkStatus();
 }
 
-// Persistence problems are not fatal to serving; they go to stderr.
-void LogLine(const std::string& line) { std::fprintf(stderr, "ship_server: %s\n", line.c_str()); }
+// Persistence, store and listener problems are not fatal to serving; they
+// are logged as warnings.
+void LogLine(const std::string& line) { LogWarning(line); }
 
 std::string DefaultReplicaId() {
   char host[256] = {};
@@ -398,7 +400,11 @@ void ShipServer::SetStoreUp(bool up) {
   std::lock_guard<std::mutex> lock(health_mu_);
   if (up == store_up_) return;
   store_up_ = up;
-  LogLine(up ? "session store reachable again: ready" : "session store unreachable: not ready");
+  if (up) {
+    LogInfo("session store reachable again: ready");
+  } else {
+    LogWarning("session store unreachable: not ready");
+  }
   if (draining_ || !health_started_) return;
   if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
     health->SetServingStatus("", up);
