@@ -105,4 +105,4 @@ target_link_libraries(shipctl_common_grpc PUBLIC shipctl_common shipctl_health_p
 add_library(shipctl_log STATIC ${CMAKE_CURRENT_SOURCE_DIR}/log.cc)
 target_include_directories(shipctl_log PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>)
 target_link_libraries(shipctl_log PUBLIC absl::status absl::statusor absl::strings absl::time
-  absl::span PRIVATE spdlog::spdlog absl::synchronization)
+  absl::span PRIVATE spdlog::spdlog Threads::Threads)

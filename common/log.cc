@@ -8,13 +8,13 @@
 #include <cmath>
 #include <memory>
 #include <mutex>
+#include <shared_mutex>
 #include <utility>
 #include <vector>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
-#include "absl/synchronization/mutex.h"
 #include "spdlog/details/log_msg.h"
 #include "spdlog/formatter.h"
 #include "spdlog/logger.h"
@@ -229,16 +229,18 @@ std::shared_ptr<spdlog::logger> MakeLogger(const std::string& name, spdlog::sink
   return logger;
 }
 
-absl::Mutex logs_mutex;
-Logs* logs ABSL_GUARDED_BY(logs_mutex) = nullptr;
+// std::shared_mutex, not absl::Mutex: ThreadSanitizer intercepts the former's
+// pthread calls but cannot see inside Debian's uninstrumented libabsl.
+std::shared_mutex logs_mutex;
+Logs* logs = nullptr;  // guarded by logs_mutex
 
 // The logs in effect, set up with the defaults on first use.
 Logs Current() {
   {
-    absl::ReaderMutexLock lock(&logs_mutex);
+    std::shared_lock lock(logs_mutex);
     if (logs != nullptr) return *logs;
   }
-  absl::MutexLock lock(&logs_mutex);
+  std::unique_lock lock(logs_mutex);
   if (logs == nullptr) {
     logs = new Logs;  // never freed: records may be written until exit
     logs->format = LogFormat::kText;
@@ -308,7 +310,7 @@ absl::Status InitLogging(const LogOptions& options) {
   } catch (const spdlog::spdlog_ex& e) {
     return absl::UnavailableError(absl::StrCat("cannot set up the logs: ", e.what()));
   }
-  absl::MutexLock lock(&logs_mutex);
+  std::unique_lock lock(logs_mutex);
   if (logs == nullptr) logs = new Logs;
   *logs = std::move(next);
   return absl::OkStatus();
