@@ -42,7 +42,9 @@ struct LocalFit {
   Vector2d tau;
 };
 
-absl::Status CheckOptions(const IdentificationOptions& o) {
+}  // namespace
+
+absl::Status CheckIdentificationOptions(const IdentificationOptions& o) {
   auto positive = [](double v) { return std::isfinite(v) && v > 0; };
   if (!(o.validation_fraction >= 0.1 && o.validation_fraction <= 0.5)) {
     return absl::InvalidArgumentError("validation_fraction must be in [0.1, 0.5]");
@@ -59,6 +61,8 @@ absl::Status CheckOptions(const IdentificationOptions& o) {
   }
   return absl::OkStatus();
 }
+
+namespace {
 
 absl::StatusOr<Log> Prepare(absl::Span<const IdentificationSample> samples) {
   Log log;
@@ -624,7 +628,7 @@ double IdentifiedParameter(const ShipParams& p, int i) {
 
 absl::StatusOr<IdentificationResult> IdentifyShip(absl::Span<const IdentificationSample> samples,
                                                   const IdentificationOptions& options) {
-  if (absl::Status s = CheckOptions(options); !s.ok()) return s;
+  if (absl::Status s = CheckIdentificationOptions(options); !s.ok()) return s;
   absl::StatusOr<Log> prepared = Prepare(samples);
   if (!prepared.ok()) return prepared.status();
   const Log& log = *prepared;

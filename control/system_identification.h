@@ -125,6 +125,12 @@ struct IdentificationResult {
   int iterations = 0;  // Levenberg-Marquardt iterations
 };
 
+// OK, or InvalidArgument naming the option out of its range (validation
+// fraction in [0.1, 0.5]; segment, smoothing window, integration step and
+// standard-error limit finite and > 0; at least one iteration). IdentifyShip
+// checks the same first.
+absl::Status CheckIdentificationOptions(const IdentificationOptions& options);
+
 // Identifies the model from a log.
 // InvalidArgument: fewer than kMinIdentificationSamples samples with a pose,
 // shorter than kMinIdentificationDurationS, a non-finite value, time not

@@ -72,6 +72,9 @@ int main(int argc, char** argv) {
   }
   options.validation_fraction = absl::GetFlag(FLAGS_validation_fraction);
   options.segment_s = absl::GetFlag(FLAGS_segment_s);
+  if (absl::Status s = shipctl::control::CheckIdentificationOptions(options); !s.ok()) {
+    return Fail(absl::StrCat("bad option: ", s.message()));  // a usage error: exit 2
+  }
 
   shipctl::sim::v1::VesselProfile vessel;
   const std::string vessel_path = absl::GetFlag(FLAGS_vessel);

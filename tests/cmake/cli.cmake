@@ -37,6 +37,9 @@ shipctl_cli_test(ship_sim_bad_controller 2 - ship_sim --in_process
 shipctl_cli_test(ship_load_bad_value 2 - ship_load --sessions=x)
 shipctl_cli_test(ship_health_probe_bad_value 2 - ship_health_probe --timeout_s=-1)
 shipctl_cli_test(ship_server_stray_argument 2 - ship_server extra)
+shipctl_cli_test(ship_server_bad_log_level 2 - ship_server --log_level=loud)
+shipctl_cli_test(ship_identify_bad_option 2 -
+  ship_identify --log=/nonexistent.csv --out=/dev/null --validation_fraction=2)
 
 # Missing required flags.
 shipctl_cli_test(ship_client_missing_session 2 - ship_client get)
