@@ -7,8 +7,8 @@
 set -euo pipefail
 build=$1 src=$2
 work=$(mktemp -d)
-pid=
-trap '[[ -n $pid ]] && { kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; }; rm -rf "$work"' EXIT
+pids=()
+trap 'kill "${pids[@]}" 2>/dev/null || true; wait 2>/dev/null || true; rm -rf "$work"' EXIT
 prefix=$work/prefix
 cmake --install "$build" --prefix "$prefix" >"$work/install.log" || { cat "$work/install.log"; exit 1; }
 for f in bin/ship_server bin/ship_sim bin/ship_client include/shipctl/client/ship_control_client.h \
@@ -23,10 +23,9 @@ cmake --build "$work/consumer" >"$work/build.log" 2>&1 || { cat "$work/build.log
 if grep -q -- "-I$build\|-I$src" "$work/consumer/build.ninja"; then
   echo "the consumer reached into the source or build tree"; exit 1
 fi
-"$prefix/bin/ship_server" --listen=127.0.0.1:0 --port_file="$work/port" 2>"$work/server.log" &
-pid=$!
-for _ in $(seq 100); do [[ -s "$work/port" ]] && break; sleep 0.1; done
-[[ -s "$work/port" ]] || { echo "server did not start"; cat "$work/server.log"; exit 1; }
-out=$("$work/consumer/example_client" "$(cat "$work/port")")
+server_bin=$prefix/bin/ship_server
+source "$src/tests/testing/server.sh"
+start_server server 127.0.0.1:0
+out=$("$work/consumer/example_client" "$server_addr")
 echo "$out"
 [[ $(grep -c "surge .* N  yaw .* N m" <<<"$out") == 10 ]] || { echo "expected 10 steps"; exit 1; }

@@ -45,16 +45,9 @@ for _ in $(seq 200); do
 done
 grep -q "Ready to accept connections" "$work/redis.log" || fail "redis-server did not start"
 
-"$server_bin" --listen=127.0.0.1:0 --port_file="$work/server.port" \
-  --metrics_listen=127.0.0.1:0 --session_store="redis://127.0.0.1:$redis_port" 2>"$work/server.log" &
-pids+=($!)
-server_pid=$!
-for _ in $(seq 600); do
-  [[ -s $work/server.port ]] && break
-  kill -0 "$server_pid" 2>/dev/null || fail "ship_server exited at start"
-  sleep 0.05
-done
-[[ -s $work/server.port ]] || fail "ship_server did not start"
+source "$(dirname "$0")/testing/server.sh"
+start_server server 127.0.0.1:0 --metrics_listen=127.0.0.1:0 \
+  --session_store="redis://127.0.0.1:$redis_port"
 # The bound metrics address is in the log (JSON lines): {"msg":"metrics endpoint","url":"http://HOST:PORT/metrics"}.
 metrics_url=$(sed -n 's|.*"msg":"metrics endpoint","url":"\(http://[^"]*/metrics\)".*|\1|p' "$work/server.log")
 [[ -n $metrics_url ]] || fail "ship_server did not say where its metrics are"
@@ -68,7 +61,7 @@ scrape "$work/at_start.txt"
 
 sed 's/^duration_s: .*/duration_s: 20/; s/^metrics_start_s: .*/metrics_start_s: 0/' \
   "$src/sim/scenarios/paper.textproto" >"$work/short.textproto"
-"$sim_bin" --scenario="$work/short.textproto" --server="$(cat "$work/server.port")" --quiet \
+"$sim_bin" --scenario="$work/short.textproto" --server="$server_addr" --quiet \
   2>"$work/sim.log" || fail "ship_sim --server failed"
 scrape "$work/after_steps.txt"
 grep -q '^shipctl_steps_total{.*code="OK".*} [1-9]' "$work/after_steps.txt" ||

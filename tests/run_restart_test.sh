@@ -42,29 +42,8 @@ fail() {
   exit 1
 }
 
-# start_server NAME LISTEN [FLAGS...]: starts ship_server, waits for its port
-# file; sets server_pid and server_addr.
-start_server() {
-  local name=$1 listen=$2
-  shift 2
-  rm -f "$work/$name.port"
-  "$server_bin" --listen="$listen" --port_file="$work/$name.port" "$@" 2>>"$work/$name.log" &
-  server_pid=$!
-  pids+=("$server_pid")
-  for _ in $(seq 600); do
-    [[ -s "$work/$name.port" ]] && break
-    kill -0 "$server_pid" 2>/dev/null || fail "ship_server $name exited at start"
-    sleep 0.05
-  done
-  [[ -s "$work/$name.port" ]] || fail "ship_server $name did not start"
-  server_addr=$(cat "$work/$name.port")
-}
-
-# stop_server PID: SIGTERM and wait; the exit status must be 0.
-stop_server() {
-  kill -TERM "$1"
-  wait "$1" || fail "ship_server (pid $1) exited with status $?"
-}
+# start_server NAME LISTEN [FLAGS...], stop_server PID.
+source "$(dirname "$0")/testing/server.sh"
 
 # Simulated time of the last complete line of a ship_sim CSV (0 if none).
 sim_time() {

@@ -6,12 +6,11 @@
 set -euo pipefail
 server_bin=$1 sim_bin=$2 scenario=$3
 work=$(mktemp -d)
-trap 'kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; rm -rf "$work"' EXIT
-"$server_bin" --listen=127.0.0.1:0 --port_file="$work/port" 2>"$work/server.log" &
-pid=$!
-for _ in $(seq 100); do [[ -s "$work/port" ]] && break; sleep 0.1; done
-[[ -s "$work/port" ]] || { echo "server did not start"; cat "$work/server.log"; exit 1; }
-"$sim_bin" --scenario="$scenario" --server="$(cat "$work/port")" --report_json="$work/remote.json" --quiet
+pids=()
+trap 'kill "${pids[@]}" 2>/dev/null || true; wait 2>/dev/null || true; rm -rf "$work"' EXIT
+source "$(dirname "$0")/testing/server.sh"
+start_server server 127.0.0.1:0
+"$sim_bin" --scenario="$scenario" --server="$server_addr" --report_json="$work/remote.json" --quiet
 "$sim_bin" --scenario="$scenario" --in_process --report_json="$work/local.json" --quiet
 # The remote run also measures round trips; the in-process one cannot.
 grep -q '"rtt_us"' "$work/remote.json" || { echo "the remote report has no rtt_us"; exit 1; }
