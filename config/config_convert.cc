@@ -274,6 +274,11 @@ absl::StatusOr<v1::ControllerConfig> EffectiveControllerConfig(const v1::Control
     return absl::InvalidArgumentError(absl::StrCat("control horizon Nc (", m.control_horizon(),
                                                    ") must not exceed N (", m.horizon(), ")"));
   }
+  if (m.drift_angle_reference() && m.linearization() != v1::LINEARIZATION_MODE_LTV) {
+    return absl::InvalidArgumentError(
+        "mpc.drift_angle_reference is for LINEARIZATION_MODE_LTV; the PAPER modes keep the "
+        "paper's reference (the path tangent)");
+  }
   // Each evaluation is a prediction over the horizon: bound the work per step.
   if (uint64_t{m.ga().population()} * m.ga().generations() > kMaxGaEvaluations) {
     return absl::InvalidArgumentError(
@@ -422,6 +427,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   m.ga.generations = static_cast<int>(c.mpc().ga().generations());
   m.ga.seed = c.mpc().ga().seed();
   m.compensate = c.estimator().compensate();
+  m.drift_angle_reference = c.mpc().drift_angle_reference();
   m.gate = ToPoseGateConfig(c);
 
   std::unique_ptr<control::DisturbanceEstimator> estimator;

@@ -313,6 +313,16 @@ const Parameter kParameters[] = {
      .default_value = v1::SOLVER_KIND_QP,
      .doc = "QP: exact dense dual active-set QP; GA: genetic algorithm (the paper's section "
             "3.5)."},
+    {.path = "mpc.drift_angle_reference",
+     .unset = Unset::kAbsent,
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return c.mpc().linearization() == v1::LINEARIZATION_MODE_LTV ? 1.0 : 0.0;
+         },
+     .rule = "true in LTV mode, false in the PAPER modes",
+     .doc = "Heading reference = path tangent - the hull's steady-turn drift angle (the "
+            "heading it has while turning; 0 on straight legs) instead of the tangent; LTV "
+            "mode only."},
     {.path = "mpc.qp.max_iterations",
      .derive =
          [](const v1::ControllerConfig& c) {
@@ -896,6 +906,7 @@ std::string ConfigurationReferenceMarkdown() {
       kMaxSurgeAccelerationMps2,
       " m/s^2; max |yaw bound| / `ship.m33_kgm2` <= ", kMaxYawAccelerationRadps2, " rad/s^2.\n",
       "- `mpc.control_horizon` <= `mpc.horizon`.\n", "- `mpc.q`: not all zero.\n",
+      "- `mpc.drift_angle_reference` only with `mpc.linearization` LTV.\n",
       "- `mpc.ga.population` x `mpc.ga.generations` <= ", kMaxGaEvaluations,
       "; the session also bounds population x (generations + 1) x control_horizon^2 "
       "(session/session.h, kMaxGaWork).\n");

@@ -9,6 +9,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "control/angles.h"
+#include "control/ship_model.h"
 
 namespace shipctl::control {
 namespace {
@@ -51,6 +52,9 @@ absl::Status MpcTuning::Validate() const {
 
 absl::Status MpcConfig::Validate() const {
   if (absl::Status s = prediction.Validate(); !s.ok()) return s;
+  if (drift_angle_reference && prediction.mode != LinearizationMode::kLtv) {
+    return absl::InvalidArgumentError("drift_angle_reference is for the LTV mode only");
+  }
   if (absl::Status s = gate.Validate(); !s.ok()) return s;
   return tuning.Validate();
 }
@@ -88,6 +92,9 @@ MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObser
   u_plan_.assign(n, Vector2d::Zero());
   u_nominal_.assign(n, Vector2d::Zero());
   ref_.setZero(3 * n);
+  ref_pose_.assign(n, Vector3d::Zero());
+  ref_speed_.assign(n, 0.0);
+  ref_yaw_rate_.assign(n, 0.0);
   qdiag_.setZero(3 * n);
   hs_.setZero(3 * n, 2 * nc);
   hq_.setZero(2 * nc, 3 * n);
@@ -319,12 +326,32 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   ref_now[2] += psi_shift;
   const Vector3d shaping = config_.tuning.reference_gain * error_prev_;
   for (int i = 0; i < n; ++i) {
-    Vector3d r =
-        in.preview != nullptr ? (*in.preview)[i] : reference_->Sample(in.t + (i + 1) * ta).pose;
+    ReferenceSample rs;
     if (in.preview != nullptr) {
-      r[2] = UnwrapNear(r[2], i == 0 ? ref_now[2] : ref_[3 * (i - 1) + 2]);
+      rs.pose = (*in.preview)[i];
+      rs.pose[2] = UnwrapNear(rs.pose[2], i == 0 ? ref_now[2] : ref_pose_[i - 1][2]);
     } else {
-      r[2] += psi_shift;
+      rs = reference_->Sample(in.t + (i + 1) * ta);
+      rs.pose[2] += psi_shift;
+    }
+    ref_pose_[i] = rs.pose;
+    ref_speed_[i] = rs.speed;
+    ref_yaw_rate_[i] = rs.yaw_rate;
+  }
+  if (in.preview != nullptr && n >= 2) {
+    // A preview carries poses only: speed and yaw rate from its differences
+    // (the forward one for the first pose, the backward one after).
+    for (int i = 0; i < n; ++i) {
+      const int a = i == 0 ? 0 : i - 1;
+      const int b = i == 0 ? 1 : i;
+      ref_speed_[i] = (ref_pose_[b].head<2>() - ref_pose_[a].head<2>()).norm() / ta;
+      ref_yaw_rate_[i] = (ref_pose_[b][2] - ref_pose_[a][2]) / ta;
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    Vector3d r = ref_pose_[i];
+    if (config_.drift_angle_reference) {
+      r[2] -= SteadyTurnDriftAngle(config_.prediction.ship, ref_speed_[i], ref_yaw_rate_[i]);
     }
     ref_.segment<3>(3 * i) = r - shaping;  // section 3.5: r = eta_ref - K' e_k
   }

@@ -96,6 +96,9 @@ struct MpcConfig {
   QpSolverSettings qp;
   GaSolverSettings ga;
   bool compensate = true;  // step 7: apply u - d_hat
+  // LTV only: subtract the hull's steady-turn drift angle from the reference
+  // heading (SteadyTurnDriftAngle, ship_model.h).
+  bool drift_angle_reference = false;
   PoseGateConfig gate;     // outlier rejection and recovery in front of the observer
 
   absl::Status Validate() const;
@@ -164,6 +167,9 @@ class MpcController : public Controller {
   std::vector<Vector2d> u_plan_;     // N inputs of the last solution (SI)
   std::vector<Vector2d> u_nominal_;  // shifted plan for the next linearisation
   Eigen::VectorXd ref_;              // stacked reference r (3N)
+  std::vector<Vector3d> ref_pose_;   // the reference poses of the horizon, unwrapped
+  std::vector<double> ref_speed_;    // their along-path speed, m/s
+  std::vector<double> ref_yaw_rate_;  // and yaw rate, rad/s
   Eigen::VectorXd qdiag_;            // stacked Q (3N)
   Eigen::MatrixXd hs_;               // H scaled to kInputScale units
   Eigen::MatrixXd hq_;               // hs' * Q

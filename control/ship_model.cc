@@ -1,6 +1,7 @@
 #include "control/ship_model.h"
 
 #include <cmath>
+#include <algorithm>
 
 namespace shipctl::control {
 
@@ -146,6 +147,18 @@ Matrix6d BilinearA(const ShipParams& p, const Vector6d& x) {
   const Vector3d minv(1.0 / p.m11, 1.0 / p.m22, 1.0 / p.m33);
   a.block<3, 3>(3, 3) = -(minv.asDiagonal() * cd);
   return a;
+}
+
+double SteadyTurnDriftAngle(const ShipParams& p, double speed, double yaw_rate) {
+  const double u = std::max(speed, 0.1);
+  const double c = (p.m11 * u + p.d23) * yaw_rate;  // Coriolis + the yaw rate's sway damping
+  double v = -c / p.d22;
+  if (p.dv_quad > 0) {
+    // dv |v| v + d22 v + c = 0: the root with v of the opposite sign to c.
+    const double a = std::abs(c);
+    v = -std::copysign(2 * a / (p.d22 + std::sqrt(p.d22 * p.d22 + 4 * p.dv_quad * a)), c);
+  }
+  return std::atan2(v, u);
 }
 
 Matrix62d InputMatrixB(const ShipParams& p) {

@@ -46,6 +46,17 @@ ShipJacobians ShipDynamicsJacobians(const ShipParams& p, const Vector6d& x);
 Matrix6d BilinearA(const ShipParams& p, const Vector6d& x);
 Matrix62d InputMatrixB(const ShipParams& p);
 
+// The drift angle beta of a steady turn, rad: an underactuated hull that
+// turns at `yaw_rate` (rad/s) with surge speed `speed` (m/s) slides sideways
+// at the sway speed v that balances the sway equation with no sway input,
+//   m11 u r + d22 v + d23 r + dv_quad |v| v = 0,
+// and its course runs at beta = atan2(v, u) from its heading. A heading
+// reference that follows a path's tangent (its course) asks the hull for
+// heading - course = 0, which it cannot hold while turning; psi = tangent -
+// beta is the heading it has there. Straight (r = 0): exactly 0. Speeds below
+// 0.1 m/s are taken as 0.1 m/s (beta stays bounded as u -> 0).
+double SteadyTurnDriftAngle(const ShipParams& p, double speed, double yaw_rate);
+
 }  // namespace shipctl::control
 
 #endif  // SHIPCTL_CONTROL_SHIP_MODEL_H_

@@ -220,6 +220,26 @@ TEST(ConfigConvertTest, PaperModeIsNotDelayCompensatedByDefault) {
   EXPECT_FALSE(Effective(l).estimator().delay_compensated());
 }
 
+TEST(ConfigConvertTest, DriftAngleReferenceIsTheLtvDefaultAndRefusedInPaperModes) {
+  EXPECT_TRUE(Effective(v1::ControllerConfig()).mpc().drift_angle_reference());
+  v1::ControllerConfig off;
+  off.mutable_mpc()->set_drift_angle_reference(false);
+  EXPECT_FALSE(Effective(off).mpc().drift_angle_reference());
+  for (const auto mode : {v1::LINEARIZATION_MODE_PAPER, v1::LINEARIZATION_MODE_PAPER_JACOBIAN}) {
+    v1::ControllerConfig c;
+    c.mutable_mpc()->set_linearization(mode);
+    const v1::ControllerConfig e = Effective(c);
+    ASSERT_TRUE(e.mpc().has_drift_angle_reference());
+    EXPECT_FALSE(e.mpc().drift_angle_reference());
+    c.mutable_mpc()->set_drift_angle_reference(true);
+    const absl::StatusOr<v1::ControllerConfig> refused = EffectiveControllerConfig(c);
+    EXPECT_EQ(refused.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(refused.status().message(),
+              "mpc.drift_angle_reference is for LINEARIZATION_MODE_LTV; the PAPER modes keep "
+              "the paper's reference (the path tangent)");
+  }
+}
+
 TEST(ConfigConvertTest, ExplicitValuesAreKept) {
   v1::ControllerConfig c;
   c.set_sample_time_s(0.25);

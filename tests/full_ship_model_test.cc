@@ -244,4 +244,36 @@ TEST(FullShipModelTest, TheMpcWithTheFullModelTracksAFullModelPlant) {
 }
 
 }  // namespace
+// A hull held at constant inputs settles into a steady turn; the angle
+// between its course and its heading there is SteadyTurnDriftAngle at its
+// settled surge speed and yaw rate: on the diagonal model, with the
+// couplings and quadratic drag, turning either way, and 0 on a straight run.
+TEST(FullShipModelTest, SteadyTurnDriftAngleIsTheSettledTurnsCourseMinusHeading) {
+  ShipParams sway_quad = FullShip();
+  sway_quad.d23 = 0;
+  for (const ShipParams& p : {ShipParams(), FullShip(), sway_quad}) {
+    for (const double yaw_nm : {2e5, -1.5e5, 0.0}) {
+      Vector6d x = Vector6d::Zero();
+      x[kU] = 4;
+      const Vector2d tau(1e5, yaw_nm);
+      const double dt = 0.05;
+      for (int k = 0; k < 40000; ++k) {  // 2000 s, many times every time constant
+        const Vector6d k1 = ShipDynamics(p, x, tau);
+        const Vector6d k2 = ShipDynamics(p, x + 0.5 * dt * k1, tau);
+        const Vector6d k3 = ShipDynamics(p, x + 0.5 * dt * k2, tau);
+        const Vector6d k4 = ShipDynamics(p, x + dt * k3, tau);
+        x += dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+      }
+      ASSERT_LT(ShipDynamics(p, x, tau).tail<3>().norm(), 1e-9) << "not settled";
+      const double beta = SteadyTurnDriftAngle(p, x[kU], x[kR]);
+      EXPECT_NEAR(beta, std::atan2(x[kV], x[kU]), 1e-9) << yaw_nm;
+      if (yaw_nm == 0) {
+        EXPECT_EQ(beta, 0.0);
+      } else {
+        EXPECT_GT(std::abs(beta), 1e-3) << yaw_nm;  // the check has something to check
+      }
+    }
+  }
+}
+
 }  // namespace shipctl::control

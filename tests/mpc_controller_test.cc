@@ -5,10 +5,12 @@
 // step.
 #include "control/mpc_controller.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <limits>
 #include <memory>
+#include <numbers>
 #include <string>
 #include <vector>
 
@@ -35,6 +37,8 @@ struct Options {
   Vector2d rate_max = Vector2d::Zero();
   int qp_max_iterations = 200;
   bool with_reference = true;
+  bool drift_angle_reference = false;
+  std::shared_ptr<const Reference> reference;  // null: StraightLine()
 };
 
 MpcConfig MakeConfig(const Options& o) {
@@ -45,6 +49,7 @@ MpcConfig MakeConfig(const Options& o) {
   c.tuning.rate_max = o.rate_max;
   c.solver = o.solver;
   c.qp.max_iterations = o.qp_max_iterations;
+  c.drift_angle_reference = o.drift_angle_reference;
   return c;
 }
 
@@ -73,7 +78,10 @@ std::unique_ptr<MpcController> MakeController(const Options& o) {
     estimator = std::make_unique<DisturbanceEstimator>(dc);
   }
   auto ctl = MpcController::Create(config, std::move(observer), std::move(estimator),
-                                   o.with_reference ? StraightLine() : nullptr, std::move(delayed));
+                                   !o.with_reference ? nullptr
+                                   : o.reference    ? o.reference
+                                                    : StraightLine(),
+                                   std::move(delayed));
   EXPECT_TRUE(ctl.ok()) << ctl.status();
   return ctl.ok() ? std::move(*ctl) : nullptr;
 }
@@ -516,6 +524,43 @@ TEST(MpcControllerTest, PreviewEqualToThePathGivesTheSameStep) {
   }
   EXPECT_LT(std::abs(c.x()[kY]), 10.0);
   EXPECT_GT(c.x()[kX], 20.0);
+}
+
+// On a circle the drift-angle reference changes the step (the heading
+// reference is the tangent minus the hull's drift angle), and a preview of
+// the same path gives the same step: its speed and yaw rate come from the
+// differences of its poses, which on an arc are the path's to ~1e-5.
+TEST(MpcControllerTest, DriftAngleReferenceFromAPathOrItsPreviewGivesTheSameStep) {
+  auto arc = SegmentPath::Create(Vector3d::Zero(), 0.0,
+                                 {ArcSegmentSpec{200.0, 2 * std::numbers::pi, 4.0}});
+  ASSERT_TRUE(arc.ok()) << arc.status();
+  const std::shared_ptr<const Reference> path(std::move(*arc));
+  Options on;
+  on.reference = path;
+  on.drift_angle_reference = true;
+  Options off = on;
+  off.drift_angle_reference = false;
+  Loop a(MakeController(on)), b(MakeController(on)), c(MakeController(off));
+  std::vector<Vector3d> preview(20);
+  double largest_change = 0;
+  for (int k = 0; k < 60; ++k) {
+    StepInput in = b.Input();
+    for (int i = 0; i < 20; ++i) preview[i] = path->Sample(in.t + (i + 1) * 0.5).pose;
+    in.preview = &preview;
+    ASSERT_TRUE(a.Step().ok());
+    ASSERT_TRUE(b.Step(in).ok());
+    for (int i = 0; i < 2; ++i) {
+      EXPECT_NEAR(a.result().applied[i], b.result().applied[i], 1e-3 * 3e5) << k;
+    }
+    ASSERT_TRUE(c.ctl().Step(a.Input(), &c.mutable_result()).ok());
+    largest_change = std::max(largest_change,
+                              std::abs(c.result().applied[1] - a.result().applied[1]));
+  }
+  EXPECT_GT(largest_change, 1e3) << "the drift angle changed no yaw moment";
+  // The paper modes keep the paper's reference: refused there.
+  MpcConfig paper = MakeConfig(on);
+  paper.prediction.mode = LinearizationMode::kPaper;
+  EXPECT_EQ(paper.Validate().message(), "drift_angle_reference is for the LTV mode only");
 }
 
 TEST(MpcControllerTest, GaSolverWithControlHorizonOneRunsDeterministically) {

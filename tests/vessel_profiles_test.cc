@@ -224,6 +224,23 @@ TEST(VesselProfilesTest, EachVesselTracksItsExactPoseScenarioWithinOnePercentOfI
   }
 }
 
+// The heading reference with the hull's steady-turn drift angle (the LTV
+// default) against the bare path tangent, on each hull's circle (exact pose):
+// it must track closer. Measured: paper 0.0094 against 0.0196 m, otter
+// 0.0015 against 0.0032 m, supply 0.090 against 0.304 m.
+TEST(VesselProfilesTest, TheDriftAngleReferenceTracksTurnsCloserThanThePathTangent) {
+  for (const auto& [vessel, scenario] :
+       {std::pair{"paper", "paper"}, std::pair{"otter", "otter_circle"},
+        std::pair{"supply", "supply_circle"}}) {
+    const double with_drift = Fly(scenario).window.position_error_m.rms();
+    const double tangent =
+        Fly(scenario, "drift_angle_reference: false").window.position_error_m.rms();
+    std::printf("%s on %s: position RMS %.4f m with the drift angle, %.4f m without\n", vessel,
+                scenario, with_drift, tangent);
+    EXPECT_LT(with_drift, 0.7 * tangent) << scenario;
+  }
+}
+
 // Noisy pose (the EKF) with a current (otter, supply) or the paper's
 // disturbances: position RMS within 1.5x the GNSS sigma and 10 % of the
 // length, and within 1.5x of the best point of scripts/tracking.sh's grid
