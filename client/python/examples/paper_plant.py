@@ -1,70 +1,34 @@
-#!/usr/bin/python3
+#!/usr/bin/env python3
 """Steps a simulated ship through the paper's scenario on a ship_server.
 
 Creates a session with the paper's path (section 4: 1200 m straight at 4 m/s,
 a full circle of radius 200 m in 325 s, 1000 m straight at 4 m/s), starting
 10 m off the path at rest, then runs a plant of its own (RK4 of the 3-DOF
 model, paper Table 1, the paper's disturbance d1, d2) in closed loop over a
-Control stream, and prints the position and heading errors.
+Control stream, and prints the position and heading errors. The plant is
+shipctl.plant.Ship with the session's effective ship parameters.
 
-    PYTHONPATH=<build>/python /usr/bin/python3 example_paper_plant.py --server=HOST:PORT
+    python3 client/python/examples/paper_plant.py --server=HOST:PORT
+
+with the shipctl package installed (client/python/README.md).
 
 Exit codes: 0 ok, 1 RPC error, 2 bad arguments, 3 a --check_* limit exceeded.
 """
 
 import argparse
 import math
-import os
 import sys
 
 import grpc
 import numpy as np
 from google.protobuf import text_format
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from shipctl_client import ShipControlClient, pb  # noqa: E402
-
-# Table 1 of the paper.
-M = np.diag([120e3, 177.9e3, 636e5])
-D = np.diag([215e2, 177e3, 802e4])
-M_INV = np.linalg.inv(M)
-F = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+from shipctl import ShipControlClient, pb
+from shipctl.plant import Ship, paper_disturbance, segment_reference_pose, wrap
 
 LINE_SPEED = 4.0
 CIRCLE_RADIUS = 200.0
 CIRCLE_SPEED = 2.0 * math.pi * CIRCLE_RADIUS / 325.0
-
-
-def paper_disturbance(t):
-    """d = [d1, d2] of section 4, in N and N m (the paper's values are x 1e5)."""
-    return 1e5 * np.array([0.05 * math.sin(0.1 * t) - 0.01,
-                           0.2 * math.sin(0.2 * t) + 0.4 * math.cos(0.3 * t)])
-
-
-def plant_derivative(state, tau, t):
-    """x = [x, y, psi, u, v, r]: eta_dot = J(psi) nu, M nu_dot + C(nu) nu + D nu = F(tau + d)."""
-    psi, u, v, r = state[2], state[3], state[4], state[5]
-    nu = state[3:]
-    c, s = math.cos(psi), math.sin(psi)
-    eta_dot = np.array([c * u - s * v, s * u + c * v, r])
-    C = np.array([[0.0, 0.0, -M[1, 1] * v],
-                  [0.0, 0.0, M[0, 0] * u],
-                  [M[1, 1] * v, -M[0, 0] * u, 0.0]])
-    nu_dot = M_INV @ (F @ (tau + paper_disturbance(t)) - C @ nu - D @ nu)
-    return np.concatenate([eta_dot, nu_dot])
-
-
-def rk4(state, tau, t, dt, substeps):
-    """Integrates over [t, t + dt] holding tau (zero-order hold)."""
-    h = dt / substeps
-    for i in range(substeps):
-        ti = t + i * h
-        k1 = plant_derivative(state, tau, ti)
-        k2 = plant_derivative(state + 0.5 * h * k1, tau, ti + 0.5 * h)
-        k3 = plant_derivative(state + 0.5 * h * k2, tau, ti + 0.5 * h)
-        k4 = plant_derivative(state + h * k3, tau, ti + h)
-        state = state + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-    return state
 
 
 def paper_path():
@@ -75,41 +39,6 @@ def paper_path():
                       speed_mps=CIRCLE_SPEED))
     path.segments.add().line.CopyFrom(pb.LineSegment(length_m=1000.0, speed_mps=LINE_SPEED))
     return path
-
-
-def reference_pose(path, t):
-    """The path's reference (x, y, psi) at time t (same semantics as path.proto)."""
-    x, y, psi = path.start.x_m, path.start.y_m, path.start.psi_rad
-    tau = max(0.0, t - path.start_time_s)
-    speed = 0.0
-    for segment in path.segments:
-        kind = segment.WhichOneof("kind")
-        if kind == "line":
-            speed = segment.line.speed_mps
-            duration = segment.line.length_m / speed
-            dt = min(tau, duration)
-            x += speed * dt * math.cos(psi)
-            y += speed * dt * math.sin(psi)
-        else:
-            arc = segment.arc
-            speed = arc.speed_mps
-            sign = 1.0 if arc.turn_angle_rad > 0 else -1.0
-            duration = abs(arc.turn_angle_rad) * arc.radius_m / speed
-            dt = min(tau, duration)
-            cx = x - sign * arc.radius_m * math.sin(psi)  # centre on the turning side
-            cy = y + sign * arc.radius_m * math.cos(psi)
-            psi += sign * speed * dt / arc.radius_m
-            x = cx + sign * arc.radius_m * math.sin(psi)
-            y = cy - sign * arc.radius_m * math.cos(psi)
-        tau -= dt
-        if tau <= 0.0:
-            return x, y, psi
-    # After the last segment: straight on at the last speed.
-    return x + speed * tau * math.cos(psi), y + speed * tau * math.sin(psi), psi
-
-
-def wrap(angle):
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 def parse_args(argv):
@@ -173,6 +102,7 @@ def run(args, config):
         pb.LinearizationMode.Name(config.mpc.linearization), pb.SolverKind.Name(config.mpc.solver),
         pb.ObserverKind.Name(config.observer)))
 
+    ship = Ship(config.ship, disturbance=paper_disturbance, substeps=10)
     state = np.array([0.0, 10.0, 0.0, 0.0, 0.0, 0.0])  # 10 m off the path, at rest
     steps = int(round(args.duration_s / ta))
     position_errors, heading_errors = [], []
@@ -181,7 +111,7 @@ def run(args, config):
     max_abs_input = np.zeros(2)
 
     def record(t):
-        xr, yr, psir = reference_pose(path, t)
+        xr, yr, psir = segment_reference_pose(path, t)
         position_errors.append(math.hypot(state[0] - xr, state[1] - yr))
         heading_errors.append(wrap(state[2] - psir))
         return xr, yr, psir
@@ -203,7 +133,7 @@ def run(args, config):
                     print("non-finite control at t=%g: %s" % (t, tau), file=sys.stderr)
                     return 1
                 max_abs_input = np.maximum(max_abs_input, np.abs(tau))
-                state = rk4(state, tau, t, ta, substeps=10)
+                state = ship.step(state, tau, t, ta)
         record(steps * ta)
     finally:
         try:

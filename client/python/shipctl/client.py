@@ -1,19 +1,12 @@
-"""Python client of the shipctl.v1.ShipControl gRPC service.
+"""Client of the shipctl.v1.ShipControl gRPC service.
 
-The message and service stubs are generated at build time by protoc and
-grpc_python_plugin into ``<build dir>/python`` (modules
-``shipctl.v1.control_service_pb2``, ``shipctl.v1.control_service_pb2_grpc``,
-...). This module finds them, in order, in:
-
-  1. the directory named by the environment variable ``SHIPCTL_PY_STUBS``;
-  2. ``sys.path`` (e.g. ``PYTHONPATH=<build dir>/python``);
-  3. ``<repo>/build/python`` next to this file's checkout.
-
-Runs with Debian's ``/usr/bin/python3`` (python3-grpcio, python3-protobuf).
+The message and service modules are ``shipctl.v1.*_pb2`` / ``*_pb2_grpc``, generated from
+``proto/shipctl/v1/*.proto`` when the package is built (setup.py). Runtime: grpcio and
+protobuf (Debian's python3-grpcio and python3-protobuf).
 
 Example::
 
-    from shipctl_client import ShipControlClient, pb
+    from shipctl import ShipControlClient, pb
 
     with ShipControlClient("127.0.0.1:50051") as client:
         created = client.create_session(pb.CreateSessionRequest(...))
@@ -23,35 +16,14 @@ Example::
 """
 
 import itertools
-import os
 import queue
 import random
-import sys
 import time
 
 import grpc
 
-
-def _import_stubs():
-    env = os.environ.get("SHIPCTL_PY_STUBS")
-    if env:
-        sys.path.insert(0, env)
-    try:
-        from shipctl.v1 import control_service_pb2, control_service_pb2_grpc
-    except ImportError:
-        fallback = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "build",
-                                "python")
-        if not os.path.isdir(fallback):
-            raise ImportError(
-                "shipctl.v1 stubs not found: build the project and set SHIPCTL_PY_STUBS or "
-                "PYTHONPATH to <build dir>/python")
-        sys.path.insert(0, fallback)
-        from shipctl.v1 import control_service_pb2, control_service_pb2_grpc
-    return control_service_pb2, control_service_pb2_grpc
-
-
-control_service_pb2, control_service_pb2_grpc = _import_stubs()
-from shipctl.v1 import controller_pb2, path_pb2, types_pb2  # noqa: E402  (after the path set-up)
+from shipctl.v1 import (control_service_pb2, control_service_pb2_grpc, controller_pb2,
+                        path_pb2, snapshot_pb2, types_pb2)
 
 
 class _Messages:
@@ -64,12 +36,18 @@ class _Messages:
                     setattr(self, name, getattr(module, name))
 
 
-pb = _Messages(types_pb2, path_pb2, controller_pb2, control_service_pb2)
+pb = _Messages(types_pb2, path_pb2, controller_pb2, snapshot_pb2, control_service_pb2)
 
 # Metadata header naming the session a call is about, so that a proxy can route
 # by consistent hashing on it (deploy/README.md). A routing hint only: the
 # server goes by the request's session_id.
 SESSION_HEADER = "x-shipctl-session"
+# Trailing metadata on a RESOURCE_EXHAUSTED worth retrying (the server shed the
+# call, or the principal is over its step rate): the server's hint, in ms, of
+# how long to wait. Such a refusal is retried like UNAVAILABLE, after
+# max(back-off, min(hint, max_backoff_s)); one without it (the session limit,
+# a message too large) is raised as it is.
+RETRY_AFTER_HEADER = "x-shipctl-retry-after-ms"
 
 _HEALTH_CHECK = "/grpc.health.v1.Health/Check"
 _HEALTH_STATUS = {0: "UNKNOWN", 1: "SERVING", 2: "NOT_SERVING", 3: "SERVICE_UNKNOWN"}
@@ -134,13 +112,34 @@ def _read_varint(data, i):
 _RETRIABLE = (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED)
 
 
+def retry_hint_s(error, cap_s):
+    """The server's retry hint (RETRY_AFTER_HEADER) of a RESOURCE_EXHAUSTED error, in s,
+    capped at ``cap_s``; None when the error is not such a refusal."""
+    if error.code() != grpc.StatusCode.RESOURCE_EXHAUSTED:
+        return None
+    try:
+        trailers = error.trailing_metadata() or ()
+    except AttributeError:  # an error that is not a call's
+        return None
+    for key, value in trailers:
+        if key == RETRY_AFTER_HEADER:
+            try:
+                ms = int(value)
+            except ValueError:
+                return None
+            return min(ms / 1000.0, cap_s) if ms >= 0 else None
+    return None
+
+
 class ShipControlClient:
     """Client of one ship_server.
 
     Unary calls have a deadline of ``timeout_s``; idempotent ones (step, get,
-    list, health) are retried on UNAVAILABLE (or CANCELLED by the server) up
-    to ``max_retries`` times with exponential back-off. Errors are raised as
-    ``grpc.RpcError`` (``.code()``, ``.details()``).
+    list, health, export_session without close_after_export) are retried on
+    UNAVAILABLE (or CANCELLED by the server, or RESOURCE_EXHAUSTED with the
+    server's RETRY_AFTER_HEADER) up to ``max_retries`` times with exponential
+    back-off. Errors are raised as ``grpc.RpcError`` (``.code()``,
+    ``.details()``), with the server's status codes.
 
     Security: ``token`` is sent as ``authorization: Bearer <token>`` on every
     call; ``tls_ca_file`` (PEM roots) switches to TLS, ``tls_cert_file`` +
@@ -228,9 +227,10 @@ class ShipControlClient:
             try:
                 return method(request, timeout=self.timeout_s, metadata=metadata)
             except grpc.RpcError as e:
-                if not self._retriable(e) or attempt + 1 == attempts:
+                hint_s = retry_hint_s(e, self.max_backoff_s)
+                if not (self._retriable(e) or hint_s is not None) or attempt + 1 == attempts:
                     raise
-            time.sleep(self.backoff_s(attempt))
+            time.sleep(max(self.backoff_s(attempt), hint_s or 0.0))
 
     # --- unary RPCs ---
 
@@ -270,6 +270,22 @@ class ShipControlClient:
         self._call(self._stub.CloseSession, pb.CloseSessionRequest(session_id=session_id),
                    idempotent=False, session_id=session_id)
 
+    def export_session(self, session_id, close_after_export=False):
+        """-> SessionSnapshot, the session's complete state (ExportSession). Retried unless
+        ``close_after_export``: a retry of an export that closed the session but lost its
+        reply would find nothing (NOT_FOUND)."""
+        return self._call(self._stub.ExportSession,
+                          pb.ExportSessionRequest(session_id=session_id,
+                                                  close_after_export=close_after_export),
+                          idempotent=not close_after_export, session_id=session_id).snapshot
+
+    def import_session(self, snapshot):
+        """Installs a SessionSnapshot under its own id (ImportSession) -> SessionInfo.
+        The next step continues the session exactly. Not retried (a second import would be
+        ALREADY_EXISTS)."""
+        return self._call(self._stub.ImportSession, pb.ImportSessionRequest(snapshot=snapshot),
+                          idempotent=False, session_id=snapshot.session_id).session
+
     def health(self, service=""):
         """grpc.health.v1 Check -> "SERVING", "NOT_SERVING", ...; retried."""
         return self._call(self._health, service, idempotent=True)
@@ -298,13 +314,14 @@ class ShipControlClient:
 class ControlStream:
     """A Control stream used in lock step (one request, then its reply).
 
-    On a broken stream (UNAVAILABLE, CANCELLED by the server, the server
-    ending the stream without a reply, or without a status: UNKNOWN, what a
-    proxy gives when the replica behind it dies mid-stream) it re-opens the
-    stream with back-off
+    On a broken stream (UNAVAILABLE, CANCELLED by the server, a step or
+    stream the server shed (RESOURCE_EXHAUSTED with RETRY_AFTER_HEADER:
+    waiting at least the server's hint), the server ending the stream without
+    a reply, or without a status: UNKNOWN, what a proxy gives when the
+    replica behind it dies mid-stream) it re-opens the stream with back-off
     and re-sends the same request (Step is idempotent on seq) until
-    ``reconnect_window_s`` elapses. Other
-    errors are raised as grpc.RpcError; the next step() opens a new stream.
+    ``reconnect_window_s`` elapses. Other errors are raised as grpc.RpcError;
+    the next step() opens a new stream.
     """
 
     _END = object()
@@ -351,18 +368,21 @@ class ControlStream:
             if self._replies is None:
                 self._open(request.session_id)
             self._requests.put(request)
+            hint_s = None
             try:
                 return next(self._replies)
             except StopIteration:
                 error = None  # the server ended the stream without a reply
             except grpc.RpcError as e:
+                hint_s = retry_hint_s(e, self._client.max_backoff_s)
                 # ship_server never answers UNKNOWN: the stream ended without a status.
-                if not (self._client._retriable(e) or e.code() == grpc.StatusCode.UNKNOWN):
+                if not (self._client._retriable(e) or e.code() == grpc.StatusCode.UNKNOWN or
+                        hint_s is not None):
                     self._abandon()
                     raise
                 error = e
             self._abandon()
-            backoff = self._client.backoff_s(attempt)
+            backoff = max(self._client.backoff_s(attempt), hint_s or 0.0)
             attempt += 1
             if time.monotonic() + backoff > give_up:
                 if error is not None:
