@@ -76,6 +76,13 @@ foreach(src ${test_srcs})
   gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST PROPERTIES LABELS "${labels}" TIMEOUT 600)
 endforeach()
 
+# The venv the test python_package_install makes, with the shipctl Python package
+# (client/python) installed; tests that run Python clients require its fixture
+# (tests/cmake/python_client.cmake) and run through run_shipctl_python.sh.
+set(SHIPCTL_PYTHON_VENV ${CMAKE_BINARY_DIR}/python-venv)
+set(SHIPCTL_PYTHON_FIXTURE shipctl_python)
+set(SHIPCTL_RUN_PYTHON ${CMAKE_CURRENT_SOURCE_DIR}/run_shipctl_python.sh ${SHIPCTL_PYTHON_VENV})
+
 file(GLOB extra_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmake/*.cmake)
 foreach(f ${extra_tests})
   include(${f})

@@ -1,13 +1,15 @@
 #!/bin/bash
-# Runs client/python/example_paper_plant.py against a real ship_server on a
-# free loopback port, then stops the server (always, via the trap).
-#   run_python_client_test.sh SHIP_SERVER PYTHON_STUBS_DIR SOURCE_DIR [example args...]
+# Runs client/python/examples/paper_plant.py against a real ship_server on a
+# free loopback port, then stops the server (always, via the trap). The shipctl
+# package comes from the venv python_package_install made
+# (tests/run_shipctl_python.sh runs this script and sets SHIPCTL_PYTHON).
+#   run_shipctl_python.sh VENV run_python_client_test.sh SHIP_SERVER SOURCE_DIR [example args...]
 set -euo pipefail
 
 server_bin=$1
-stubs_dir=$2
-source_dir=$3
-shift 3
+source_dir=$2
+shift 2
+python=${SHIPCTL_PYTHON:?run by tests/run_shipctl_python.sh}
 
 work=$(mktemp -d)
 server_pid=""
@@ -48,11 +50,11 @@ if [[ -z "$port" ]]; then
 fi
 
 status=0
-PYTHONPATH="$stubs_dir" /usr/bin/python3 "$source_dir/client/python/example_paper_plant.py" \
+"$python" "$source_dir/client/python/examples/paper_plant.py" \
   --server="127.0.0.1:$port" "$@" >"$work/out.txt" 2>&1 || status=$?
 cat "$work/out.txt"
 if [[ $status -ne 0 ]]; then
-  echo "example_paper_plant.py exited with $status; server log:" >&2
+  echo "paper_plant.py exited with $status; server log:" >&2
   cat "$work/server.log" >&2
   exit 1
 fi

@@ -58,8 +58,8 @@ import shipctl
 from shipctl.v1 import control_service_pb2, control_service_pb2_grpc
 source = os.path.realpath(sys.argv[1])
 where = os.path.realpath(shipctl.__file__)
-if where.startswith(source + os.sep):
-    sys.exit("shipctl imported from the source tree: %s" % where)
+if where.startswith(os.path.join(source, "client", "python") + os.sep):
+    sys.exit("shipctl imported from the checkout: %s" % where)
 if not where.startswith(os.path.realpath(sys.prefix) + os.sep):
     sys.exit("shipctl not imported from the venv %s: %s" % (sys.prefix, where))
 cmake = open(os.path.join(source, "CMakeLists.txt")).read()

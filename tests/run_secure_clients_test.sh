@@ -2,12 +2,14 @@
 # Every client against a real ship_server with TLS, mTLS and bearer tokens on
 # a free loopback port: ship_client (health open, no token -> UNAUTHENTICATED,
 # plaintext -> UNAVAILABLE, create/list/close with tokens, admin close),
-# ship_load, ship_sim --server and the Python example. Certificates come from
+# ship_load, ship_sim --server and the Python example (with the shipctl package
+# of the venv the test python_package_install made; without it the Python part
+# is skipped, and fails under CI=true). Certificates come from
 # scripts/gen-certs.sh at test time.
-#   run_secure_clients_test.sh SHIP_SERVER SHIP_CLIENT SHIP_LOAD SHIP_SIM PYTHON_STUBS SOURCE_DIR \
+#   run_secure_clients_test.sh SHIP_SERVER SHIP_CLIENT SHIP_LOAD SHIP_SIM PYTHON_VENV SOURCE_DIR \
 #       SHIP_HEALTH_PROBE
 set -euo pipefail
-server_bin=$1 client_bin=$2 load_bin=$3 sim_bin=$4 stubs_dir=$5 source_dir=$6 probe_bin=$7
+server_bin=$1 client_bin=$2 load_bin=$3 sim_bin=$4 venv=$5 source_dir=$6 probe_bin=$7
 
 work=$(mktemp -d)
 pid=""
@@ -89,17 +91,23 @@ echo "ship_load: ok"
 [[ -s "$work/sim.json" ]] || fail "ship_sim wrote no report"
 echo "ship_sim: ok"
 
-PYTHONPATH="$stubs_dir" /usr/bin/python3 "$source_dir/client/python/example_paper_plant.py" \
-  --server="$addr" --duration_s=10 --token="$alice_token" --tls_ca="$certs/ca.pem" \
-  --tls_cert="$certs/client-alice.pem" --tls_key="$certs/client-alice.key" \
-  --tls_server_name=localhost >"$work/py.out" 2>&1 || { cat "$work/py.out" >&2; fail "python"; }
-grep -Eq '^position_error_m: rms=[0-9.]+ ' "$work/py.out" || fail "python printed no errors"
-if PYTHONPATH="$stubs_dir" /usr/bin/python3 \
-  "$source_dir/client/python/example_paper_plant.py" --server="$addr" --duration_s=1 \
-  --tls_ca="$certs/ca.pem" --tls_cert="$certs/client-alice.pem" \
-  --tls_key="$certs/client-alice.key" --tls_server_name=localhost >"$work/py.out" 2>&1; then
-  fail "python without a token succeeded"
+python=$venv/bin/python
+example=$source_dir/client/python/examples/paper_plant.py
+if [[ ! -x "$python" ]]; then
+  [[ "${CI:-}" == true ]] && fail "no shipctl venv at $venv (python_package_install)"
+  echo "python: skipped (no shipctl venv at $venv)"
+else
+  "$python" "$example" \
+    --server="$addr" --duration_s=10 --token="$alice_token" --tls_ca="$certs/ca.pem" \
+    --tls_cert="$certs/client-alice.pem" --tls_key="$certs/client-alice.key" \
+    --tls_server_name=localhost >"$work/py.out" 2>&1 || { cat "$work/py.out" >&2; fail "python"; }
+  grep -Eq '^position_error_m: rms=[0-9.]+ ' "$work/py.out" || fail "python printed no errors"
+  if "$python" "$example" --server="$addr" --duration_s=1 \
+    --tls_ca="$certs/ca.pem" --tls_cert="$certs/client-alice.pem" \
+    --tls_key="$certs/client-alice.key" --tls_server_name=localhost >"$work/py.out" 2>&1; then
+    fail "python without a token succeeded"
+  fi
+  grep -q UNAUTHENTICATED "$work/py.out" || fail "python no token: $(cat "$work/py.out")"
+  echo "python: ok"
 fi
-grep -q UNAUTHENTICATED "$work/py.out" || fail "python no token: $(cat "$work/py.out")"
-echo "python: ok"
 echo PASS

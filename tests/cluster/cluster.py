@@ -31,8 +31,8 @@ stats socket), SHIPCTL_HAPROXY_PID (pid file), and for each slot K = 1..5: SHIPC
 (HOST:PORT of its gRPC listener) and SHIPCTL_R<K>_METRICS_PORT (the port of its /metrics, where
 haproxy's health check goes). The backend is `shipctl`, its servers r1..r5.
 
-Standard library only (plus the generated shipctl Python stubs for the direct calls of
-stale_replica.py, which imports them itself).
+Standard library only (stale_replica.py's direct calls import the installed shipctl package
+themselves).
 """
 import atexit
 import ctypes
@@ -111,14 +111,13 @@ class Tools:
     """Paths of the binaries and of the source tree."""
 
     def __init__(self, ship_server, ship_sim, ship_client=None, ship_load=None, source_dir=None,
-                 py_stubs=None, redis_server=None, haproxy=None):
+                 redis_server=None, haproxy=None):
         self.ship_server = ship_server
         self.ship_sim = ship_sim
         self.ship_client = ship_client
         self.ship_load = ship_load
         self.source_dir = source_dir or os.path.abspath(
             os.path.join(os.path.dirname(__file__), "..", ".."))
-        self.py_stubs = py_stubs
         self.redis_server = redis_server or shutil.which("redis-server") or (
             "/usr/bin/redis-server" if os.access("/usr/bin/redis-server", os.X_OK) else None)
         self.haproxy = haproxy or shutil.which("haproxy") or (
@@ -131,12 +130,11 @@ class Tools:
         parser.add_argument("--ship_client")
         parser.add_argument("--ship_load")
         parser.add_argument("--source_dir")
-        parser.add_argument("--py_stubs", help="<build dir>/python")
 
     @classmethod
     def from_args(cls, args):
         return cls(args.ship_server, args.ship_sim, args.ship_client, args.ship_load,
-                   args.source_dir, args.py_stubs)
+                   args.source_dir)
 
     def missing_engines(self):
         return [name for name, path in (("redis-server", self.redis_server),

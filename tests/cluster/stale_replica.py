@@ -25,9 +25,8 @@ STEPS = 40
 SAMPLE_TIME_S = 0.5
 
 
-def load_stubs(py_stubs):
-    if py_stubs:
-        sys.path.insert(0, py_stubs)
+def load_stubs():
+    # The shipctl package (client/python), installed: the test runs with its venv's python.
     import grpc  # python3-grpcio
     from shipctl.v1 import control_service_pb2, control_service_pb2_grpc, types_pb2
     return grpc, control_service_pb2, control_service_pb2_grpc, types_pb2
@@ -61,7 +60,7 @@ def same(a, b, path="reply"):
 
 
 def scenario(tools, args):
-    grpc, pb, rpc, types = load_stubs(args.py_stubs)
+    grpc, pb, rpc, types = load_stubs()
 
     def request(sid, seq):
         t = seq * SAMPLE_TIME_S

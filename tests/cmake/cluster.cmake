@@ -12,12 +12,18 @@
 if(TARGET ship_server AND TARGET ship_sim AND TARGET ship_client)
   set(cluster_dir ${CMAKE_CURRENT_LIST_DIR}/../cluster)
   foreach(scenario kill_replicas rolling_restart scale_out_in redis_restart stale_replica)
+    # stale_replica makes direct calls with the shipctl package: the venv's python.
+    set(python /usr/bin/python3)
+    if(scenario STREQUAL stale_replica)
+      set(python ${SHIPCTL_RUN_PYTHON} python)
+    endif()
     add_test(NAME cluster_${scenario}
-      COMMAND /usr/bin/python3 ${cluster_dir}/${scenario}.py
+      COMMAND ${python} ${cluster_dir}/${scenario}.py
         --ship_server=$<TARGET_FILE:ship_server> --ship_sim=$<TARGET_FILE:ship_sim>
-        --ship_client=$<TARGET_FILE:ship_client> --source_dir=${PROJECT_SOURCE_DIR}
-        --py_stubs=${CMAKE_BINARY_DIR}/python)
+        --ship_client=$<TARGET_FILE:ship_client> --source_dir=${PROJECT_SOURCE_DIR})
     set_tests_properties(cluster_${scenario} PROPERTIES
       LABELS cluster TIMEOUT 300 SKIP_RETURN_CODE 77)
   endforeach()
+  set_tests_properties(cluster_stale_replica PROPERTIES
+    FIXTURES_REQUIRED ${SHIPCTL_PYTHON_FIXTURE})
 endif()

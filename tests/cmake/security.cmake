@@ -13,7 +13,8 @@ if(TARGET ship_server AND TARGET ship_client AND TARGET ship_load AND TARGET shi
   add_test(NAME secure_clients_service
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_secure_clients_test.sh
       $<TARGET_FILE:ship_server> $<TARGET_FILE:ship_client> $<TARGET_FILE:ship_load>
-      $<TARGET_FILE:ship_sim> ${CMAKE_BINARY_DIR}/python ${PROJECT_SOURCE_DIR}
+      $<TARGET_FILE:ship_sim> ${SHIPCTL_PYTHON_VENV} ${PROJECT_SOURCE_DIR}
       $<TARGET_FILE:ship_health_probe>)
-  set_tests_properties(secure_clients_service PROPERTIES LABELS service TIMEOUT 300)
+  set_tests_properties(secure_clients_service PROPERTIES LABELS service TIMEOUT 300
+    FIXTURES_REQUIRED ${SHIPCTL_PYTHON_FIXTURE})
 endif()
