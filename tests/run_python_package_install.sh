@@ -10,7 +10,7 @@
 #   run_python_package_install.sh VENV_DIR WORK_DIR SOURCE_DIR
 # Exit 77 (skip) when a prerequisite is missing, except under CI=true (then 1).
 set -euo pipefail
-venv=$1 work=$2 source_dir=$3
+venv=$(realpath -m "$1") work=$(realpath -m "$2") source_dir=$(realpath "$3")
 python=/usr/bin/python3
 t0=$SECONDS
 

@@ -214,6 +214,20 @@ class ShipControlClient:
         return min(self.initial_backoff_s * 2 ** attempt, self.max_backoff_s) * \
             random.uniform(0.8, 1.2)
 
+    def pause(self, seconds):
+        """Waits ``seconds`` (a back-off) while watching the channel's connectivity. grpcio
+        polls a reconnecting channel's sockets only while something watches the channel
+        (else every 5 s, on its backup poller): after a bare sleep the channel could still
+        be unconnected seconds after the server came back."""
+        def watch(state):
+            pass  # being subscribed is what has the channel polled
+
+        self._channel.subscribe(watch, try_to_connect=False)
+        try:
+            time.sleep(seconds)
+        finally:
+            self._channel.unsubscribe(watch)
+
     def metadata(self, session_id=None):
         """The call metadata: the token, and the session header if ``session_id``."""
         if not session_id:
@@ -230,7 +244,7 @@ class ShipControlClient:
                 hint_s = retry_hint_s(e, self.max_backoff_s)
                 if not (self._retriable(e) or hint_s is not None) or attempt + 1 == attempts:
                     raise
-            time.sleep(max(self.backoff_s(attempt), hint_s or 0.0))
+            self.pause(max(self.backoff_s(attempt), hint_s or 0.0))
 
     # --- unary RPCs ---
 
@@ -390,7 +404,7 @@ class ControlStream:
                 raise ConnectionError("Control stream ended by the server and not "
                                       "re-established within %.1f s" %
                                       self._client.reconnect_window_s)
-            time.sleep(backoff)
+            self._client.pause(backoff)
 
     def close(self):
         """Half-closes the stream and waits for the server to end it."""
