@@ -16,6 +16,8 @@ build_pkgs=(
 test_pkgs=(
   clang libclang-rt-dev
   python3 python3-grpcio python3-protobuf python3-numpy python3-matplotlib
+  # the shipctl Python package: offline venv install and its pytest suite (python_package_*)
+  python3-venv python3-pip python3-setuptools python3-wheel python3-pytest
   mmdebstrap tini openssl
   python3-yaml haproxy redis-server
   prometheus  # promtool: tests/run_metrics_contract_test.sh
