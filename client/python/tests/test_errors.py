@@ -6,7 +6,7 @@ import math
 import grpc
 import pytest
 
-from shipctl import pb
+from shipctl import ShipControlClient, pb
 from shipctl_testing import create_request, step_request
 
 UNKNOWN_ID = "0123456789abcdef0123456789abcdef"
@@ -89,9 +89,8 @@ def test_bad_update_is_invalid_argument_and_changes_nothing(client, session):
     assert client.get(session).effective_config == before
 
 
-def test_no_server_is_unavailable(ship_server_bin):
-    from shipctl import ShipControlClient
-    # A port nothing listens on: the server of a stopped fixture would do, port 1 is simpler.
+def test_no_server_is_unavailable():
+    # Port 1: nothing listens there.
     with ShipControlClient("127.0.0.1:1", max_retries=1, initial_backoff_s=0.01,
                            timeout_s=2.0) as client:
         assert code_of(client.list) == grpc.StatusCode.UNAVAILABLE

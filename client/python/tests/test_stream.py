@@ -3,7 +3,6 @@
 import grpc
 import pytest
 
-from shipctl import pb
 from shipctl_testing import create_request, step_request, without_timing
 
 
