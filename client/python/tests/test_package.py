@@ -21,3 +21,8 @@ def test_stubs_are_inside_the_package():
     assert {"ExportSession", "ImportSession", "Control"} <= set(
         control_service_pb2.DESCRIPTOR.services_by_name["ShipControl"].methods_by_name)
     assert shipctl.pb.SessionSnapshot is control_service_pb2.SessionSnapshot
+
+
+def test_the_installed_package_is_imported_not_the_checkout():
+    checkout = os.path.realpath(os.path.join(os.path.dirname(__file__), "..", "shipctl"))
+    assert os.path.realpath(os.path.dirname(shipctl.__file__)) != checkout
