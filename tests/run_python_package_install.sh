@@ -42,7 +42,12 @@ egg_base = $work
 CFG
 offline=()
 if unshare --net true 2>/dev/null; then offline=(unshare --net); fi
-env -u http_proxy -u https_proxy -u HTTP_PROXY -u HTTPS_PROXY -u all_proxy -u ALL_PROXY \
+# No proxy, and no pip setting but ours (PIP_FIND_LINKS and the like of this environment).
+unset_env=()
+for name in $(compgen -e); do
+  [[ $name == PIP_* || ${name,,} == *_proxy ]] && unset_env+=(-u "$name")
+done
+env "${unset_env[@]}" \
   PIP_CONFIG_FILE=/dev/null PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
   DIST_EXTRA_CONFIG="$work/setup.cfg" \
   "${offline[@]}" "$venv/bin/python" -m pip install --no-index --no-build-isolation \
