@@ -214,7 +214,7 @@ class ShipControlClient:
         return min(self.initial_backoff_s * 2 ** attempt, self.max_backoff_s) * \
             random.uniform(0.8, 1.2)
 
-    def pause(self, seconds):
+    def _pause(self, seconds):
         """Waits ``seconds`` (a back-off) while watching the channel's connectivity. grpcio
         polls a reconnecting channel's sockets only while something watches the channel
         (else every 5 s, on its backup poller): after a bare sleep the channel could still
@@ -244,7 +244,7 @@ class ShipControlClient:
                 hint_s = retry_hint_s(e, self.max_backoff_s)
                 if not (self._retriable(e) or hint_s is not None) or attempt + 1 == attempts:
                     raise
-            self.pause(max(self.backoff_s(attempt), hint_s or 0.0))
+            self._pause(max(self.backoff_s(attempt), hint_s or 0.0))
 
     # --- unary RPCs ---
 
@@ -404,7 +404,7 @@ class ControlStream:
                 raise ConnectionError("Control stream ended by the server and not "
                                       "re-established within %.1f s" %
                                       self._client.reconnect_window_s)
-            self._client.pause(backoff)
+            self._client._pause(backoff)
 
     def close(self):
         """Half-closes the stream and waits for the server to end it."""

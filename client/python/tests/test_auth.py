@@ -70,3 +70,13 @@ def test_step_rate_refusals_are_retried_after_the_servers_hint(as_user):
     assert error.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
     assert dict(error.value.trailing_metadata()).get("x-shipctl-retry-after-ms")
     patient.close(sid)
+
+
+def test_a_shed_control_stream_is_reopened_after_the_hint(as_user):
+    alice = as_user(TOKENS["alice"], max_backoff_s=1.0, reconnect_window_s=30.0)
+    sid = alice.create_session(create_request()).session_id
+    with alice.open_stream() as stream:
+        replies = [stream.step(step_request(sid, seq)) for seq in range(1, 11)]
+        assert stream.streams_opened > 1  # 10 steps at 4 a second: shed, re-opened
+    assert [r.seq for r in replies] == list(range(1, 11))
+    alice.close(sid)
