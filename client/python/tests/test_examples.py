@@ -40,6 +40,29 @@ def test_short_plan_converges_onto_the_path(server, tmp_path):
     assert re.search(r"^steps: 140 \(70\.0 s\)$", result.stdout, re.MULTILINE)
 
 
+# The Otter USV of sim/vessels/otter.textproto: the full model (m23, quadratic damping).
+OTTER_PLAN = {
+    "label": "otter", "speed_mps": 1.5, "waypoints": [[0, 0], [40, 0], [70, 15]],
+    "start": {"x_m": 0, "y_m": 2, "psi_deg": 0}, "duration_s": 45,
+    "vessel": {"m11_kg": 85.28, "m22_kg": 162.5, "m33_kgm2": 42.65, "d11_kgps": 77.55,
+               "d22_kgps": 162.5, "d33_kgm2ps": 42.65, "m23_kgm": 12.25,
+               "dv_quad_kgpm": 211.1, "dr_quad_kgm2": 487.3},
+    "controller": {"sample_time_s": 0.1, "observer": "OBSERVER_KIND_EKF",
+                   "bounds": {"min": {"surge_n": -54, "yaw_nm": -31.2},
+                              "max": {"surge_n": 160, "yaw_nm": 31.2}}},
+}
+
+
+def test_a_plans_vessel_is_the_controllers_model_and_the_simulated_ship(server, tmp_path):
+    result = fly(server, write_plan(tmp_path, dict(OTTER_PLAN,
+                                                   check={"final_position_m": 0.5})))
+    assert result.returncode == 0, result.stdout + result.stderr
+    surge, yaw = map(float, re.search(r"^max_abs_input: surge_n=([0-9.]+) yaw_nm=([0-9.]+)",
+                                      result.stdout, re.MULTILINE).groups())
+    assert 0 < surge <= 160 and 0 < yaw <= 31.5  # the Otter's bounds, not the paper ship's
+    assert re.search(r"^steps: 450 \(45\.0 s\)$", result.stdout, re.MULTILINE)
+
+
 def test_a_check_that_is_not_met_exits_3(server, tmp_path):
     plan = dict(SHORT_PLAN, duration_s=5, check={"final_position_m": 0.001})
     result = fly(server, write_plan(tmp_path, plan))
