@@ -22,9 +22,9 @@ missing() {
   exit 77
 }
 [[ -x $python ]] || missing "/usr/bin/python3"
-for module in venv ensurepip setuptools wheel grpc google.protobuf pytest; do
+for module in venv ensurepip setuptools wheel grpc google.protobuf numpy pytest; do
   "$python" -c "import $module" 2>/dev/null ||
-    missing "Python module $module (python3-venv, python3-setuptools, python3-wheel, python3-grpcio, python3-protobuf, python3-pytest)"
+    missing "Python module $module (python3-venv, python3-setuptools, python3-wheel, python3-grpcio, python3-protobuf, python3-numpy, python3-pytest)"
 done
 command -v protoc >/dev/null || missing "protoc (protobuf-compiler)"
 command -v grpc_python_plugin >/dev/null || missing "grpc_python_plugin (protobuf-compiler-grpc)"
