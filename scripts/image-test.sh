@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The runtime-image test without Docker, and the Debian package's installation test.
 #
-# A. The image. Builds a Debian bookworm root filesystem with mmdebstrap from
-# deploy/runtime-packages.txt (the list deploy/Dockerfile installs), adds the non-root user and the
-# project's binaries as the Dockerfile does (cmake --install --component runtime, /usr/local), and
-# checks in a chroot that:
+# Both start from one Debian bookworm minbase root filesystem built with mmdebstrap (no docs, as
+# debian:bookworm-slim; apt's package lists kept), each in a copy of its own.
+#
+# A. The image. Installs deploy/runtime-packages.txt with apt-get, the non-root user and the
+# project's binaries as deploy/Dockerfile does (cmake --install --component runtime, /usr/local),
+# and checks in a chroot that:
 #   - every binary's shared libraries resolve (ldd: the runtime package list is complete),
 #   - ship_server starts as the non-root user (uid 10001) on a free loopback port,
 #   - ship_health_probe reports SERVING,
@@ -13,8 +15,8 @@
 #   - SIGTERM drains the server and it exits 0.
 #
 # B. The package. Builds shipctl_<version>_amd64.deb with cpack (deploy/debian/cpack.cmake) and
-# installs it with apt-get into a second, bare root filesystem (minbase: none of the runtime
-# libraries), so apt must resolve every library from the package's Depends. Then checks the
+# installs it with apt-get into the bare minbase (none of the runtime libraries), so apt must
+# resolve every library from the package's Depends. Then checks the
 # system user, the unit and its conffile, runs the unit's ExecStart as systemd would (systemd
 # cannot run in a chroot: emulated below), probes it, runs ship_sim against it, stops it with
 # SIGTERM (exit 0, the open session snapshotted in the state directory), and removes and purges
@@ -23,10 +25,10 @@
 #   scripts/image-test.sh             # binaries from build/ (built if missing)
 #   BUILD_DIR=build-x scripts/image-test.sh
 #
-# Needs root, mmdebstrap, unshare, dpkg-shlibdeps and apt's package mirror (B's apt-get too).
-# Without them it says so and exits 0, except under CI=true, where a missing prerequisite is a
-# failure. The two rootfs tarballs are cached in ${SHIPCTL_CACHE_DIR:-~/.cache/shipctl} (keyed by
-# their package lists and the mirrors, rebuilt weekly), with the .debs B's apt-get downloads.
+# Needs root, mmdebstrap, unshare, dpkg-shlibdeps and apt's package mirror (for apt-get in the
+# chroots too). Without them it says so and exits 0, except under CI=true, where a missing
+# prerequisite is a failure. The rootfs tarball is cached in ${SHIPCTL_CACHE_DIR:-~/.cache/shipctl}
+# (keyed by the mirrors, rebuilt weekly), with the .debs apt-get downloads in the chroots.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SRC_DIR=$PWD
@@ -90,60 +92,42 @@ done
 packages=$(sed -e 's/#.*//' deploy/runtime-packages.txt | tr -s ' \t\n' '\n' | sed '/^$/d' | sort -u)
 [[ -n "$packages" ]] || fail "deploy/runtime-packages.txt lists no package"
 
-# --- the rootfs tarballs (cached) ----------------------------------------------------------------
+# --- the rootfs tarball (cached) -----------------------------------------------------------------
+# minbase (+ ca-certificates where a mirror is https), like debian:bookworm-slim without docs, man
+# pages or locales, with apt's package lists kept (compressed) so that apt-get in the chroots
+# resolves packages from the mirrors without downloading them all again.
 cache_dir=${SHIPCTL_CACHE_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}/shipctl}
 mkdir -p "$cache_dir"
-
-# cached_rootfs VAR NAME KEY DESCRIPTION MMDEBSTRAP-ARGS...: sets VAR to the tarball
-# $cache_dir/NAME-bookworm-KEY.tar, built by mmdebstrap unless a build of this week exists.
-image_tarball="" bare_tarball=""
-cached_rootfs() {
-  local var=$1 name=$2 key=$3 what=$4
-  shift 4
-  local tarball="$cache_dir/$name-bookworm-$key.tar"
-  printf -v "$var" '%s' "$tarball"
-  if [[ -f "$tarball" && -n $(find "$tarball" -mtime -7) ]]; then
-    log "$name: cached $tarball"
-    return
-  fi
-  log "$name: mmdebstrap bookworm minbase$what from ${#mirrors[@]} apt source(s)"
-  rm -f "$cache_dir/$name"-bookworm-*.tar "$cache_dir/$name"-bookworm-*.tar.tmp
-  if ! mmdebstrap --mode=root --variant=minbase --format=tar "${aptopts[@]}" \
-    --aptopt='Acquire::Languages "none"' --dpkgopt=force-unsafe-io "$@" \
-    bookworm "$tarball.tmp" "${mirrors[@]}" >"$cache_dir/$name-mmdebstrap.log" 2>&1; then
-    tail -20 "$cache_dir/$name-mmdebstrap.log" >&2
+base_include=()
+if printf '%s\n' "${mirrors[@]}" | grep -q ' https://'; then base_include=(--include=ca-certificates); fi
+key=$(printf '%s\n' "v3 minbase slim lists" "${base_include[@]}" "${mirrors[@]}" "${aptopts[@]}" |
+  sha256sum | cut -c1-16)
+tarball="$cache_dir/minbase-bookworm-$key.tar"
+if [[ -f "$tarball" && -n $(find "$tarball" -mtime -7) ]]; then
+  log "rootfs: cached $tarball"
+else
+  log "rootfs: mmdebstrap bookworm minbase${base_include[*]:+ + ca-certificates} from ${#mirrors[@]} apt source(s)"
+  # Also the tarballs of earlier versions of this script (rootfs-bookworm-*: the image's packages).
+  rm -f "$cache_dir"/minbase-bookworm-*.tar "$cache_dir"/minbase-bookworm-*.tar.tmp \
+    "$cache_dir"/rootfs-bookworm-*.tar
+  if ! mmdebstrap --mode=root --variant=minbase --format=tar "${base_include[@]}" "${aptopts[@]}" \
+    --aptopt='Acquire::Languages "none"' --aptopt='Acquire::GzipIndexes "true"' \
+    --skip=cleanup/apt/lists --dpkgopt=force-unsafe-io \
+    --dpkgopt='path-exclude=/usr/share/man/*' --dpkgopt='path-exclude=/usr/share/doc/*' \
+    --dpkgopt='path-include=/usr/share/doc/*/copyright' --dpkgopt='path-exclude=/usr/share/locale/*' \
+    bookworm "$tarball.tmp" "${mirrors[@]}" >"$cache_dir/mmdebstrap.log" 2>&1; then
+    tail -20 "$cache_dir/mmdebstrap.log" >&2
     rm -f "$tarball.tmp"
     # No route to the mirror is a missing prerequisite; anything else is a real failure.
     if grep -qiE 'Could not resolve|Failed to fetch|Temporary failure|Unable to connect' \
-      "$cache_dir/$name-mmdebstrap.log"; then
+      "$cache_dir/mmdebstrap.log"; then
       skip "mmdebstrap could not reach the package mirror"
     fi
-    fail "mmdebstrap failed (log: $cache_dir/$name-mmdebstrap.log)"
+    fail "mmdebstrap failed (log: $cache_dir/mmdebstrap.log)"
   fi
   mv "$tarball.tmp" "$tarball"
-  log "$name: built $(du -h "$tarball" | cut -f1)"
-}
-
-# Like debian:bookworm-slim: no docs, man pages or locales.
-slim=(--dpkgopt='path-exclude=/usr/share/man/*' --dpkgopt='path-exclude=/usr/share/doc/*'
-  --dpkgopt='path-include=/usr/share/doc/*/copyright' --dpkgopt='path-exclude=/usr/share/locale/*')
-
-# A's image, with the user as in deploy/Dockerfile.
-image_key=$(printf '%s\n' "v2 minbase uid=$SHIPCTL_UID" "$packages" "${mirrors[@]}" "${aptopts[@]}" |
-  sha256sum | cut -c1-16)
-cached_rootfs image_tarball rootfs "$image_key" " + $(echo $packages)" \
-  --include="$(echo $packages | tr ' ' ',')" "${slim[@]}" \
-  --customize-hook="chroot \"\$1\" groupadd --gid $SHIPCTL_UID shipctl" \
-  --customize-hook="chroot \"\$1\" useradd --uid $SHIPCTL_UID --gid $SHIPCTL_UID --no-create-home --home-dir /nonexistent --shell /usr/sbin/nologin shipctl"
-
-# B's bare system: minbase only (ca-certificates where a mirror is https), with apt's package
-# lists kept (compressed), so that apt-get can resolve the package's Depends from the mirrors.
-bare_include=()
-if printf '%s\n' "${mirrors[@]}" | grep -q ' https://'; then bare_include=(--include=ca-certificates); fi
-bare_key=$(printf '%s\n' "v1 minbase slim lists" "${bare_include[@]}" "${mirrors[@]}" "${aptopts[@]}" |
-  sha256sum | cut -c1-16)
-cached_rootfs bare_tarball bare "$bare_key" "${bare_include[*]:+ + ca-certificates} (apt lists kept)" \
-  "${bare_include[@]}" "${slim[@]}" --aptopt='Acquire::GzipIndexes "true"' --skip=cleanup/apt/lists
+  log "rootfs: built $(du -h "$tarball" | cut -f1)"
+fi
 
 # --- the project's binaries and the package ------------------------------------------------------
 if [[ ! -f "$BUILD_DIR/CMakeCache.txt" ]]; then
@@ -224,10 +208,42 @@ stop_server() {
   ((rc == 0)) || { server_log; fail "ship_server exited $rc after SIGTERM (want 0)"; }
 }
 
-# ==== A. the image: cmake --install --component runtime (what deploy/Dockerfile does) ============
-root="$work/rootfs"
-mkdir "$root"
-tar -C "$root" -xf "$image_tarball"
+# new_root DIR: a copy of the rootfs with /proc, /sys, the host's DNS, apt's download cache (kept
+# across runs) and fresh package lists.
+mkdir -p "$cache_dir/archives/partial"
+new_root() {
+  mkdir "$1"
+  tar -C "$1" -xf "$tarball"
+  cp -L /etc/resolv.conf "$1/etc/resolv.conf" 2>/dev/null || true
+  mount -t proc proc "$1/proc"
+  mount -t sysfs -o ro sysfs "$1/sys"
+  mount --bind "$cache_dir/archives" "$1/var/cache/apt/archives"
+  chroot "$1" apt-get update >"$work/apt.log" 2>&1 || { tail -20 "$work/apt.log" >&2; fail "apt-get update failed in $1"; }
+}
+# apt_install ROOT ARGS...: apt-get install -y --no-install-recommends ARGS in ROOT.
+apt_install() {
+  local r=$1
+  shift
+  if ! chroot "$r" env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
+    "$@" >>"$work/apt.log" 2>&1; then
+    tail -30 "$work/apt.log" >&2
+    if grep -qiE 'Could not resolve|Temporary failure|Unable to connect' "$work/apt.log"; then
+      skip "apt-get in the chroot could not reach the package mirror"
+    fi
+    fail "apt-get install $* failed"
+  fi
+  chroot "$r" apt-get autoclean >/dev/null 2>&1 || true
+}
+
+# ==== A. the image: what deploy/Dockerfile installs =============================================
+root="$work/image"
+new_root "$root"
+# shellcheck disable=SC2086 # one package a word
+apt_install "$root" $packages
+chroot "$root" groupadd --gid "$SHIPCTL_UID" shipctl
+chroot "$root" useradd --uid "$SHIPCTL_UID" --gid "$SHIPCTL_UID" --no-create-home \
+  --home-dir /nonexistent --shell /usr/sbin/nologin shipctl
+log "A image: $(echo $packages) installed, user shipctl ($SHIPCTL_UID)"
 DESTDIR="$root" cmake --install "$BUILD_DIR" --prefix /usr/local --component runtime >/dev/null ||
   fail "cmake --install $BUILD_DIR --component runtime failed"
 for b in "${BINARIES[@]}"; do
@@ -235,8 +251,6 @@ for b in "${BINARIES[@]}"; do
 done
 [[ -f "$root/usr/local/share/shipctl/scenarios/paper.textproto" ]] ||
   fail "the scenarios were not installed by cmake --install"
-mount -t proc proc "$root/proc"
-mount -t sysfs -o ro sysfs "$root/sys"
 
 as_user() { chroot --userspec="$SHIPCTL_UID:$SHIPCTL_UID" "$root" "$@"; }
 
@@ -296,14 +310,7 @@ log "A ship_server: SIGTERM -> drained, exit 0"
 
 # ==== B. the Debian package, installed with apt on a bare system ================================
 broot="$work/bare"
-mkdir "$broot"
-tar -C "$broot" -xf "$bare_tarball"
-cp -L /etc/resolv.conf "$broot/etc/resolv.conf" 2>/dev/null || true
-mount -t proc proc "$broot/proc"
-mount -t sysfs -o ro sysfs "$broot/sys"
-# apt's downloads are kept across runs (the package lists still come from the mirror).
-mkdir -p "$cache_dir/bare-archives/partial"
-mount --bind "$cache_dir/bare-archives" "$broot/var/cache/apt/archives"
+new_root "$broot"
 in_bare() { chroot "$broot" env DEBIAN_FRONTEND=noninteractive "$@"; }
 bare_installed() { in_bare dpkg-query -W -f='${db:Status-Status}' "$1" 2>/dev/null | grep -qx installed; }
 # The system must lack what the package has to bring in, or the check proves nothing.
@@ -314,15 +321,7 @@ done
 # 1. apt-get installs the .deb and everything its Depends name.
 cp "$deb" "$broot/tmp/$deb_name"
 chmod 644 "$broot/tmp/$deb_name"
-in_bare apt-get update >"$work/apt.log" 2>&1 || { tail -20 "$work/apt.log" >&2; fail "apt-get update failed in the bare rootfs"; }
-if ! in_bare apt-get install -y --no-install-recommends "/tmp/$deb_name" >>"$work/apt.log" 2>&1; then
-  tail -30 "$work/apt.log" >&2
-  if grep -qiE 'Could not resolve|Temporary failure|Unable to connect' "$work/apt.log"; then
-    skip "apt-get in the bare rootfs could not reach the package mirror"
-  fi
-  fail "apt-get install /tmp/$deb_name failed"
-fi
-in_bare apt-get autoclean >/dev/null 2>&1 || true
+apt_install "$broot" "/tmp/$deb_name"
 bare_installed shipctl || fail "apt-get install left shipctl not installed"
 log "B apt-get install: $deb_name and $(grep -cE '^Setting up ' "$work/apt.log") package(s) set up"
 for b in "${BINARIES[@]}"; do

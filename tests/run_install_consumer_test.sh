@@ -16,6 +16,9 @@ for f in bin/ship_server bin/ship_sim bin/ship_client include/shipctl/client/shi
     share/shipctl/proto/shipctl/v1/control_service.proto share/shipctl/scenarios/paper.textproto; do
   [[ -e $prefix/$f ]] || { echo "not installed: $f"; exit 1; }
 done
+# Nothing outside the prefix (the Debian package's /etc/default/shipctl is cpack's alone).
+outside=$(grep -v "^$prefix/" "$build/install_manifest.txt" || true)
+[[ -z $outside ]] || { echo "installed outside --prefix $prefix:"; echo "$outside"; exit 1; }
 # The consumer sees the install prefix only (not this build tree).
 cmake -S "$src/examples/client" -B "$work/consumer" -G Ninja -DCMAKE_PREFIX_PATH="$prefix" \
   -DCMAKE_BUILD_TYPE=Release >"$work/configure.log" 2>&1 || { cat "$work/configure.log"; exit 1; }

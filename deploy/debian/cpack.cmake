@@ -18,13 +18,15 @@
 set(shipctl_debian_dir ${CMAKE_CURRENT_LIST_DIR})
 
 # The unit and the copyright file go under the package prefix (/usr); the
-# settings file under /etc whatever the prefix is.
+# settings file under /etc whatever the prefix is. EXCLUDE_FROM_ALL: a plain
+# `cmake --install build --prefix DIR` leaves them out (it would write the
+# host's /etc); cpack installs the component by name.
 install(FILES ${shipctl_debian_dir}/ship_server.service
-  DESTINATION lib/systemd/system COMPONENT debian)
+  DESTINATION lib/systemd/system COMPONENT debian EXCLUDE_FROM_ALL)
 install(FILES ${shipctl_debian_dir}/shipctl.default
-  DESTINATION /etc/default RENAME shipctl COMPONENT debian)
+  DESTINATION /etc/default RENAME shipctl COMPONENT debian EXCLUDE_FROM_ALL)
 install(FILES ${shipctl_debian_dir}/copyright
-  DESTINATION ${CMAKE_INSTALL_DATAROOTDIR}/doc/shipctl COMPONENT debian)
+  DESTINATION ${CMAKE_INSTALL_DATAROOTDIR}/doc/shipctl COMPONENT debian EXCLUDE_FROM_ALL)
 
 set(SHIPCTL_PACKAGE_MAINTAINER "shipctl maintainers <maintainers@shipctl.invalid>" CACHE STRING
   "Maintainer field of the Debian package (Name <address>)")
