@@ -391,6 +391,33 @@ while read -r -a assignments; do
   for a in "${assignments[@]}"; do set_unit_env "$a"; done
 done < <(unit_values Environment)
 env_file=$(unit_value EnvironmentFile)
+# The stop timeout covers the default drain, and the settings file's commented defaults are the
+# unit's.
+timeout_stop=$(unit_value TimeoutStopSec)
+drain_default=${unit_env[SHIPCTL_DRAIN_DEADLINE_S]:-}
+[[ "$timeout_stop" =~ ^[0-9]+$ && "$drain_default" =~ ^[0-9]+$ ]] && ((timeout_stop > drain_default)) ||
+  fail "$unit: TimeoutStopSec=$timeout_stop must exceed the drain deadline ($drain_default s)"
+while IFS= read -r line; do
+  [[ "$line" =~ ^#(SHIPCTL_[A-Z_]+)=(.*)$ ]] || continue
+  [[ "${unit_env[${BASH_REMATCH[1]}]-unset}" == "${BASH_REMATCH[2]}" ]] ||
+    fail "/etc/default/shipctl: '$line', but the unit's default is '${unit_env[${BASH_REMATCH[1]}]-unset}'"
+done <"$broot${env_file#-}"
+# Where this machine has systemd's units and systemd-analyze, the unit must verify cleanly (its
+# targets exist, ExecStart is executable, no unknown directive: those only warn).
+if command -v systemd-analyze >/dev/null && [[ -f /lib/systemd/system/multi-user.target ]]; then
+  vroot="$work/verify"
+  mkdir -p "$vroot/usr/lib/systemd/system" "$vroot/usr/bin"
+  cp -a /lib/systemd/system/. "$vroot/usr/lib/systemd/system/"
+  cp "$broot$unit" "$vroot$unit"
+  cp "$broot/usr/bin/ship_server" "$vroot/usr/bin/"
+  if ! out=$(systemd-analyze verify --root="$vroot" "$unit" 2>&1) || [[ -n "$out" ]]; then
+    printf '%s\n' "$out" >&2
+    fail "systemd-analyze verify $unit"
+  fi
+  log "B systemd-analyze verify $unit: clean"
+else
+  log "B systemd-analyze or systemd's units missing on this machine: $unit not verified"
+fi
 
 # The administrator's settings, as /etc/default/shipctl's comments describe: a free loopback port
 # announced in the state directory (/tmp is the server's own), a drain deadline that fits this

@@ -7,7 +7,7 @@
 # ship_health_probe, ship_client, ship_sim, ship_identify; the scenarios and
 # vessel profiles under /usr/share/shipctl/) and the component `debian` defined
 # here: the systemd unit ship_server.service, its settings /etc/default/shipctl
-# (a conffile) and the copyright file. The maintainer scripts create the system
+# (a conffile), the copyright file and the changelogs. The maintainer scripts create the system
 # user shipctl and handle the unit as dh_installsystemd would. Depends is
 # computed by dpkg-shlibdeps from the binaries (plus adduser, for postinst).
 # scripts/image-test.sh installs the package with apt on a bare Debian root
@@ -25,7 +25,22 @@ install(FILES ${shipctl_debian_dir}/ship_server.service
   DESTINATION lib/systemd/system COMPONENT debian EXCLUDE_FROM_ALL)
 install(FILES ${shipctl_debian_dir}/shipctl.default
   DESTINATION /etc/default RENAME shipctl COMPONENT debian EXCLUDE_FROM_ALL)
-install(FILES ${shipctl_debian_dir}/copyright
+# changelog.gz: a Debian-format entry for this version (what a native package
+# must have; dated now, or SOURCE_DATE_EPOCH), pointing at CHANGELOG.md.gz, the
+# project's own. gzip -n: no name or time stamp in the archives.
+string(TIMESTAMP shipctl_changelog_date "%a, %d %b %Y %H:%M:%S +0000" UTC)
+configure_file(${shipctl_debian_dir}/changelog.in ${PROJECT_BINARY_DIR}/debian/changelog @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/CHANGELOG.md)
+foreach(f ${PROJECT_BINARY_DIR}/debian/changelog ${PROJECT_SOURCE_DIR}/CHANGELOG.md)
+  get_filename_component(name ${f} NAME)
+  execute_process(COMMAND gzip -9nc ${f} OUTPUT_FILE ${PROJECT_BINARY_DIR}/debian/${name}.gz
+    RESULT_VARIABLE shipctl_gzip_result)
+  if(NOT shipctl_gzip_result EQUAL 0)
+    message(FATAL_ERROR "gzip ${f} failed: ${shipctl_gzip_result}")
+  endif()
+endforeach()
+install(FILES ${shipctl_debian_dir}/copyright ${PROJECT_BINARY_DIR}/debian/changelog.gz
+  ${PROJECT_BINARY_DIR}/debian/CHANGELOG.md.gz
   DESTINATION ${CMAKE_INSTALL_DATAROOTDIR}/doc/shipctl COMPONENT debian EXCLUDE_FROM_ALL)
 
 set(SHIPCTL_PACKAGE_MAINTAINER "shipctl maintainers <maintainers@shipctl.invalid>" CACHE STRING
