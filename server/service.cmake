@@ -12,7 +12,18 @@ pkg_check_modules(HIREDIS REQUIRED IMPORTED_TARGET hiredis)
 find_package(civetweb CONFIG REQUIRED)
 
 file(GLOB shipctl_service_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/service/*.cc)
-add_library(shipctl_service STATIC ${shipctl_service_srcs})
+# The live view's page (server/web/live.html) is built into the binary: the
+# server needs no files beside it, and the page no network.
+set(shipctl_live_html_cc ${CMAKE_CURRENT_BINARY_DIR}/live_html.cc)
+add_custom_command(
+  OUTPUT ${shipctl_live_html_cc}
+  COMMAND ${CMAKE_COMMAND} -DIN=${CMAKE_CURRENT_SOURCE_DIR}/web/live.html
+          -DOUT=${shipctl_live_html_cc} -DNAME=kLiveHtml
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/web/embed_file.cmake
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/live.html ${CMAKE_CURRENT_SOURCE_DIR}/web/embed_file.cmake
+  COMMENT "Embedding server/web/live.html"
+  VERBATIM)
+add_library(shipctl_service STATIC ${shipctl_service_srcs} ${shipctl_live_html_cc})
 target_include_directories(shipctl_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(shipctl_service PUBLIC
   shipctl_session shipctl_proto shipctl_common_grpc shipctl_health_proto

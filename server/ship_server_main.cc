@@ -71,6 +71,12 @@ ABSL_FLAG(double, keepalive_time_s, 30, "Ping idle connections this often");
 ABSL_FLAG(double, keepalive_timeout_s, 10, "Drop a connection whose ping is not acked in time");
 ABSL_FLAG(std::string, metrics_listen, "",
           "HOST:PORT for Prometheus /metrics over HTTP; empty: no metrics endpoint");
+ABSL_FLAG(std::string, metrics_port_file, "",
+          "If set, the bound metrics HOST:PORT is written to this file (before --port_file; "
+          "removed on exit)");
+ABSL_FLAG(int, step_history, 600,
+          "Steps each session keeps for the live view on --metrics_listen (/live); charged to "
+          "--max_session_memory_mb; 0: none");
 ABSL_FLAG(int, max_streams, 2000,
           "Max open Control streams; one more is refused at once with RESOURCE_EXHAUSTED; "
           "0: no cap");
@@ -218,6 +224,7 @@ int main(int argc, char** argv) {
   options.keepalive_time = Seconds(absl::GetFlag(FLAGS_keepalive_time_s));
   options.keepalive_timeout = Seconds(absl::GetFlag(FLAGS_keepalive_timeout_s));
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  options.step_history = absl::GetFlag(FLAGS_step_history);
   options.max_streams = absl::GetFlag(FLAGS_max_streams);
   options.max_inflight_steps = absl::GetFlag(FLAGS_max_inflight_steps);
   options.state_dir = absl::GetFlag(FLAGS_state_dir);
@@ -333,6 +340,17 @@ int main(int argc, char** argv) {
                      ? "bearer tokens and control data cross the network in cleartext"
                      : "no authentication either: anyone who can reach it can steer every session");
   }
+  const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
+  if (!metrics_port_file.empty()) {
+    if ((*server)->metrics_address().empty()) {
+      std::fprintf(stderr, "ship_server: --metrics_port_file needs --metrics_listen\n");
+      return shipctl::kExitUsage;
+    }
+    if (absl::Status s = WritePortFile(metrics_port_file, (*server)->metrics_address()); !s.ok()) {
+      std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
+      return shipctl::kExitFailure;
+    }
+  }
   const std::string port_file = absl::GetFlag(FLAGS_port_file);
   if (!port_file.empty()) {
     if (absl::Status s = WritePortFile(port_file, (*server)->address()); !s.ok()) {
@@ -348,15 +366,22 @@ int main(int argc, char** argv) {
   if (!(*server)->metrics_address().empty()) {
     std::fprintf(stderr, "ship_server metrics on http://%s/metrics\n",
                  (*server)->metrics_address().c_str());
+    std::fprintf(stderr, "ship_server live view on http://%s/live\n",
+                 (*server)->metrics_address().c_str());
     std::string metrics_host;
     int metrics_port = 0;
     if (shipctl::SplitHostPort(options.metrics_listen, &metrics_host, &metrics_port).ok() &&
         !shipctl::IsLoopbackHost(metrics_host)) {
       std::fprintf(stderr,
-                   "ship_server: WARNING: /metrics is plain HTTP without authentication on "
-                   "non-loopback %s: anyone who can reach it reads session counts and load; keep "
-                   "it on a private network or bind 127.0.0.1\n",
-                   (*server)->metrics_address().c_str());
+                   "ship_server: WARNING: /metrics and the live view are plain HTTP on "
+                   "non-loopback %s: anyone who can reach it reads session counts and load%s; "
+                   "keep it on a private network or bind 127.0.0.1\n",
+                   (*server)->metrics_address().c_str(),
+                   options.authenticator == nullptr
+                       ? ", and every session's track and inputs (/api: no tokens file)"
+                   : options.authenticator->requires_token()
+                       ? ", and the live view's bearer tokens cross the network in cleartext"
+                       : "");
     }
   }
   if ((*server)->acceptor() != nullptr) {
@@ -385,6 +410,7 @@ int main(int argc, char** argv) {
   (*server)->Shutdown(Seconds(drain_s));
   server->reset();
   if (!port_file.empty()) std::remove(port_file.c_str());
+  if (!metrics_port_file.empty()) std::remove(metrics_port_file.c_str());
   if (listener_failed.load()) {
     std::fprintf(stderr, "ship_server: stopped: the listener failed\n");
     return shipctl::kExitFailure;

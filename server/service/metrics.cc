@@ -403,21 +403,79 @@ class MetricsEndpoint::Handler final : public CivetHandler {
   const std::vector<std::shared_ptr<prometheus::Collectable>> collectables_;
 };
 
+class MetricsEndpoint::RouteHandler final : public CivetHandler {
+ public:
+  explicit RouteHandler(HttpRoute route) : route_(std::move(route)) {}
+  const std::string& path() const { return route_.path; }
+
+  bool handleGet(CivetServer* /*server*/, mg_connection* conn) override {
+    const mg_request_info* info = mg_get_request_info(conn);
+    HttpRequest request;
+    if (info->local_uri != nullptr) request.path = info->local_uri;
+    if (info->query_string != nullptr) request.query = info->query_string;
+    for (int i = 0; i < info->num_headers; ++i) {
+      if (mg_strcasecmp(info->http_headers[i].name, "Authorization") == 0) {
+        request.authorization.emplace_back(info->http_headers[i].value);
+      }
+    }
+    Send(conn, route_.handler(request));
+    return true;
+  }
+  bool handlePost(CivetServer* s, mg_connection* conn) override { return NotAllowed(s, conn); }
+  bool handlePut(CivetServer* s, mg_connection* conn) override { return NotAllowed(s, conn); }
+  bool handleDelete(CivetServer* s, mg_connection* conn) override { return NotAllowed(s, conn); }
+  bool handlePatch(CivetServer* s, mg_connection* conn) override { return NotAllowed(s, conn); }
+
+ private:
+  static bool NotAllowed(CivetServer* /*server*/, mg_connection* conn) {
+    HttpResponse response;
+    response.status = 405;
+    response.body = R"({"error": "only GET is served here"})";
+    response.headers.emplace_back("Allow", "GET");
+    Send(conn, response);
+    return true;
+  }
+  static void Send(mg_connection* conn, const HttpResponse& response) {
+    std::string head = absl::StrCat("HTTP/1.1 ", response.status, " ",
+                                    mg_get_response_code_text(conn, response.status),
+                                    "\r\nContent-Type: ", response.content_type,
+                                    "\r\nContent-Length: ", response.body.size(), "\r\n");
+    for (const auto& [name, value] : response.headers) {
+      absl::StrAppend(&head, name, ": ", value, "\r\n");
+    }
+    absl::StrAppend(&head, "\r\n");
+    mg_write(conn, head.data(), head.size());
+    mg_write(conn, response.body.data(), response.body.size());
+  }
+  const HttpRoute route_;
+};
+
 MetricsEndpoint::~MetricsEndpoint() = default;
 
 std::vector<int> MetricsEndpoint::ListeningPorts() const { return server_->getListeningPorts(); }
 
 absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
-    const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables) {
+    const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables,
+    std::vector<HttpRoute> routes) {
   std::unique_ptr<MetricsEndpoint> endpoint(new MetricsEndpoint());
   endpoint->handler_ = std::make_unique<MetricsEndpoint::Handler>(std::move(collectables));
+  for (HttpRoute& route : routes) {
+    endpoint->route_handlers_.push_back(
+        std::make_unique<MetricsEndpoint::RouteHandler>(std::move(route)));
+  }
   try {
-    endpoint->server_ = std::make_unique<CivetServer>(
-        std::vector<std::string>{"listening_ports", listen, "num_threads", "1"});
+    endpoint->server_ = std::make_unique<CivetServer>(std::vector<std::string>{
+        "listening_ports", listen, "num_threads", std::to_string(kHttpThreads),
+        "request_timeout_ms", "10000"});
   } catch (const std::exception& e) {
     return absl::UnavailableError(absl::StrCat("cannot serve metrics on ", listen, ": ", e.what()));
   }
   endpoint->server_->addHandler("/metrics", endpoint->handler_.get());
+  for (size_t i = 0; i < endpoint->route_handlers_.size(); ++i) {
+    // The handler keeps its route; the path was moved into it.
+    endpoint->server_->addHandler(endpoint->route_handlers_[i]->path(),
+                                  endpoint->route_handlers_[i].get());
+  }
   return endpoint;
 }
 

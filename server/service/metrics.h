@@ -45,8 +45,10 @@
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -178,8 +180,30 @@ class Metrics final : public prometheus::Collectable {
   std::array<std::array<std::atomic<uint64_t>, kShedReasonCount>, kRpcMethodCount> shed_{};
 };
 
-// Serves collectables at http://<listen>/metrics (GET; text format 0.0.4)
-// on one civetweb thread that calls their Collect() at each scrape.
+// A GET request as an HttpRoute sees it.
+struct HttpRequest {
+  std::string path;                        // decoded, without the query
+  std::string query;                       // after '?', as sent ("" when none)
+  std::vector<std::string> authorization;  // the values of its Authorization headers
+};
+struct HttpResponse {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  std::vector<std::pair<std::string, std::string>> headers;  // more header lines
+};
+// More paths on the metrics endpoint's listener (the live view: live_view.h).
+// `path` as civetweb matches it: "/api" serves /api and everything under
+// /api/. The handler must be thread-safe (the endpoint's threads call it);
+// other methods than GET are refused (405).
+struct HttpRoute {
+  std::string path;
+  std::function<HttpResponse(const HttpRequest&)> handler;
+};
+
+// Serves collectables at http://<listen>/metrics (GET; text format 0.0.4),
+// and the routes, on kHttpThreads civetweb threads; /metrics calls the
+// collectables' Collect() at each scrape.
 class MetricsEndpoint {
  public:
   ~MetricsEndpoint();
@@ -191,19 +215,26 @@ class MetricsEndpoint {
 
  private:
   friend absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
-      const std::string& listen,
-      std::vector<std::shared_ptr<prometheus::Collectable>> collectables);
+      const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables,
+      std::vector<HttpRoute> routes);
   class Handler;
+  class RouteHandler;
   MetricsEndpoint() = default;
   std::unique_ptr<Handler> handler_;
-  std::unique_ptr<CivetServer> server_;  // destroyed first: it calls handler_
+  std::vector<std::unique_ptr<RouteHandler>> route_handlers_;
+  std::unique_ptr<CivetServer> server_;  // destroyed first: it calls the handlers
 };
 
+// Threads serving HTTP: a browser's polling, or a client slow to send its
+// request (civetweb gives it request_timeout_ms), does not hold up a scrape.
+inline constexpr int kHttpThreads = 4;
+
 // Serves `collectables` at http://<listen>/metrics, one exposition of all
-// their families in order. `listen` is HOST:PORT (port 0 picks one: see
+// their families in order, and `routes`. `listen` is HOST:PORT (port 0 picks one: see
 // ListeningPorts). UNAVAILABLE if it cannot bind.
 absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
-    const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables);
+    const std::string& listen, std::vector<std::shared_ptr<prometheus::Collectable>> collectables,
+    std::vector<HttpRoute> routes = {});
 
 // The text format of `collectables`' families, as /metrics serves them.
 std::string TextFormat(const std::vector<std::shared_ptr<prometheus::Collectable>>& collectables);

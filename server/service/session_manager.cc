@@ -42,13 +42,6 @@ double UnixSeconds(absl::Time t) { return absl::ToDoubleSeconds(t - absl::UnixEp
 // would show as inf, and overflow absl::Time on the next restore).
 constexpr double kMaxUnixSeconds = 253402300800.0;
 
-// The memory charge of a session made from `request`, or the config's error.
-absl::StatusOr<size_t> ChargeFor(const v1::CreateSessionRequest& request) {
-  absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(request.config());
-  if (!config.ok()) return config.status();
-  return SessionMemoryCharge(request, *config);
-}
-
 // A page token names the last session of the previous page by its place in
 // List's order: "<created, ns since the epoch>:<id>", hex-encoded.
 std::string PageToken(absl::Time created, const std::string& id) {
@@ -145,6 +138,16 @@ absl::StatusOr<v1::SessionSnapshot> SnapshotOf(const StoredSession& stored) {
 }
 
 }  // namespace
+
+absl::StatusOr<size_t> SessionManager::ChargeFor(const v1::CreateSessionRequest& request) const {
+  absl::StatusOr<v1::ControllerConfig> config = EffectiveControllerConfig(request.config());
+  if (!config.ok()) return config.status();
+  return SessionMemoryCharge(request, *config) + HistoryCharge();
+}
+
+size_t SessionManager::HistoryCharge() const {
+  return options_.step_history > 0 ? StepHistory::BytesFor(options_.step_history) : 0;
+}
 
 SessionManager::SessionManager(SessionManagerOptions options) : options_(std::move(options)) {
   if (options_.start_reaper && LocalReapingEnabled(options_)) {
@@ -262,7 +265,7 @@ absl::StatusOr<v1::CreateSessionResponse> SessionManager::Create(
     id = NewSessionId();
     while (sessions_.contains(id)) id = NewSessionId();
   }
-  auto entry = std::make_shared<Entry>(id, owner, now, *charge);
+  auto entry = std::make_shared<Entry>(id, owner, now, *charge, options_.step_history);
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);
@@ -375,6 +378,10 @@ absl::StatusOr<v1::StepReply> SessionManager::StepEntry(Entry& e, const v1::Step
       }
     } else {
       PublishLocked(e, /*request_changed=*/false, now);
+    }
+    if (!replay && store_failure->ok() && e.history != nullptr) {
+      e.history->Append(
+          MakeStepRecord(request, *reply, e.session->effective_config().bounds()));
     }
   }
   if (!store_failure->ok()) return *store_failure;
@@ -575,7 +582,8 @@ absl::StatusOr<v1::SessionInfo> SessionManager::UpdateEntry(Entry& e,
     const size_t path_bytes = request.path().ByteSizeLong();
     if (absl::Status s = CheckRepliesFit(next, options_.limits, path_bytes); !s.ok()) return s;
     new_charge = SessionMemoryCharge(next.create_request().ByteSizeLong() + path_bytes + 6,
-                                     e.session->effective_config());
+                                     e.session->effective_config()) +
+                 HistoryCharge();
   }
   // A growing charge is reserved before the change, a shrinking one given
   // back after it; a Close racing with this (Erase zeroes e.charge and
@@ -637,6 +645,26 @@ absl::Status SessionManager::Close(const std::string& session_id, const Caller* 
   }
   if (options_.on_session_removed && !(*entry)->shadow()) options_.on_session_removed(session_id);
   return absl::OkStatus();
+}
+
+absl::StatusOr<StepHistory::Page> SessionManager::RecentSteps(const std::string& session_id,
+                                                             uint64_t after_seq, bool all,
+                                                             const Caller* caller) {
+  absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
+  if (!entry.ok()) {
+    // With a shared store the session may live on another replica: then it
+    // exists (and `caller` may see it) but has no history here.
+    if (options_.shared_store == nullptr || entry.status().code() != absl::StatusCode::kNotFound) {
+      return entry.status();
+    }
+    if (absl::StatusOr<v1::SessionInfo> info = Get(session_id, caller); !info.ok()) {
+      return info.status();
+    }
+    return StepHistory::Page{};
+  }
+  if (PublishedOf(**entry) == nullptr) return NotFound(session_id);  // closed meanwhile
+  if ((*entry)->history == nullptr) return StepHistory::Page{};
+  return (*entry)->history->After(after_seq, all);
 }
 
 size_t SessionManager::size() const {
@@ -826,7 +854,8 @@ absl::StatusOr<v1::SessionInfo> SessionManager::Import(const v1::SessionSnapshot
     return s;
   }
   if (absl::Status s = Charge(*charge); !s.ok()) return s;
-  auto entry = std::make_shared<Entry>(id, snapshot.owner(), created, *charge, key);
+  auto entry =
+      std::make_shared<Entry>(id, snapshot.owner(), created, *charge, options_.step_history, key);
   v1::SessionInfo info;
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
@@ -930,7 +959,8 @@ absl::StatusOr<std::shared_ptr<SessionManager::Entry>> SessionManager::Adopt(
   }
   const absl::Time now = options_.clock();
   auto entry = std::make_shared<Entry>(session_id, stored->owner,
-                                       absl::FromUnixNanos(stored->created_unix_ns), *charge);
+                                       absl::FromUnixNanos(stored->created_unix_ns), *charge,
+                                       options_.step_history);
   {
     std::lock_guard<std::mutex> entry_lock(entry->mu);
     entry->session = *std::move(session);

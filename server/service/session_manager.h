@@ -27,6 +27,7 @@
 
 #include "server/service/session_limits.h"
 #include "server/service/shared_session_store.h"
+#include "server/service/step_history.h"
 #include "shipctl/v1/control_service.pb.h"
 
 namespace shipctl {
@@ -41,6 +42,10 @@ struct SessionManagerOptions {
   // bytes while it lives; a Create, Import or path Update that would take
   // the total beyond this is RESOURCE_EXHAUSTED. 0: no budget.
   size_t max_session_memory_bytes = 0;
+  // Steps each session keeps for the live view (step_history.h; RecentSteps);
+  // StepHistory::BytesFor of it is added to each session's memory charge.
+  // 0: none kept.
+  size_t step_history = 0;
   // A session with no successful Step or Update for this long is closed by
   // the reaper. absl::InfiniteDuration() (or <= 0) disables reaping.
   absl::Duration idle_timeout = absl::Seconds(600);
@@ -166,6 +171,14 @@ class SessionManager {
   static constexpr int kMaxPageSize = 1000;
   absl::StatusOr<v1::ListSessionsResponse> ListPage(const v1::ListSessionsRequest& request,
                                                     const Caller* caller = nullptr);
+  // The steps the session keeps (SessionManagerOptions::step_history) whose
+  // seq is after `after_seq` (all of them with `all`), oldest first. NOT_FOUND
+  // as for Get. Reads the session's history only, never waiting for a step in
+  // progress. A page with capacity 0: no history is kept (step_history 0), or,
+  // with a shared store, this replica holds no copy of the session (the
+  // history is the replica's that steps it, and is not in the store).
+  absl::StatusOr<StepHistory::Page> RecentSteps(const std::string& session_id, uint64_t after_seq,
+                                                bool all = false, const Caller* caller = nullptr);
   // Bytes charged against max_session_memory_bytes by the live sessions.
   size_t charged_memory_bytes() const;
   // Session::Update; returns the session's info after the change. NOT_FOUND
@@ -242,11 +255,12 @@ class SessionManager {
 
   struct Entry {
     Entry(std::string id, std::string owner, absl::Time created, size_t charge,
-          std::string key = "")
+          size_t history_steps, std::string key = "")
         : id(std::move(id)),
           key(key.empty() ? this->id : std::move(key)),
           owner(std::move(owner)),
           created(created),
+          history(history_steps > 0 ? std::make_unique<StepHistory>(history_steps) : nullptr),
           charge(charge) {}
     const std::string id;
     // Its key in sessions_: the id, except for a session imported by a
@@ -260,6 +274,9 @@ class SessionManager {
     // so readable without mu. Snapshots/exports must carry it.
     const std::string owner;
     const absl::Time created;
+    // The recent steps (null: none kept); appended under mu after each fresh
+    // step, read without it (it has its own lock).
+    const std::unique_ptr<StepHistory> history;
     std::mutex mu;  // the step lock
     std::unique_ptr<Session> session ABSL_GUARDED_BY(mu);
     // Set when the session is removed, so a caller that looked the entry up
@@ -310,6 +327,10 @@ class SessionManager {
   // the budget. Charge also adds them (atomically with the check), Release
   // gives them back. Lock-free: Update calls them under an entry's mutex.
   absl::Status CheckBudget(size_t more) const;
+  // What a session made from `request` is charged: SessionMemoryCharge and
+  // its step history.
+  absl::StatusOr<size_t> ChargeFor(const v1::CreateSessionRequest& request) const;
+  size_t HistoryCharge() const;
   absl::Status Charge(size_t more);
   void Release(size_t bytes);
   void ReaperLoop();

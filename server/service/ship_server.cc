@@ -57,6 +57,10 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
   if (o.max_connections < 0 || o.max_health_watchers < 0) {
     return absl::InvalidArgumentError("max_connections and max_health_watchers must be >= 0");
   }
+  if (o.step_history < 0 || o.step_history > ShipServerOptions::kMaxStepHistory) {
+    return absl::InvalidArgumentError(absl::StrCat("step_history must be in [0, ",
+                                                   ShipServerOptions::kMaxStepHistory, "]"));
+  }
   if (o.handshake_timeout <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("handshake_timeout must be > 0");
   }
@@ -205,6 +209,7 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   session_options.max_session_memory_bytes = static_cast<size_t>(options.max_session_memory_mb)
                                              << 20;
   session_options.idle_timeout = options.idle_timeout;
+  session_options.step_history = static_cast<size_t>(options.step_history);
   session_options.on_active_sessions = [metrics](size_t n) { metrics->SetActiveSessions(n); };
   session_options.on_session_reaped = [metrics] { metrics->SessionReaped(); };
   if (StateStore* store = server->state_store_.get()) {
@@ -275,8 +280,11 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
         !s.ok()) {
       return s;
     }
-    absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint = ServeMetrics(
-        options.metrics_listen, {server->metrics_, std::make_shared<ProcessMetrics>()});
+    server->live_view_ =
+        std::make_unique<LiveView>(server->sessions_.get(), options.authenticator);
+    absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint =
+        ServeMetrics(options.metrics_listen, {server->metrics_, std::make_shared<ProcessMetrics>()},
+                     server->live_view_->Routes());
     if (!endpoint.ok()) return endpoint.status();
     server->metrics_endpoint_ = *std::move(endpoint);
     const std::vector<int> ports = server->metrics_endpoint_->ListeningPorts();

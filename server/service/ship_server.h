@@ -22,6 +22,7 @@
 #include "server/service/auth.h"
 #include "server/service/call_tracker.h"
 #include "server/service/connection_acceptor.h"
+#include "server/service/live_view.h"
 #include "server/service/metrics.h"
 #include "server/service/session_manager.h"
 #include "server/service/ship_control_service.h"
@@ -108,8 +109,13 @@ struct ShipServerOptions {
   absl::Duration keepalive_timeout = absl::Seconds(10);
   absl::Duration min_client_ping_interval = absl::Seconds(10);
 
-  // HOST:PORT for Prometheus /metrics over HTTP; empty: off.
+  // HOST:PORT for Prometheus /metrics over HTTP, and the live view
+  // (live_view.h: /live, /api/...); empty: off.
   std::string metrics_listen;
+  // Steps each session keeps for the live view (SessionManagerOptions::
+  // step_history, charged to max_session_memory_mb); 0: none.
+  int step_history = 600;
+  static constexpr int kMaxStepHistory = 100000;
 
   // Connections (TCP listeners; a unix: address is gRPC's own listener and
   // has none of these). At most max_connections are open at once, fewer if
@@ -166,7 +172,8 @@ class ShipServer {
   // The bound address, "HOST:PORT" with the actual port (or the unix: URI).
   const std::string& address() const { return address_; }
   int port() const { return port_; }
-  // The bound metrics address "HOST:PORT", empty when metrics are off.
+  // The bound metrics address "HOST:PORT" (also the live view's), empty
+  // when metrics are off.
   const std::string& metrics_address() const { return metrics_address_; }
 
   // Serving plaintext on a non-loopback address (allowed by
@@ -228,6 +235,7 @@ class ShipServer {
   int max_connections_ = 0;
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<SnapshotWriter> snapshot_writer_;
+  std::unique_ptr<LiveView> live_view_;  // before metrics_endpoint_, which calls it
   std::unique_ptr<MetricsEndpoint> metrics_endpoint_;
 
   // Readiness = started && !draining && store up; every change under
