@@ -1,11 +1,6 @@
 // The ShipControl gRPC service end to end on loopback (port 0): every RPC,
 // every status code, the Control stream's failure modes, health, reflection,
 // metrics, and the server's address rules.
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
-#include <unistd.h>
-
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -38,6 +33,7 @@
 #include "server/service/ship_server.h"
 #include "server/service/status_mapping.h"
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/http_get.h"
 #include "tests/testing/requests.h"
 
 namespace shipctl {
@@ -931,26 +927,9 @@ TEST_F(ServiceTest, ReflectionListsTheService) {
   }
 }
 
-// Fetches http://address/metrics with a plain HTTP/1.0 GET.
+// Fetches http://address/metrics: the whole response.
 std::string HttpGetMetrics(const std::string& address) {
-  std::string host;
-  int port = 0;
-  if (!SplitHostPort(address, &host, &port).ok()) return "";
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  addr.sin_port = htons(static_cast<uint16_t>(port));
-  inet_pton(AF_INET, host.c_str(), &addr.sin_addr);
-  std::string body;
-  if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0) {
-    const std::string req = "GET /metrics HTTP/1.0\r\nHost: x\r\n\r\n";
-    if (write(fd, req.data(), req.size()) == static_cast<ssize_t>(req.size())) {
-      char buf[4096];
-      for (ssize_t n; (n = read(fd, buf, sizeof(buf))) > 0;) body.append(buf, n);
-    }
-  }
-  close(fd);
-  return body;
+  return test_support::HttpGet(address, "/metrics").raw;
 }
 
 // The value of the first sample line containing every one of `parts`, or -1.
