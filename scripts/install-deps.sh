@@ -19,6 +19,7 @@ test_pkgs=(
   mmdebstrap tini openssl
   python3-yaml haproxy redis-server
   prometheus  # promtool: tests/run_metrics_contract_test.sh
+  chromium    # headless: tests/run_live_view_browser_test.py
 )
 
 pkgs=("${build_pkgs[@]}")
