@@ -225,6 +225,11 @@ int main(int argc, char** argv) {
   options.keepalive_timeout = Seconds(absl::GetFlag(FLAGS_keepalive_timeout_s));
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
   options.step_history = absl::GetFlag(FLAGS_step_history);
+  const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
+  if (!metrics_port_file.empty() && options.metrics_listen.empty()) {
+    std::fprintf(stderr, "ship_server: --metrics_port_file needs --metrics_listen\n");
+    return shipctl::kExitUsage;
+  }
   options.max_streams = absl::GetFlag(FLAGS_max_streams);
   options.max_inflight_steps = absl::GetFlag(FLAGS_max_inflight_steps);
   options.state_dir = absl::GetFlag(FLAGS_state_dir);
@@ -340,12 +345,7 @@ int main(int argc, char** argv) {
                      ? "bearer tokens and control data cross the network in cleartext"
                      : "no authentication either: anyone who can reach it can steer every session");
   }
-  const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
   if (!metrics_port_file.empty()) {
-    if ((*server)->metrics_address().empty()) {
-      std::fprintf(stderr, "ship_server: --metrics_port_file needs --metrics_listen\n");
-      return shipctl::kExitUsage;
-    }
     if (absl::Status s = WritePortFile(metrics_port_file, (*server)->metrics_address()); !s.ok()) {
       std::fprintf(stderr, "ship_server: %s\n", std::string(s.message()).c_str());
       return shipctl::kExitFailure;
@@ -373,15 +373,16 @@ int main(int argc, char** argv) {
     if (shipctl::SplitHostPort(options.metrics_listen, &metrics_host, &metrics_port).ok() &&
         !shipctl::IsLoopbackHost(metrics_host)) {
       std::fprintf(stderr,
-                   "ship_server: WARNING: /metrics and the live view are plain HTTP on "
-                   "non-loopback %s: anyone who can reach it reads session counts and load%s; "
-                   "keep it on a private network or bind 127.0.0.1\n",
+                   "ship_server: WARNING: /metrics is plain HTTP without authentication on "
+                   "non-loopback %s: anyone who can reach it reads session counts and load; keep "
+                   "it on a private network or bind 127.0.0.1. The live view (/live, /api) shares "
+                   "it: %s\n",
                    (*server)->metrics_address().c_str(),
                    options.authenticator == nullptr
-                       ? ", and every session's track and inputs (/api: no tokens file)"
+                       ? "without --tokens_file every session's track and inputs are open too"
                    : options.authenticator->requires_token()
-                       ? ", and the live view's bearer tokens cross the network in cleartext"
-                       : "");
+                       ? "its bearer tokens cross the network in cleartext"
+                       : "its /api answers 401 (plain HTTP carries no client certificate)");
     }
   }
   if ((*server)->acceptor() != nullptr) {
