@@ -36,9 +36,10 @@ import urllib.request
 
 ALICE = "alice-live-view-token-0123"
 ADMIN = "admin-live-view-token-0123"
-# 150 s of the paper scenario at 10x real time: 15 s of steps (300, at Ta = 0.5 s), more
-# than the check needs; the run is killed as soon as the check has passed.
-SCENARIO_S = 150
+# 300 s of the paper scenario at 10x real time: 30 s of steps (20 a second at Ta = 0.5 s),
+# room for a slow chromium start on a loaded machine; the check needs about 5 s of them, and
+# the run is killed as soon as it has passed (the ring's 600 steps hold the whole run).
+SCENARIO_S = 300
 REALTIME_FACTOR = 10
 READ_GAP_S = 2.0
 
