@@ -72,6 +72,8 @@ spec:
             # Prometheus must reach the pod, so /metrics listens on every interface: plain HTTP, no
             # authentication (ship_server logs a WARNING). networkpolicy.yaml admits only the
             # monitoring namespace and HAProxy (its health check is GET /metrics on this port).
+            # The live view (/live, /api: every session's track; docs/live_view.md) shares the
+            # port and, without a tokens file, is as open: the same policy bounds who reaches it.
             - --metrics_listen=0.0.0.0:9464  # plain HTTP, unauthenticated (see above)
             - --session_store=$(SESSION_STORE)
             - --session_store_timeout_s=$(SESSION_STORE_TIMEOUT_S)
