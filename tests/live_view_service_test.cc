@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <utility>
@@ -15,8 +16,6 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_replace.h"
 #include "gtest/gtest.h"
-#include <google/protobuf/struct.pb.h>
-#include <google/protobuf/util/json_util.h>
 
 #include "server/service/auth.h"
 #include "server/service/live_view.h"
@@ -24,6 +23,7 @@
 #include "server/service/step_history.h"
 #include "shipctl/v1/control_service.pb.h"
 #include "tests/testing/http_get.h"
+#include "tests/testing/json.h"
 #include "tests/testing/requests.h"
 
 namespace shipctl {
@@ -50,20 +50,19 @@ std::vector<std::pair<std::string, std::string>> Bearer(const std::string& token
   return {{"Authorization", absl::StrCat("Bearer ", token)}};
 }
 
-google::protobuf::Struct ParseJson(const std::string& body) {
-  google::protobuf::Struct parsed;
-  const auto status = google::protobuf::util::JsonStringToMessage(body, &parsed);
-  EXPECT_TRUE(status.ok()) << status << "\n" << body;
-  return parsed;
+using test_support::Json;
+
+Json ParseJson(const std::string& body) {
+  std::optional<Json> parsed = Json::Parse(body);
+  EXPECT_TRUE(parsed.has_value()) << body;
+  return parsed.value_or(Json());
 }
 
-const google::protobuf::ListValue& Field(const google::protobuf::Struct& s, const std::string& k) {
-  return s.fields().at(k).list_value();
+const std::vector<Json>& Field(const Json& object, const std::string& key) {
+  return object[key].array;
 }
 
-double Number(const google::protobuf::Value& object, const std::string& key) {
-  return object.struct_value().fields().at(key).number_value();
-}
+double Number(const Json& object, const std::string& key) { return object[key].number; }
 
 class LiveViewTest : public ::testing::Test {
  protected:
@@ -143,9 +142,9 @@ TEST_F(LiveViewTest, EachCallerSeesWhatListSessionsWouldShowIt) {
     std::vector<std::string> ids;
     const HttpResult r = HttpGet(http_, "/api/sessions", Bearer(token));
     EXPECT_EQ(r.status, 200) << r.raw;
-    const google::protobuf::Struct parsed = ParseJson(r.body);
-    for (const auto& s : Field(parsed, "sessions").values()) {
-      ids.push_back(s.struct_value().fields().at("session_id").string_value());
+    const Json parsed = ParseJson(r.body);
+    for (const auto& s : Field(parsed, "sessions")) {
+      ids.push_back(s["session_id"].string);
     }
     return ids;
   };
@@ -165,14 +164,13 @@ TEST_F(LiveViewTest, EachCallerSeesWhatListSessionsWouldShowIt) {
 
   // A listed session's fields.
   const HttpResult mine = HttpGet(http_, "/api/sessions", Bearer(kAliceToken));
-  const google::protobuf::Struct mine_parsed = ParseJson(mine.body);
-  const google::protobuf::Value& s = Field(mine_parsed, "sessions").values(0);
-  const auto& f = s.struct_value().fields();
-  EXPECT_EQ(f.at("label").string_value(), "alice's");
-  EXPECT_EQ(f.at("principal").string_value(), "alice");
-  EXPECT_EQ(f.at("controller").string_value(), "mpc/ltv");
-  EXPECT_EQ(f.at("observer").string_value(), "direct");
-  EXPECT_EQ(f.at("steps").number_value(), 1);
+  const Json mine_parsed = ParseJson(mine.body);
+  const Json& s = Field(mine_parsed, "sessions")[0];
+  EXPECT_EQ(s["label"].string, "alice's");
+  EXPECT_EQ(s["principal"].string, "alice");
+  EXPECT_EQ(s["controller"].string, "mpc/ltv");
+  EXPECT_EQ(s["observer"].string, "direct");
+  EXPECT_EQ(s["steps"].number, 1);
 }
 
 TEST_F(LiveViewTest, BadPathsSinceAndMethodsHaveTheirCodes) {
@@ -207,14 +205,14 @@ TEST_F(LiveViewTest, StepsCarryWhatTheRepliesSaidAndSinceSkipsTheSeen) {
   const HttpResult all = HttpGet(http_, StepsPath(id));
   ASSERT_EQ(all.status, 200) << all.raw;
   EXPECT_TRUE(absl::StrContains(all.headers, "Cache-Control: no-store")) << all.headers;
-  const google::protobuf::Struct page = ParseJson(all.body);
-  EXPECT_EQ(page.fields().at("capacity").number_value(), 600);
-  EXPECT_EQ(page.fields().at("recorded").number_value(), 5);
+  const Json page = ParseJson(all.body);
+  EXPECT_EQ(page["capacity"].number, 600);
+  EXPECT_EQ(page["recorded"].number, 5);
   const auto& steps = Field(page, "steps");
-  ASSERT_EQ(steps.values_size(), 5);
+  ASSERT_EQ(steps.size(), 5u);
   const v1::InputBounds bounds = server_->sessions().Get(id)->effective_config().bounds();
   for (int k = 0; k < 5; ++k) {
-    const google::protobuf::Value& s = steps.values(k);
+    const Json& s = steps[k];
     const v1::StepReply& reply = replies[k];
     const v1::StepRequest request = test_support::StepOnLine(id, k, {.y_m = 2});
     EXPECT_EQ(Number(s, "seq"), k);
@@ -242,12 +240,12 @@ TEST_F(LiveViewTest, StepsCarryWhatTheRepliesSaidAndSinceSkipsTheSeen) {
 
   const HttpResult after = HttpGet(http_, StepsPath(id, "?since=2"));
   ASSERT_EQ(after.status, 200);
-  const google::protobuf::Struct after_parsed = ParseJson(after.body);
+  const Json after_parsed = ParseJson(after.body);
   const auto& later = Field(after_parsed, "steps");
-  ASSERT_EQ(later.values_size(), 2);
-  EXPECT_EQ(Number(later.values(0), "seq"), 3);
-  EXPECT_EQ(Number(later.values(1), "seq"), 4);
-  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=4")).body), "steps").values_size(),
+  ASSERT_EQ(later.size(), 2u);
+  EXPECT_EQ(Number(later[0], "seq"), 3);
+  EXPECT_EQ(Number(later[1], "seq"), 4);
+  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=4")).body), "steps").size(),
             0);
 
   // A missing pose is null, not a number.
@@ -264,14 +262,14 @@ TEST_F(LiveViewTest, TheRingKeepsTheLastStepsAndIsChargedToTheMemoryBudget) {
   Start(nullptr, /*step_history=*/8);
   const std::string id = Create("");
   for (uint64_t k = 0; k < 20; ++k) Step(id, k);
-  const google::protobuf::Struct page = ParseJson(HttpGet(http_, StepsPath(id)).body);
-  EXPECT_EQ(page.fields().at("capacity").number_value(), 8);
-  EXPECT_EQ(page.fields().at("recorded").number_value(), 20);
+  const Json page = ParseJson(HttpGet(http_, StepsPath(id)).body);
+  EXPECT_EQ(page["capacity"].number, 8);
+  EXPECT_EQ(page["recorded"].number, 20);
   const auto& steps = Field(page, "steps");
-  ASSERT_EQ(steps.values_size(), 8);
-  for (int i = 0; i < 8; ++i) EXPECT_EQ(Number(steps.values(i), "seq"), 12 + i);
+  ASSERT_EQ(steps.size(), 8u);
+  for (int i = 0; i < 8; ++i) EXPECT_EQ(Number(steps[i], "seq"), 12 + i);
   // since older than the ring: what is kept.
-  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=3")).body), "steps").values_size(),
+  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=3")).body), "steps").size(),
             8);
 
   // The charge: the same session on a server without history costs
@@ -283,9 +281,9 @@ TEST_F(LiveViewTest, TheRingKeepsTheLastStepsAndIsChargedToTheMemoryBudget) {
   const std::string plain = Create("");
   Step(plain, 0);
   EXPECT_EQ(with_history - server_->sessions().charged_memory_bytes(), StepHistory::BytesFor(8));
-  const google::protobuf::Struct none = ParseJson(HttpGet(http_, StepsPath(plain)).body);
-  EXPECT_EQ(none.fields().at("capacity").number_value(), 0);
-  EXPECT_EQ(Field(none, "steps").values_size(), 0);
+  const Json none = ParseJson(HttpGet(http_, StepsPath(plain)).body);
+  EXPECT_EQ(none["capacity"].number, 0);
+  EXPECT_EQ(Field(none, "steps").size(), 0u);
 }
 
 // Readers poll with since= while every session steps on its own thread: each
@@ -319,8 +317,8 @@ TEST_F(LiveViewTest, PollingWhileSessionsStepSeesEveryKeptStepInOrder) {
           return;
         }
         ++polls;
-        const google::protobuf::Struct parsed = ParseJson(r.body);
-        for (const auto& s : Field(parsed, "steps").values()) {
+        const Json parsed = ParseJson(r.body);
+        for (const auto& s : Field(parsed, "steps")) {
           const int64_t seq = static_cast<int64_t>(Number(s, "seq"));
           if (seq <= last) ++failures;  // since= must return only newer steps, in order
           last = seq;
@@ -334,12 +332,12 @@ TEST_F(LiveViewTest, PollingWhileSessionsStepSeesEveryKeptStepInOrder) {
   EXPECT_EQ(failures.load(), 0);
   EXPECT_GE(polls.load(), kSessions);
   for (const std::string& id : ids) {
-    const google::protobuf::Struct parsed =
+    const Json parsed =
         ParseJson(HttpGet(http_, StepsPath(id), Bearer(kAliceToken)).body);
     const auto& steps = Field(parsed, "steps");
-    ASSERT_EQ(steps.values_size(), kHistory);
-    EXPECT_EQ(Number(steps.values(0), "seq"), kSteps - kHistory);
-    EXPECT_EQ(Number(steps.values(kHistory - 1), "seq"), kSteps - 1);
+    ASSERT_EQ(steps.size(), static_cast<size_t>(kHistory));
+    EXPECT_EQ(Number(steps[0], "seq"), kSteps - kHistory);
+    EXPECT_EQ(Number(steps[kHistory - 1], "seq"), kSteps - 1);
   }
 }
 
