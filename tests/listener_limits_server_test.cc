@@ -480,8 +480,9 @@ TEST(ListenerLimitsTest, MetricsOnANonLoopbackAddressAreWarnedAbout) {
     ServerProcess server("metrics_any", {"--metrics_listen=0.0.0.0:0"});
     ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
     EXPECT_TRUE(absl::StrContains(server.Log(), "WARNING: /metrics is plain HTTP")) << server.Log();
-    EXPECT_TRUE(absl::StrContains(server.Log(), "The live view (/live, /api) shares it: without "
-                                                "--tokens_file every session's track"))
+    EXPECT_TRUE(absl::StrContains(server.Log(),
+                                  "The live view (/live, /api) shares it: without "
+                                  "--tokens_file every session's track"))
         << server.Log();
   }
   {

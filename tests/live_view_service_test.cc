@@ -232,10 +232,10 @@ TEST_F(LiveViewTest, StepsCarryWhatTheRepliesSaidAndSinceSkipsTheSeen) {
     EXPECT_EQ(Number(s, "yaw_max_nm"), bounds.max().yaw_nm());
     EXPECT_LE(Number(s, "surge_min_n"), Number(s, "surge_n"));
     EXPECT_GE(Number(s, "surge_max_n"), Number(s, "surge_n"));
-    EXPECT_NEAR(Number(s, "tracking_error_m"),
-                std::hypot(request.pose().x_m() - reply.reference().x_m(),
-                           2 - reply.reference().y_m()),
-                1e-6);
+    EXPECT_NEAR(
+        Number(s, "tracking_error_m"),
+        std::hypot(request.pose().x_m() - reply.reference().x_m(), 2 - reply.reference().y_m()),
+        1e-6);
   }
 
   const HttpResult after = HttpGet(http_, StepsPath(id, "?since=2"));
@@ -245,16 +245,16 @@ TEST_F(LiveViewTest, StepsCarryWhatTheRepliesSaidAndSinceSkipsTheSeen) {
   ASSERT_EQ(later.size(), 2u);
   EXPECT_EQ(Number(later[0], "seq"), 3);
   EXPECT_EQ(Number(later[1], "seq"), 4);
-  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=4")).body), "steps").size(),
-            0);
+  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=4")).body), "steps").size(), 0);
 
   // A missing pose is null, not a number.
   v1::StepRequest missing = test_support::StepOnLine(id, 5);
   missing.set_pose_missing(true);
   ASSERT_TRUE(server_->sessions().Step(missing).ok());
   const HttpResult last = HttpGet(http_, StepsPath(id, "?since=4"));
-  EXPECT_TRUE(absl::StrContains(last.body, "\"pose_missing\": true, \"pose_rejected\": false, "
-                                           "\"fallback\": false, \"x_m\": null"))
+  EXPECT_TRUE(absl::StrContains(last.body,
+                                "\"pose_missing\": true, \"pose_rejected\": false, "
+                                "\"fallback\": false, \"x_m\": null"))
       << last.body;
 }
 
@@ -269,8 +269,7 @@ TEST_F(LiveViewTest, TheRingKeepsTheLastStepsAndIsChargedToTheMemoryBudget) {
   ASSERT_EQ(steps.size(), 8u);
   for (int i = 0; i < 8; ++i) EXPECT_EQ(Number(steps[i], "seq"), 12 + i);
   // since older than the ring: what is kept.
-  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=3")).body), "steps").size(),
-            8);
+  EXPECT_EQ(Field(ParseJson(HttpGet(http_, StepsPath(id, "?since=3")).body), "steps").size(), 8);
 
   // The charge: the same session on a server without history costs
   // exactly StepHistory::BytesFor(8) less.
@@ -332,8 +331,7 @@ TEST_F(LiveViewTest, PollingWhileSessionsStepSeesEveryKeptStepInOrder) {
   EXPECT_EQ(failures.load(), 0);
   EXPECT_GE(polls.load(), kSessions);
   for (const std::string& id : ids) {
-    const Json parsed =
-        ParseJson(HttpGet(http_, StepsPath(id), Bearer(kAliceToken)).body);
+    const Json parsed = ParseJson(HttpGet(http_, StepsPath(id), Bearer(kAliceToken)).body);
     const auto& steps = Field(parsed, "steps");
     ASSERT_EQ(steps.size(), static_cast<size_t>(kHistory));
     EXPECT_EQ(Number(steps[0], "seq"), kSteps - kHistory);

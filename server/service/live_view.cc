@@ -75,17 +75,17 @@ std::string EnumWord(const std::string& name, absl::string_view prefix) {
 // "mpc/ltv", "mpc/paper", "los_pid" (the effective config has no UNSPECIFIED).
 std::string ControllerName(const v1::ControllerConfig& config) {
   if (config.kind() == v1::CONTROLLER_KIND_LOS_PID) return "los_pid";
-  const v1::LinearizationMode mode = config.mpc().linearization() ==
-                                             v1::LINEARIZATION_MODE_UNSPECIFIED
-                                         ? v1::LINEARIZATION_MODE_LTV
-                                         : config.mpc().linearization();
+  const v1::LinearizationMode mode =
+      config.mpc().linearization() == v1::LINEARIZATION_MODE_UNSPECIFIED
+          ? v1::LINEARIZATION_MODE_LTV
+          : config.mpc().linearization();
   return absl::StrCat("mpc/", EnumWord(v1::LinearizationMode_Name(mode), "LINEARIZATION_MODE_"));
 }
 
 std::string ObserverName(const v1::ControllerConfig& config) {
-  const v1::ObserverKind kind =
-      config.observer() == v1::OBSERVER_KIND_UNSPECIFIED ? v1::OBSERVER_KIND_DIRECT
-                                                         : config.observer();
+  const v1::ObserverKind kind = config.observer() == v1::OBSERVER_KIND_UNSPECIFIED
+                                    ? v1::OBSERVER_KIND_DIRECT
+                                    : config.observer();
   return EnumWord(v1::ObserverKind_Name(kind), "OBSERVER_KIND_");
 }
 
@@ -108,12 +108,12 @@ void AppendStep(const StepRecord& r, std::string* out) {
                   ", \"fallback\": ", r.fallback ? "true" : "false");
   absl::StrAppend(out, ", \"x_m\": ", Number(r.x_m), ", \"y_m\": ", Number(r.y_m),
                   ", \"psi_rad\": ", Number(r.psi_rad), ", \"ref_x_m\": ", Number(r.ref_x_m),
-                  ", \"ref_y_m\": ", Number(r.ref_y_m), ", \"ref_psi_rad\": ", Number(r.ref_psi_rad));
-  absl::StrAppend(out, ", \"surge_n\": ", Number(r.surge_n), ", \"yaw_nm\": ", Number(r.yaw_nm),
-                  ", \"surge_min_n\": ", Number(r.surge_min_n),
-                  ", \"surge_max_n\": ", Number(r.surge_max_n),
-                  ", \"yaw_min_nm\": ", Number(r.yaw_min_nm),
-                  ", \"yaw_max_nm\": ", Number(r.yaw_max_nm));
+                  ", \"ref_y_m\": ", Number(r.ref_y_m),
+                  ", \"ref_psi_rad\": ", Number(r.ref_psi_rad));
+  absl::StrAppend(
+      out, ", \"surge_n\": ", Number(r.surge_n), ", \"yaw_nm\": ", Number(r.yaw_nm),
+      ", \"surge_min_n\": ", Number(r.surge_min_n), ", \"surge_max_n\": ", Number(r.surge_max_n),
+      ", \"yaw_min_nm\": ", Number(r.yaw_min_nm), ", \"yaw_max_nm\": ", Number(r.yaw_max_nm));
   absl::StrAppend(out, ", \"d_hat_surge_n\": ", Number(r.d_hat_surge_n),
                   ", \"d_hat_yaw_nm\": ", Number(r.d_hat_yaw_nm), ", \"u_mps\": ", Number(r.u_mps),
                   ", \"v_mps\": ", Number(r.v_mps), ", \"r_radps\": ", Number(r.r_radps),
@@ -124,7 +124,8 @@ void AppendStep(const StepRecord& r, std::string* out) {
 // The value of `name` in a query string ("a=1&b=2"), if present.
 bool QueryValue(absl::string_view query, absl::string_view name, std::string* value) {
   for (absl::string_view part : absl::StrSplit(query, '&', absl::SkipEmpty())) {
-    std::pair<absl::string_view, absl::string_view> kv = absl::StrSplit(part, absl::MaxSplits('=', 1));
+    std::pair<absl::string_view, absl::string_view> kv =
+        absl::StrSplit(part, absl::MaxSplits('=', 1));
     if (kv.first == name) {
       *value = std::string(kv.second);
       return true;
@@ -221,15 +222,16 @@ HttpResponse LiveView::Api(const HttpRequest& request) const {
   const bool has_since = QueryValue(request.query, "since", &since_text);
   if (has_since && (since_text.empty() || !absl::ascii_isdigit(since_text[0]) ||
                     !absl::SimpleAtoi(since_text, &since))) {
-    return Error(400, "since must be a step seq: a non-negative integer (omit it for every "
-                      "kept step)");
+    return Error(400,
+                 "since must be a step seq: a non-negative integer (omit it for every "
+                 "kept step)");
   }
   absl::StatusOr<StepHistory::Page> page =
       sessions_->RecentSteps(session_id, since, /*all=*/!has_since, &caller);
   if (!page.ok()) return ErrorFor(page.status());
-  std::string body = absl::StrCat("{\"session_id\": ", JsonString(session_id),
-                                  ", \"capacity\": ", page->capacity,
-                                  ", \"recorded\": ", page->recorded, ", \"steps\": [");
+  std::string body =
+      absl::StrCat("{\"session_id\": ", JsonString(session_id), ", \"capacity\": ", page->capacity,
+                   ", \"recorded\": ", page->recorded, ", \"steps\": [");
   for (size_t i = 0; i < page->steps.size(); ++i) {
     if (i > 0) body += ", ";
     AppendStep(page->steps[i], &body);

@@ -464,9 +464,9 @@ absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
         std::make_unique<MetricsEndpoint::RouteHandler>(std::move(route)));
   }
   try {
-    endpoint->server_ = std::make_unique<CivetServer>(std::vector<std::string>{
-        "listening_ports", listen, "num_threads", std::to_string(kHttpThreads),
-        "request_timeout_ms", "10000"});
+    endpoint->server_ = std::make_unique<CivetServer>(
+        std::vector<std::string>{"listening_ports", listen, "num_threads",
+                                 std::to_string(kHttpThreads), "request_timeout_ms", "10000"});
   } catch (const std::exception& e) {
     return absl::UnavailableError(absl::StrCat("cannot serve metrics on ", listen, ": ", e.what()));
   }

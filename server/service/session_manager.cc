@@ -380,8 +380,7 @@ absl::StatusOr<v1::StepReply> SessionManager::StepEntry(Entry& e, const v1::Step
       PublishLocked(e, /*request_changed=*/false, now);
     }
     if (!replay && store_failure->ok() && e.history != nullptr) {
-      e.history->Append(
-          MakeStepRecord(request, *reply, e.session->effective_config().bounds()));
+      e.history->Append(MakeStepRecord(request, *reply, e.session->effective_config().bounds()));
     }
   }
   if (!store_failure->ok()) return *store_failure;
@@ -648,8 +647,8 @@ absl::Status SessionManager::Close(const std::string& session_id, const Caller* 
 }
 
 absl::StatusOr<StepHistory::Page> SessionManager::RecentSteps(const std::string& session_id,
-                                                             uint64_t after_seq, bool all,
-                                                             const Caller* caller) {
+                                                              uint64_t after_seq, bool all,
+                                                              const Caller* caller) {
   absl::StatusOr<std::shared_ptr<Entry>> entry = Find(session_id, caller);
   if (!entry.ok()) {
     // With a shared store the session may live on another replica: then it

@@ -58,8 +58,8 @@ absl::Status CheckOptions(const ShipServerOptions& o) {
     return absl::InvalidArgumentError("max_connections and max_health_watchers must be >= 0");
   }
   if (o.step_history < 0 || o.step_history > ShipServerOptions::kMaxStepHistory) {
-    return absl::InvalidArgumentError(absl::StrCat("step_history must be in [0, ",
-                                                   ShipServerOptions::kMaxStepHistory, "]"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("step_history must be in [0, ", ShipServerOptions::kMaxStepHistory, "]"));
   }
   if (o.handshake_timeout <= absl::ZeroDuration()) {
     return absl::InvalidArgumentError("handshake_timeout must be > 0");
@@ -280,8 +280,7 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
         !s.ok()) {
       return s;
     }
-    server->live_view_ =
-        std::make_unique<LiveView>(server->sessions_.get(), options.authenticator);
+    server->live_view_ = std::make_unique<LiveView>(server->sessions_.get(), options.authenticator);
     absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint =
         ServeMetrics(options.metrics_listen, {server->metrics_, std::make_shared<ProcessMetrics>()},
                      server->live_view_->Routes());

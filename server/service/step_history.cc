@@ -36,9 +36,8 @@ StepRecord MakeStepRecord(const v1::StepRequest& request, const v1::StepReply& r
   r.u_mps = reply.nu_hat().u_mps();
   r.v_mps = reply.nu_hat().v_mps();
   r.r_radps = reply.nu_hat().r_radps();
-  r.tracking_error_m = request.pose_missing()
-                           ? kNaN
-                           : std::hypot(r.x_m - r.ref_x_m, r.y_m - r.ref_y_m);
+  r.tracking_error_m =
+      request.pose_missing() ? kNaN : std::hypot(r.x_m - r.ref_x_m, r.y_m - r.ref_y_m);
   r.compute_time_us = reply.compute_time_us();
   return r;
 }

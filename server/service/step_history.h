@@ -30,9 +30,9 @@ struct StepRecord {
   uint64_t seq = 0;
   double t_s = 0;
   bool pose_missing = false;
-  bool pose_rejected = false;  // the pose gate refused the measured pose
-  bool fallback = false;       // the solver failed; the previous input was kept
-  double x_m = 0, y_m = 0, psi_rad = 0;              // measured pose
+  bool pose_rejected = false;            // the pose gate refused the measured pose
+  bool fallback = false;                 // the solver failed; the previous input was kept
+  double x_m = 0, y_m = 0, psi_rad = 0;  // measured pose
   double ref_x_m = 0, ref_y_m = 0, ref_psi_rad = 0;  // reference pose at t_s
   double surge_n = 0, yaw_nm = 0;                    // applied input
   double surge_min_n = 0, surge_max_n = 0;           // bounds on the applied input

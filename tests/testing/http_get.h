@@ -21,9 +21,9 @@
 namespace shipctl::test_support {
 
 struct HttpResult {
-  int status = 0;        // 0: no (parsable) answer
-  std::string raw;       // the whole response, status line and headers included
-  std::string headers;   // the header block, without the status line
+  int status = 0;       // 0: no (parsable) answer
+  std::string raw;      // the whole response, status line and headers included
+  std::string headers;  // the header block, without the status line
   std::string body;
 };
 
@@ -44,7 +44,8 @@ inline HttpResult HttpRequestTo(
   inet_pton(AF_INET, address.substr(0, colon).c_str(), &addr.sin_addr);
   if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0) {
     std::string req = absl::StrCat(method, " ", target, " HTTP/1.0\r\nHost: x\r\n");
-    for (const auto& [name, value] : request_headers) absl::StrAppend(&req, name, ": ", value, "\r\n");
+    for (const auto& [name, value] : request_headers)
+      absl::StrAppend(&req, name, ": ", value, "\r\n");
     req += "\r\n";
     if (write(fd, req.data(), req.size()) == static_cast<ssize_t>(req.size())) {
       char buf[4096];

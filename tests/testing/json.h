@@ -50,7 +50,8 @@ struct Json {
 
  private:
   static void SkipSpace(const std::string& s, size_t* at) {
-    while (*at < s.size() && (s[*at] == ' ' || s[*at] == '\n' || s[*at] == '\r' || s[*at] == '\t')) {
+    while (*at < s.size() &&
+           (s[*at] == ' ' || s[*at] == '\n' || s[*at] == '\r' || s[*at] == '\t')) {
       ++*at;
     }
   }
@@ -75,14 +76,30 @@ struct Json {
       }
       if (++*at >= s.size()) return std::nullopt;
       switch (s[*at]) {
-        case '"': out += '"'; break;
-        case '\\': out += '\\'; break;
-        case '/': out += '/'; break;
-        case 'b': out += '\b'; break;
-        case 'f': out += '\f'; break;
-        case 'n': out += '\n'; break;
-        case 'r': out += '\r'; break;
-        case 't': out += '\t'; break;
+        case '"':
+          out += '"';
+          break;
+        case '\\':
+          out += '\\';
+          break;
+        case '/':
+          out += '/';
+          break;
+        case 'b':
+          out += '\b';
+          break;
+        case 'f':
+          out += '\f';
+          break;
+        case 'n':
+          out += '\n';
+          break;
+        case 'r':
+          out += '\r';
+          break;
+        case 't':
+          out += '\t';
+          break;
         case 'u': {
           if (*at + 4 >= s.size()) return std::nullopt;
           const long code = std::strtol(s.substr(*at + 1, 4).c_str(), nullptr, 16);
@@ -91,7 +108,8 @@ struct Json {
           *at += 4;
           break;
         }
-        default: return std::nullopt;
+        default:
+          return std::nullopt;
       }
     }
     return std::nullopt;
@@ -116,7 +134,10 @@ struct Json {
         if (!member.has_value()) return std::nullopt;
         v.object.emplace_back(*std::move(key), *std::move(member));
         SkipSpace(s, at);
-        if (*at < s.size() && s[*at] == ',') { ++*at; continue; }
+        if (*at < s.size() && s[*at] == ',') {
+          ++*at;
+          continue;
+        }
         if (*at < s.size() && s[*at] == '}') return ++*at, v;
         return std::nullopt;
       }
@@ -131,7 +152,10 @@ struct Json {
         if (!element.has_value()) return std::nullopt;
         v.array.push_back(*std::move(element));
         SkipSpace(s, at);
-        if (*at < s.size() && s[*at] == ',') { ++*at; continue; }
+        if (*at < s.size() && s[*at] == ',') {
+          ++*at;
+          continue;
+        }
         if (*at < s.size() && s[*at] == ']') return ++*at, v;
         return std::nullopt;
       }
@@ -143,8 +167,15 @@ struct Json {
       v.string = *std::move(str);
       return v;
     }
-    if (Literal(s, at, "true")) { v.kind = Kind::kBool; v.boolean = true; return v; }
-    if (Literal(s, at, "false")) { v.kind = Kind::kBool; return v; }
+    if (Literal(s, at, "true")) {
+      v.kind = Kind::kBool;
+      v.boolean = true;
+      return v;
+    }
+    if (Literal(s, at, "false")) {
+      v.kind = Kind::kBool;
+      return v;
+    }
     if (Literal(s, at, "null")) return v;
     const char* begin = s.c_str() + *at;
     char* end = nullptr;
