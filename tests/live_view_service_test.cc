@@ -24,6 +24,7 @@
 #include "shipctl/v1/control_service.pb.h"
 #include "tests/testing/http_get.h"
 #include "tests/testing/json.h"
+#include "tests/testing/redis_server.h"
 #include "tests/testing/requests.h"
 
 namespace shipctl {
@@ -337,6 +338,65 @@ TEST_F(LiveViewTest, PollingWhileSessionsStepSeesEveryKeptStepInOrder) {
     EXPECT_EQ(Number(steps[0], "seq"), kSteps - kHistory);
     EXPECT_EQ(Number(steps[kHistory - 1], "seq"), kSteps - 1);
   }
+}
+
+// With a shared session store the list is the cluster's, and the history is
+// the replica's that steps the session: another replica answers with none
+// (capacity 0) until it takes the session over, then with what it stepped.
+class LiveViewStoreTest : public test_support::RedisTest {
+ protected:
+  std::unique_ptr<ShipServer> Start(const std::string& replica) {
+    ShipServerOptions options;
+    options.listen = "127.0.0.1:0";
+    options.metrics_listen = "127.0.0.1:0";
+    options.session_store = redis().url();
+    options.replica_id = replica;
+    absl::StatusOr<std::unique_ptr<ShipServer>> server = ShipServer::Start(options);
+    EXPECT_TRUE(server.ok()) << server.status();
+    return server.ok() ? *std::move(server) : nullptr;
+  }
+};
+
+TEST_F(LiveViewStoreTest, TheHistoryIsTheSteppingReplicas) {
+  std::unique_ptr<ShipServer> a = Start("a");
+  std::unique_ptr<ShipServer> b = Start("b");
+  ASSERT_TRUE(a && b);
+  absl::StatusOr<v1::CreateSessionResponse> created =
+      a->sessions().Create(test_support::StraightLineCreate("shared"));
+  ASSERT_TRUE(created.ok()) << created.status();
+  const std::string id = created->session_id();
+  for (uint64_t k = 0; k < 3; ++k) {
+    ASSERT_TRUE(a->sessions().Step(test_support::StepOnLine(id, k)).ok());
+  }
+  const std::string steps = absl::StrCat("/api/sessions/", id, "/steps");
+
+  const Json listed_on_b = ParseJson(HttpGet(b->metrics_address(), "/api/sessions").body);
+  ASSERT_EQ(Field(listed_on_b, "sessions").size(), 1u);
+  EXPECT_EQ(Field(listed_on_b, "sessions")[0]["session_id"].string, id);
+  EXPECT_EQ(Field(listed_on_b, "sessions")[0]["steps"].number, 3);
+
+  const Json on_a = ParseJson(HttpGet(a->metrics_address(), steps).body);
+  EXPECT_EQ(on_a["capacity"].number, 600);
+  EXPECT_EQ(Field(on_a, "steps").size(), 3u);
+  const HttpResult b_before = HttpGet(b->metrics_address(), steps);
+  ASSERT_EQ(b_before.status, 200) << b_before.raw;
+  const Json on_b = ParseJson(b_before.body);
+  EXPECT_EQ(on_b["capacity"].number, 0);
+  EXPECT_EQ(Field(on_b, "steps").size(), 0u);
+  EXPECT_EQ(
+      HttpGet(b->metrics_address(), absl::StrCat("/api/sessions/", std::string(32, 'b'), "/steps"))
+          .status,
+      404);
+
+  // B takes the session over at its next step: its history starts there.
+  ASSERT_TRUE(b->sessions().Step(test_support::StepOnLine(id, 3)).ok());
+  const Json taken = ParseJson(HttpGet(b->metrics_address(), steps).body);
+  EXPECT_EQ(taken["capacity"].number, 600);
+  EXPECT_EQ(taken["recorded"].number, 1);
+  ASSERT_EQ(Field(taken, "steps").size(), 1u);
+  EXPECT_EQ(Number(Field(taken, "steps")[0], "seq"), 3);
+  b->Shutdown(absl::ZeroDuration());
+  a->Shutdown(absl::ZeroDuration());
 }
 
 TEST(LiveViewJsonTest, StringsAreEscapedForJsonAndHtml) {
