@@ -70,7 +70,8 @@ ABSL_FLAG(double, drain_deadline_s, 5, "On SIGTERM/SIGINT, wait this long for in
 ABSL_FLAG(double, keepalive_time_s, 30, "Ping idle connections this often");
 ABSL_FLAG(double, keepalive_timeout_s, 10, "Drop a connection whose ping is not acked in time");
 ABSL_FLAG(std::string, metrics_listen, "",
-          "HOST:PORT for Prometheus /metrics over HTTP; empty: no metrics endpoint");
+          "HOST:PORT for Prometheus /metrics over HTTP and the live view (/live, /api; "
+          "docs/live_view.md); empty: neither");
 ABSL_FLAG(std::string, metrics_port_file, "",
           "If set, the bound metrics HOST:PORT is written to this file (before --port_file; "
           "removed on exit)");
