@@ -11,7 +11,7 @@ and its test hooks on #plots are read twice, 2 s apart:
   - it shows steps, and the last seq and the update count grow between the two reads;
   - the steps it holds are exactly the server's (GET /api/sessions/<id>/steps) up to its last
     seq, and its last position is the server's for that seq;
-  - the track plot has drawn paths.
+  - the track plot has drawn paths, and the token is no longer in the address bar.
 
 Then ship_sim is killed (the session stays open, its steps stop) and the same check must
 fail: a page that does not update is caught. Skipped (77) without chromium.
@@ -156,7 +156,7 @@ def page_hooks(ws):
                 lastSeq: p.dataset.lastSeq === "" ? null : Number(p.dataset.lastSeq),
                 lastX: p.dataset.lastX, lastY: p.dataset.lastY,
                 updates: Number(p.dataset.updates), trackPaths: paths.length,
-                status: document.getElementById("status").textContent};
+                status: document.getElementById("status").textContent, href: location.href};
     })()""")
     return result.get("result", {}).get("value")
 
@@ -176,6 +176,8 @@ def check_page_updates(ws, live, session_id):
     if not (second["lastSeq"] > (first["lastSeq"] or -1) and
             second["updates"] > first["updates"]):
         raise Failure(f"the page did not update in {READ_GAP_S} s: first {first}, then {second}")
+    if ALICE in second["href"]:
+        raise Failure(f"the token is still in the address bar: {second['href']}")
     if second["trackPaths"] < 2:
         raise Failure(f"the track plot drew {second['trackPaths']} paths, want the reference "
                       "and the measured track")
