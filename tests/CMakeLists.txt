@@ -56,7 +56,8 @@ set(SHIPCTL_SERVICE_TEST_PATTERN "service|server|concurrency|client|session_mana
 # out of the others: any earlier object that calls malloc pulls it in).
 add_library(shipctl_allocation_counter STATIC testing/allocation_counter.cc)
 target_include_directories(shipctl_allocation_counter PUBLIC ${PROJECT_SOURCE_DIR})
-set(SHIPCTL_ALLOCATION_COUNTING_TESTS qp_solver_test ekf_observer_test mpc_controller_test)
+set(SHIPCTL_ALLOCATION_COUNTING_TESTS qp_solver_test ekf_observer_test mpc_controller_test
+  step_history_test)
 
 file(GLOB test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 foreach(src ${test_srcs})

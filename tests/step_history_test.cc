@@ -1,11 +1,13 @@
-// StepHistory: the ring's bound and order, After's cut, and MakeStepRecord's
-// fields (a missing pose is NaN, not a stale number).
+// StepHistory: the ring's bound and order, After's cut, MakeStepRecord's
+// fields (a missing pose is NaN, not a stale number), and no allocation per
+// recorded step.
 #include "server/service/step_history.h"
 
 #include <cmath>
 #include <cstdint>
 
 #include "gtest/gtest.h"
+#include "tests/testing/allocation_counter.h"
 
 namespace shipctl {
 namespace {
@@ -48,6 +50,29 @@ TEST(StepHistoryTest, CapacityIsAtLeastOneAndBytesGrowWithIt) {
   ASSERT_EQ(history.After(0).steps.size(), 1u);
   EXPECT_EQ(history.After(0).steps[0].seq, 2u);
   EXPECT_EQ(StepHistory::BytesFor(600) - StepHistory::BytesFor(100), 500 * sizeof(StepRecord));
+}
+
+// What a step adds to the session's work: making its record and appending it
+// allocate nothing (the ring is allocated with the session).
+TEST(StepHistoryTest, RecordingAStepAllocatesNothing) {
+  if (!test_support::AllocationCountingAvailable()) GTEST_SKIP() << "no allocation counting here";
+  StepHistory history(600);
+  v1::StepRequest request;
+  request.mutable_pose()->set_x_m(1);
+  v1::StepReply reply;
+  reply.mutable_applied()->set_surge_n(2);
+  const v1::InputBounds bounds;
+  long allocations = 0;
+  {
+    test_support::AllocationCounter counter;
+    for (uint64_t seq = 0; seq < 2000; ++seq) {  // round the ring three times
+      request.set_seq(seq);
+      history.Append(MakeStepRecord(request, reply, bounds));
+    }
+    allocations = counter.count();
+  }
+  EXPECT_EQ(allocations, 0);
+  EXPECT_EQ(history.After(0, /*all=*/true).recorded, 2000u);
 }
 
 TEST(StepHistoryTest, RecordTakesTheRequestTheReplyAndTheBounds) {

@@ -1,5 +1,6 @@
 // Counting heap allocations, for the tests that a control cycle, once warmed
-// up, does not allocate (qp_solver, ekf_observer, mpc_controller).
+// up, does not allocate (qp_solver, ekf_observer, mpc_controller), and that
+// recording a step for the live view does not (step_history).
 //
 // Eigen allocates with malloc (not operator new), so the C allocation
 // functions themselves are interposed (tests/allocation_counter.cc),
