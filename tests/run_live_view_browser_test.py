@@ -273,7 +273,7 @@ def main():
         if sim.poll() is not None:
             raise Failure("ship_sim ended before the check was done (raise SCENARIO_S)")
         if os.environ.get("SHIPCTL_LIVE_VIEW_SCREENSHOT"):  # to look at the page by hand
-            ws.call("Emulation.setDeviceMetricsOverride", width=1400, height=1100,
+            ws.call("Emulation.setDeviceMetricsOverride", width=1400, height=1500,
                     deviceScaleFactor=1, mobile=False)
             time.sleep(1.0)
             shot = ws.call("Page.captureScreenshot", format="png")["data"]
