@@ -72,7 +72,14 @@ ABSL_FLAG(double, drain_deadline_s, 5, "On SIGTERM/SIGINT, wait this long for in
 ABSL_FLAG(double, keepalive_time_s, 30, "Ping idle connections this often");
 ABSL_FLAG(double, keepalive_timeout_s, 10, "Drop a connection whose ping is not acked in time");
 ABSL_FLAG(std::string, metrics_listen, "",
-          "HOST:PORT for Prometheus /metrics over HTTP; empty: no metrics endpoint");
+          "HOST:PORT for Prometheus /metrics over HTTP and the live view (/live, /api; "
+          "docs/live_view.md); empty: neither");
+ABSL_FLAG(std::string, metrics_port_file, "",
+          "If set, the bound metrics HOST:PORT is written to this file (before --port_file; "
+          "removed on exit)");
+ABSL_FLAG(int, step_history, 600,
+          "Steps each session keeps for the live view on --metrics_listen (/live); charged to "
+          "--max_session_memory_mb; 0: none");
 ABSL_FLAG(int, max_streams, 2000,
           "Max open Control streams; one more is refused at once with RESOURCE_EXHAUSTED; "
           "0: no cap");
@@ -257,6 +264,11 @@ int main(int argc, char** argv) {
   options.keepalive_time = Seconds(absl::GetFlag(FLAGS_keepalive_time_s));
   options.keepalive_timeout = Seconds(absl::GetFlag(FLAGS_keepalive_timeout_s));
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  options.step_history = absl::GetFlag(FLAGS_step_history);
+  const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
+  if (!metrics_port_file.empty() && options.metrics_listen.empty()) {
+    return BadFlag("--metrics_port_file needs --metrics_listen");
+  }
   options.max_streams = absl::GetFlag(FLAGS_max_streams);
   options.max_inflight_steps = absl::GetFlag(FLAGS_max_inflight_steps);
   options.state_dir = absl::GetFlag(FLAGS_state_dir);
@@ -359,6 +371,11 @@ int main(int argc, char** argv) {
                            "session"),
         {{"address", (*server)->address()}});
   }
+  if (!metrics_port_file.empty()) {
+    if (absl::Status s = WritePortFile(metrics_port_file, (*server)->metrics_address()); !s.ok()) {
+      return StartFailure(s.message());
+    }
+  }
   const std::string port_file = absl::GetFlag(FLAGS_port_file);
   if (!port_file.empty()) {
     if (absl::Status s = WritePortFile(port_file, (*server)->address()); !s.ok()) {
@@ -374,14 +391,22 @@ int main(int argc, char** argv) {
   if (!(*server)->metrics_address().empty()) {
     shipctl::LogInfo("metrics endpoint",
                      {{"url", absl::StrCat("http://", (*server)->metrics_address(), "/metrics")}});
+    shipctl::LogInfo("live view",
+                     {{"url", absl::StrCat("http://", (*server)->metrics_address(), "/live")}});
     std::string metrics_host;
     int metrics_port = 0;
     if (shipctl::SplitHostPort(options.metrics_listen, &metrics_host, &metrics_port).ok() &&
         !shipctl::IsLoopbackHost(metrics_host)) {
       shipctl::LogWarning(
-          "/metrics is plain HTTP without authentication on a non-loopback address: anyone who "
-          "can reach it reads session counts and load; keep it on a private network or bind "
-          "127.0.0.1",
+          absl::StrCat(
+              "/metrics is plain HTTP without authentication on a non-loopback address: anyone "
+              "who can reach it reads session counts and load; keep it on a private network or "
+              "bind 127.0.0.1. The live view (/live, /api) shares it: ",
+              options.authenticator == nullptr
+                  ? "without --tokens_file every session's track and inputs are open too"
+              : options.authenticator->requires_token()
+                  ? "its bearer tokens cross the network in cleartext"
+                  : "its /api answers 401 (plain HTTP carries no client certificate)"),
           {{"address", (*server)->metrics_address()}});
     }
   }
@@ -415,6 +440,7 @@ int main(int argc, char** argv) {
   (*server)->Shutdown(Seconds(drain_s));
   server->reset();
   if (!port_file.empty()) std::remove(port_file.c_str());
+  if (!metrics_port_file.empty()) std::remove(metrics_port_file.c_str());
   if (listener_failed.load()) {
     shipctl::LogError("stopped: the listener failed");
     return shipctl::kExitFailure;

@@ -392,6 +392,10 @@ TEST(ListenerLimitsTest, MetricsOnANonLoopbackAddressAreWarnedAbout) {
     ASSERT_FALSE(server.WaitForAddress().empty()) << server.Log();
     EXPECT_TRUE(absl::StrContains(server.Log(), R"("level":"warn")")) << server.Log();
     EXPECT_TRUE(absl::StrContains(server.Log(), "/metrics is plain HTTP")) << server.Log();
+    EXPECT_TRUE(absl::StrContains(server.Log(),
+                                  "The live view (/live, /api) shares it: without "
+                                  "--tokens_file every session's track"))
+        << server.Log();
   }
   {
     ServerProcess server("metrics_lo", {"--metrics_listen=127.0.0.1:0"});
