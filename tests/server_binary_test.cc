@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <regex>
 #include <sstream>
 #include <string>
@@ -24,12 +25,11 @@
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
 #include "grpc/health/v1/health.grpc.pb.h"
-#include "google/protobuf/struct.pb.h"
-#include "google/protobuf/util/json_util.h"
 #include "gtest/gtest.h"
 #include <grpcpp/grpcpp.h>
 
 #include "shipctl/v1/control_service.grpc.pb.h"
+#include "tests/testing/json.h"
 #include "tests/testing/requests.h"
 #include "tests/testing/server_process.h"
 
@@ -212,27 +212,26 @@ TEST(ServerBinaryTest, ProbeFailsWithoutServer) {
 
 // The records of a log, each parsed as JSON; a line that is not valid JSON
 // fails the test.
-std::vector<google::protobuf::Struct> JsonRecords(const std::string& log) {
-  std::vector<google::protobuf::Struct> records;
+// (tests/testing/json.h, not google.protobuf.Struct: this test also runs
+// under TSan, where Struct's map crashes against Debian's libprotobuf.)
+using test_support::Json;
+std::vector<Json> JsonRecords(const std::string& log) {
+  std::vector<Json> records;
   for (absl::string_view line : absl::StrSplit(log, '\n', absl::SkipEmpty())) {
-    google::protobuf::Struct record;
-    const auto status = google::protobuf::util::JsonStringToMessage(std::string(line), &record);
-    EXPECT_TRUE(status.ok()) << "not a JSON line: " << line;
-    if (status.ok()) records.push_back(std::move(record));
+    std::optional<Json> record = Json::Parse(std::string(line));
+    EXPECT_TRUE(record.has_value() && record->kind == Json::Kind::kObject)
+        << "not a JSON object line: " << line;
+    if (record.has_value()) records.push_back(*std::move(record));
   }
   return records;
 }
 
-std::string Str(const google::protobuf::Struct& record, const std::string& key) {
-  auto it = record.fields().find(key);
-  return it == record.fields().end() ? "" : it->second.string_value();
-}
+std::string Str(const Json& record, const std::string& key) { return record[key].string; }
 
 // The access records ("msg":"rpc") of `method` with final `code`.
-std::vector<google::protobuf::Struct> AccessRecords(
-    const std::vector<google::protobuf::Struct>& records, const std::string& method,
-    const std::string& code) {
-  std::vector<google::protobuf::Struct> out;
+std::vector<Json> AccessRecords(const std::vector<Json>& records, const std::string& method,
+                                const std::string& code) {
+  std::vector<Json> out;
   for (const auto& r : records) {
     if (Str(r, "msg") == "rpc" && Str(r, "method") == method && Str(r, "code") == code) {
       out.push_back(r);
@@ -293,7 +292,7 @@ TEST(ServerBinaryTest, LogsAreJsonLinesWithAnAccessRecordPerCallAndNoToken) {
   const std::string log = server.Log();
   EXPECT_FALSE(absl::StrContains(log, good)) << log;
   EXPECT_FALSE(absl::StrContains(log, bad)) << log;
-  const std::vector<google::protobuf::Struct> records = JsonRecords(log);
+  const std::vector<Json> records = JsonRecords(log);
   ASSERT_FALSE(records.empty()) << log;
   for (const auto& r : records) {
     EXPECT_EQ(Str(r, "logger"), "ship_server");
@@ -307,8 +306,8 @@ TEST(ServerBinaryTest, LogsAreJsonLinesWithAnAccessRecordPerCallAndNoToken) {
   EXPECT_EQ(Str(create[0], "session"), id);
   EXPECT_EQ(Str(create[0], "principal"), "alice");
   EXPECT_TRUE(absl::StartsWith(Str(create[0], "peer"), "ipv4:127.0.0.1:")) << Str(create[0], "peer");
-  ASSERT_TRUE(create[0].fields().contains("latency_ms"));
-  EXPECT_GE(create[0].fields().at("latency_ms").number_value(), 0.0);
+  ASSERT_EQ(create[0]["latency_ms"].kind, Json::Kind::kNumber);
+  EXPECT_GE(create[0]["latency_ms"].number, 0.0);
 
   const auto step = AccessRecords(records, "Step", "OK");
   ASSERT_EQ(step.size(), 1u) << log;
@@ -323,7 +322,7 @@ TEST(ServerBinaryTest, LogsAreJsonLinesWithAnAccessRecordPerCallAndNoToken) {
   const auto stream = AccessRecords(records, "Control", "OK");
   ASSERT_EQ(stream.size(), 1u) << log;
   EXPECT_EQ(Str(stream[0], "session"), id);
-  EXPECT_EQ(stream[0].fields().at("steps").number_value(), 3);
+  EXPECT_EQ(stream[0]["steps"].number, 3);
   std::remove(tokens.c_str());
 }
 
