@@ -213,8 +213,9 @@ TEST(FullShipModelTest, ThePlantIntegratesTheFullModel) {
 // Closed loop on the paper's path (cut to 450 s: the line and the first
 // half of the circle) with a full-model plant: the LTV MPC whose model is the
 // full one tracks, and better than with the paper's diagonal model of the
-// same ship. Measured on the whole paper scenario (800 s, direct observer):
-// 0.074 m RMS with the full model, 0.244 m with the diagonal one (0.020 m
+// same ship. Measured on the whole paper scenario (800 s, direct observer;
+// paper.textproto with this plant, ship_sim --controller_config='ship {...}'):
+// 0.039 m RMS with the full model, 0.224 m with the diagonal one (0.0094 m
 // when plant and model are both diagonal).
 double ClosedLoopRms(bool full_nominal) {
   absl::StatusOr<sim::v1::Scenario> s =
@@ -243,7 +244,6 @@ TEST(FullShipModelTest, TheMpcWithTheFullModelTracksAFullModelPlant) {
   EXPECT_LT(full, diagonal) << "full " << full << " m, diagonal " << diagonal << " m";
 }
 
-}  // namespace
 // A hull held at constant inputs settles into a steady turn; the angle
 // between its course and its heading there is SteadyTurnDriftAngle at its
 // settled surge speed and yaw rate: on the diagonal model, with the
@@ -276,4 +276,5 @@ TEST(FullShipModelTest, SteadyTurnDriftAngleIsTheSettledTurnsCourseMinusHeading)
   }
 }
 
+}  // namespace
 }  // namespace shipctl::control

@@ -209,8 +209,8 @@ RunResult Fly(const std::string& scenario, const std::string& weights = "",
 
 // Exact pose, input-channel disturbances (wave drift; the paper's d1, d2),
 // the direct observer: position RMS below 1 % of the length. Measured
-// (scripts/tracking.sh): paper 0.020 m of 70 m, otter 0.005 m of 2 m,
-// supply 0.304 m of 76.2 m.
+// (scripts/tracking.sh): paper 0.0094 m of 70 m, otter 0.0015 m of 2 m,
+// supply 0.090 m of 76.2 m.
 TEST(VesselProfilesTest, EachVesselTracksItsExactPoseScenarioWithinOnePercentOfItsLength) {
   for (const auto& [vessel, scenario] :
        {std::pair{"paper", "paper"}, std::pair{"otter", "otter_circle"},
@@ -245,8 +245,8 @@ TEST(VesselProfilesTest, TheDriftAngleReferenceTracksTurnsCloserThanThePathTange
 // disturbances: position RMS within 1.5x the GNSS sigma and 10 % of the
 // length, and within 1.5x of the best point of scripts/tracking.sh's grid
 // (q.x = q.y, r.surge, r.yaw each at the default x 0.01 ... 100; q.psi 100).
-// Measured: paper_noisy 0.431 m (tuned 0.419 m), otter_noisy 0.103 m
-// (0.102 m), supply_noisy 1.146 m (0.837 m).
+// Measured: paper_noisy 0.424 m (tuned 0.371 m), otter_noisy 0.104 m
+// (0.101 m), supply_noisy 1.077 m (0.840 m).
 struct NoisyCase {
   const char* vessel;
   const char* scenario;
@@ -254,10 +254,10 @@ struct NoisyCase {
 };
 TEST(VesselProfilesTest, EachVesselTracksItsNoisyScenarioWithinOneAndAHalfOfTuned) {
   const NoisyCase cases[] = {
-      {"paper", "paper_noisy", "q { x: 1 y: 1 psi: 100 } r { surge: 0.01 yaw: 0.01 }"},
+      {"paper", "paper_noisy", "q { x: 0.1 y: 0.1 psi: 100 } r { surge: 0.001 yaw: 0.001 }"},
       {"otter", "otter_noisy",
        "q { x: 1.06e3 y: 1.06e3 psi: 100 } r { surge: 1.56e5 yaw: 9.25e4 }"},
-      {"supply", "supply_noisy", "q { x: 8.05 y: 8.05 psi: 100 } r { surge: 4e-5 yaw: 9e-5 }"}};
+      {"supply", "supply_noisy", "q { x: 80.5 y: 80.5 psi: 100 } r { surge: 4e-5 yaw: 9e-4 }"}};
   for (const NoisyCase& c : cases) {
     const double length = Profile(c.vessel).length_m();
     const v1::Scenario s = Scenario(c.scenario);
@@ -276,9 +276,9 @@ TEST(VesselProfilesTest, EachVesselTracksItsNoisyScenarioWithinOneAndAHalfOfTune
 
 // The same noisy scenarios with no noise figure at all: the EKF estimates
 // its measurement noise (ekf.measurement_noise ADAPTIVE) and tracks within
-// 1.2x of the run given the sensors' sigmas. Measured: paper_noisy 0.433 m
-// (0.431 m given), otter_noisy 0.118 m (0.103 m), supply_noisy 1.241 m
-// (1.146 m).
+// 1.2x of the run given the sensors' sigmas. Measured: paper_noisy 0.426 m
+// (0.424 m given), otter_noisy 0.119 m (0.104 m), supply_noisy 1.171 m
+// (1.077 m).
 TEST(VesselProfilesTest, WithoutANoiseFigureTheNoisyScenariosTrackAsWithTheSensorsSigmas) {
   for (const char* scenario : {"paper_noisy", "otter_noisy", "supply_noisy"}) {
     const double given = Fly(scenario).window.position_error_m.rms();
