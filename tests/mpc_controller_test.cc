@@ -497,6 +497,16 @@ TEST(MpcControllerTest, WantPredictionFillsNPredictedPoses) {
   EXPECT_TRUE(loop.result().predicted.empty());
 }
 
+// The next step's input of `loop` with a preview of `path`'s next 20 poses
+// (in `preview`, which must outlive the step).
+StepInput WithPreviewOf(const Loop& loop, const Reference& path, std::vector<Vector3d>* preview) {
+  StepInput in = loop.Input();
+  preview->resize(20);
+  for (int i = 0; i < 20; ++i) (*preview)[i] = path.Sample(in.t + (i + 1) * 0.5).pose;
+  in.preview = preview;
+  return in;
+}
+
 TEST(MpcControllerTest, PreviewEqualToThePathGivesTheSameStep) {
   Loop a(MakeController({})), b(MakeController({}));
   Options no_ref;
@@ -506,13 +516,10 @@ TEST(MpcControllerTest, PreviewEqualToThePathGivesTheSameStep) {
   // Without a path and without a preview a step has no reference.
   StepResult r;
   EXPECT_EQ(c.ctl().Step(c.Input(), &r).code(), absl::StatusCode::kInvalidArgument);
-  std::vector<Vector3d> preview(20);
+  std::vector<Vector3d> preview;
   for (int k = 0; k < 60; ++k) {
-    StepInput in = b.Input();
-    for (int i = 0; i < 20; ++i) preview[i] = path->Sample(in.t + (i + 1) * 0.5).pose;
-    in.preview = &preview;
     ASSERT_TRUE(a.Step().ok());
-    ASSERT_TRUE(b.Step(in).ok());
+    ASSERT_TRUE(b.Step(WithPreviewOf(b, *path, &preview)).ok());
     for (int i = 0; i < 2; ++i) {
       EXPECT_NEAR(a.result().applied[i], b.result().applied[i], 1e-6 * 3e5) << k;
     }
@@ -541,18 +548,17 @@ TEST(MpcControllerTest, DriftAngleReferenceFromAPathOrItsPreviewGivesTheSameStep
   Options off = on;
   off.drift_angle_reference = false;
   Loop a(MakeController(on)), b(MakeController(on)), c(MakeController(off));
-  std::vector<Vector3d> preview(20);
+  std::vector<Vector3d> preview;
   double largest_change = 0;
   for (int k = 0; k < 60; ++k) {
-    StepInput in = b.Input();
-    for (int i = 0; i < 20; ++i) preview[i] = path->Sample(in.t + (i + 1) * 0.5).pose;
-    in.preview = &preview;
-    ASSERT_TRUE(a.Step().ok());
-    ASSERT_TRUE(b.Step(in).ok());
+    // c answers the same poses as a, without the drift angle.
+    const StepInput in_a = a.Input();
+    ASSERT_TRUE(a.Step(in_a).ok());
+    ASSERT_TRUE(c.ctl().Step(in_a, &c.mutable_result()).ok());
+    ASSERT_TRUE(b.Step(WithPreviewOf(b, *path, &preview)).ok());
     for (int i = 0; i < 2; ++i) {
       EXPECT_NEAR(a.result().applied[i], b.result().applied[i], 1e-3 * 3e5) << k;
     }
-    ASSERT_TRUE(c.ctl().Step(a.Input(), &c.mutable_result()).ok());
     largest_change = std::max(largest_change,
                               std::abs(c.result().applied[1] - a.result().applied[1]));
   }
