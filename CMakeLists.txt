@@ -64,4 +64,8 @@ if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()
 include(client/install.cmake)
-include(deploy/debian/cpack.cmake)
+# The Debian package (CPack); a tree without deploy/debian (e.g. a container
+# build context that copies only the sources) configures without it.
+if(EXISTS ${PROJECT_SOURCE_DIR}/deploy/debian/cpack.cmake)
+  include(deploy/debian/cpack.cmake)
+endif()

@@ -405,7 +405,16 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   // a non-finite control. Nothing is committed yet.
   // The tracking error is state too (reference shaping): a snapshot must
   // always restore.
-  const Vector3d error = ref_now - y_hat;
+  // Against the heading the controller tracks (with the drift angle when it
+  // is on), so that the shaping of section 3.5 does not add a standing error
+  // of beta in a turn; the reply's reference stays the path's pose.
+  Vector3d tracked_now = ref_now;
+  if (config_.drift_angle_reference) {
+    const double speed = reference_ != nullptr ? now.speed : ref_speed_[0];
+    const double yaw_rate = reference_ != nullptr ? now.yaw_rate : ref_yaw_rate_[0];
+    tracked_now[2] -= SteadyTurnDriftAngle(config_.prediction.ship, speed, yaw_rate);
+  }
+  const Vector3d error = tracked_now - y_hat;
   if (!u.allFinite() || !applied.allFinite() || !error.allFinite()) {
     return reject(absl::InvalidArgumentError("step rejected: the control would not be finite"));
   }

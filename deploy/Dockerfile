@@ -28,6 +28,9 @@ COPY sim sim
 COPY bench bench
 COPY tests tests
 COPY scripts scripts
+# The top CMakeLists.txt configures the Debian package (deploy/debian) as well.
+COPY deploy/debian deploy/debian
+COPY LICENSE CHANGELOG.md ./
 # Neither tests nor benchmarks: GoogleTest and Google Benchmark are not needed. The runtime
 # component is the binaries (/usr/local/bin) and the scenario and vessel files
 # (/usr/local/share/shipctl/).

@@ -78,8 +78,8 @@ ABSL_FLAG(std::string, metrics_port_file, "",
           "If set, the bound metrics HOST:PORT is written to this file (before --port_file; "
           "removed on exit)");
 ABSL_FLAG(int, step_history, 600,
-          "Steps each session keeps for the live view on --metrics_listen (/live); charged to "
-          "--max_session_memory_mb; 0: none");
+          "Steps each session keeps for the live view on --metrics_listen (/live; none are kept "
+          "without it); charged to --max_session_memory_mb; 0: none");
 ABSL_FLAG(int, max_streams, 2000,
           "Max open Control streams; one more is refused at once with RESOURCE_EXHAUSTED; "
           "0: no cap");
@@ -265,6 +265,11 @@ int main(int argc, char** argv) {
   options.keepalive_timeout = Seconds(absl::GetFlag(FLAGS_keepalive_timeout_s));
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
   options.step_history = absl::GetFlag(FLAGS_step_history);
+  if (options.step_history < 0 ||
+      options.step_history > shipctl::ShipServerOptions::kMaxStepHistory) {
+    return BadFlag(absl::StrCat("--step_history must be in [0, ",
+                                shipctl::ShipServerOptions::kMaxStepHistory, "]"));
+  }
   const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
   if (!metrics_port_file.empty() && options.metrics_listen.empty()) {
     return BadFlag("--metrics_port_file needs --metrics_listen");

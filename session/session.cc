@@ -296,10 +296,10 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
   if (req.update_weights()) {
     const v1::MpcConfig& m = req.mpc();
     if (m.horizon() != 0 || m.control_horizon() != 0 || m.linearization() != 0 || m.solver() != 0 ||
-        m.has_qp() || m.has_ga()) {
+        m.has_qp() || m.has_ga() || m.has_drift_angle_reference()) {
       return absl::InvalidArgumentError(
           "update: only q, r, terminal_weight, reference_gain and rate_max may change; "
-          "horizon, solver and linearisation need a new session");
+          "horizon, solver, linearisation and drift_angle_reference need a new session");
     }
     v1::MpcConfig& nm = *next.mutable_mpc();
     if (m.has_q()) *nm.mutable_q() = m.q();
@@ -397,7 +397,15 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   if (!std::isfinite(snap.last_t_s())) {
     return absl::InvalidArgumentError("snapshot last_t_s is not finite");
   }
-  absl::StatusOr<std::unique_ptr<Session>> session = Create(snap.create_request());
+  // A snapshot's configuration is the effective one, so every field is set,
+  // except those added after it was written: mpc.drift_angle_reference. Such a
+  // session keeps the heading reference it ran with (the path tangent) rather
+  // than changing it mid-run on an upgrade.
+  v1::CreateSessionRequest request = snap.create_request();
+  if (!request.config().mpc().has_drift_angle_reference()) {
+    request.mutable_config()->mutable_mpc()->set_drift_angle_reference(false);
+  }
+  absl::StatusOr<std::unique_ptr<Session>> session = Create(request);
   if (!session.ok()) return session.status();
   Impl& s = *(*session)->impl_;
   if (version == kSnapshotFormatVersion) {

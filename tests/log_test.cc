@@ -149,7 +149,9 @@ TEST(LogTest, TheAccessLogFileGetsEveryRecordWhateverTheLevel) {
   FlushLogs();
   struct stat st;
   ASSERT_EQ(stat(path.c_str(), &st), 0);
-  EXPECT_EQ(st.st_mode & 0777, 0640u);
+  const mode_t mask = umask(0);
+  umask(mask);
+  EXPECT_EQ(st.st_mode & 0777, 0640u & ~mask);
   const std::vector<std::string> lines =
       absl::StrSplit(ReadAll(path), '\n', absl::SkipEmpty());
   ASSERT_EQ(lines.size(), 2u);

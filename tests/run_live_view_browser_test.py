@@ -203,6 +203,9 @@ def main():
     server_bin, sim_bin, src = sys.argv[1:]
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if not chromium:
+        if os.environ.get("CI") == "true":
+            print("FAIL: no chromium under CI=true (scripts/install-deps.sh installs it)")
+            return 1
         print("SKIP: no chromium (apt-get install chromium)")
         return 77
     started = time.monotonic()

@@ -357,6 +357,29 @@ TEST(SnapshotStateTest, MalformedStateIsRefusedNamingTheField) {
 // in tests/data were written by the code before the typed state, from a
 // session 12 steps in, with the next request and the reply the original
 // gave to it (compute_time_us zeroed).
+// A session keeps its heading reference across a restore: a snapshot written
+// before mpc.drift_angle_reference existed (its effective configuration has
+// no such field) runs on with the path tangent; a new one carries the field.
+TEST(SnapshotStateTest, ASnapshotWithoutTheDriftAngleFieldKeepsThePathTangent) {
+  v1::CreateSessionRequest create;
+  v1::ArcSegment* arc = create.mutable_path()->add_segments()->mutable_arc();
+  arc->set_radius_m(200);
+  arc->set_turn_angle_rad(3);
+  arc->set_speed_mps(4);
+  absl::StatusOr<std::unique_ptr<Session>> s = Session::Create(create);
+  ASSERT_TRUE(s.ok()) << s.status();
+  v1::SessionSnapshot snap = (*s)->Snapshot();
+  ASSERT_TRUE(snap.create_request().config().mpc().has_drift_angle_reference());
+  EXPECT_TRUE(snap.create_request().config().mpc().drift_angle_reference());
+  absl::StatusOr<std::unique_ptr<Session>> same = Session::Restore(snap);
+  ASSERT_TRUE(same.ok()) << same.status();
+  EXPECT_TRUE((*same)->effective_config().mpc().drift_angle_reference());
+  snap.mutable_create_request()->mutable_config()->mutable_mpc()->clear_drift_angle_reference();
+  absl::StatusOr<std::unique_ptr<Session>> old = Session::Restore(snap);
+  ASSERT_TRUE(old.ok()) << old.status();
+  EXPECT_FALSE((*old)->effective_config().mpc().drift_angle_reference());
+}
+
 TEST(SnapshotStateTest, Format2SnapshotsRestoreAndGiveTheOriginalsNextReply) {
   for (const std::string kind : {"ltv_direct", "ltv_ekf", "paper", "los_pid"}) {
     const std::string base = std::string(SHIPCTL_SOURCE_DIR) + "/tests/data/snapshot_v2_" + kind;

@@ -61,6 +61,8 @@ HttpResponse ErrorFor(const absl::Status& status) {
     case absl::StatusCode::kInvalidArgument:
       return Error(400, status.message());
     case absl::StatusCode::kUnavailable:
+    case absl::StatusCode::kAborted:           // a takeover raced the read: retry
+    case absl::StatusCode::kDeadlineExceeded:  // the store did not answer in time
       return Error(503, status.message());
     default:
       return Error(500, status.message());

@@ -8,10 +8,13 @@
 #include <vector>
 
 #include "CivetServer.h"
+#include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "common/status_mapping.h"
 #include "common/version.h"
 #include "prometheus/text_serializer.h"
+#include "server/service/ship_server.h"  // IsLoopbackHost, SplitHostPort
 
 namespace shipctl {
 namespace {
@@ -405,11 +408,25 @@ class MetricsEndpoint::Handler final : public CivetHandler {
 
 class MetricsEndpoint::RouteHandler final : public CivetHandler {
  public:
-  explicit RouteHandler(HttpRoute route) : route_(std::move(route)) {}
+  RouteHandler(HttpRoute route, bool loopback_only)
+      : route_(std::move(route)), loopback_only_(loopback_only) {}
   const std::string& path() const { return route_.path; }
 
   bool handleGet(CivetServer* /*server*/, mg_connection* conn) override {
     const mg_request_info* info = mg_get_request_info(conn);
+    if (loopback_only_) {
+      // DNS rebinding: a web page elsewhere can make the operator's browser
+      // send requests to 127.0.0.1 under a name of its own; on a loopback
+      // listener only loopback names are served.
+      const char* host = mg_get_header(conn, "Host");
+      if (host != nullptr && !IsLoopbackHostHeader(host)) {
+        HttpResponse response;
+        response.status = 403;
+        response.body = R"({"error": "this listener is on loopback: use a loopback host name"})";
+        Send(conn, response);
+        return true;
+      }
+    }
     HttpRequest request;
     if (info->local_uri != nullptr) request.path = info->local_uri;
     if (info->query_string != nullptr) request.query = info->query_string;
@@ -447,7 +464,20 @@ class MetricsEndpoint::RouteHandler final : public CivetHandler {
     mg_write(conn, head.data(), head.size());
     mg_write(conn, response.body.data(), response.body.size());
   }
+  // "localhost[:port]", "127.x.y.z[:port]", "[::1][:port]".
+  static bool IsLoopbackHostHeader(absl::string_view host) {
+    std::string name;
+    if (absl::StartsWith(host, "[")) {
+      const size_t close = host.find(']');
+      if (close == absl::string_view::npos) return false;
+      name = std::string(host.substr(1, close - 1));
+    } else {
+      name = std::string(host.substr(0, host.find(':')));
+    }
+    return IsLoopbackHost(absl::AsciiStrToLower(name));
+  }
   const HttpRoute route_;
+  const bool loopback_only_;
 };
 
 MetricsEndpoint::~MetricsEndpoint() = default;
@@ -459,9 +489,13 @@ absl::StatusOr<std::unique_ptr<MetricsEndpoint>> ServeMetrics(
     std::vector<HttpRoute> routes) {
   std::unique_ptr<MetricsEndpoint> endpoint(new MetricsEndpoint());
   endpoint->handler_ = std::make_unique<MetricsEndpoint::Handler>(std::move(collectables));
+  std::string listen_host;
+  int listen_port = 0;
+  const bool loopback_only =
+      SplitHostPort(listen, &listen_host, &listen_port).ok() && IsLoopbackHost(listen_host);
   for (HttpRoute& route : routes) {
     endpoint->route_handlers_.push_back(
-        std::make_unique<MetricsEndpoint::RouteHandler>(std::move(route)));
+        std::make_unique<MetricsEndpoint::RouteHandler>(std::move(route), loopback_only));
   }
   try {
     endpoint->server_ = std::make_unique<CivetServer>(

@@ -100,6 +100,7 @@ void UnaryReactor::Done(const absl::Status& status) {
   HandOff(this);
   Finish(std::move(wire));
   HandOff(this);
+  Release();
 }
 
 absl::Status ExecutorBusy(const RpcExecutor& executor) {

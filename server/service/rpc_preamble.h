@@ -80,8 +80,11 @@ class RpcScope {
       : metrics_(metrics), method_(method), context_(context), start_(absl::Now()) {}
   // What the access record says of the call, once known (the session of a
   // stream is that of its last step).
+  // (A session id is cut at kMaxLoggedIdBytes: the record is written before
+  // the id is checked, and a client's id must not make a huge log line.)
+  static constexpr size_t kMaxLoggedIdBytes = 256;
   void set_session(const std::string& session_id) {
-    if (log_access_) session_ = session_id;
+    if (log_access_) session_ = session_id.substr(0, kMaxLoggedIdBytes);
   }
   void set_principal(const std::string& principal) {
     if (log_access_) principal_ = principal;
@@ -153,9 +156,12 @@ inline void HandOff([[maybe_unused]] const void* reactor) {
 #endif
 }
 
-// One unary call, from its handler to OnDone, which deletes it. Finish is
-// called once, by Done, from whichever thread ran the call's work; gRPC
-// frees the request and response after OnDone.
+// One unary call, from its handler to OnDone. Finish is called once, by
+// Done, from whichever thread ran the call's work; gRPC frees the request and
+// response after OnDone. Done and OnDone each drop one of two references and
+// the last one deletes the reactor: OnDone may run on another thread as soon
+// as Finish is called, and Done still hands off after Finish (a HandOff on a
+// deleted reactor is a use after free inside TSan's runtime).
 class UnaryReactor final : public grpc::ServerUnaryReactor {
  public:
   UnaryReactor(grpc::CallbackServerContext* context, Metrics* metrics, RpcMethod method)
@@ -166,12 +172,16 @@ class UnaryReactor final : public grpc::ServerUnaryReactor {
   void Done(const absl::Status& status);
   void OnDone() override {
     AfterHandOff(this);
-    delete this;
+    Release();
   }
 
  private:
+  void Release() {
+    if (refs_.fetch_sub(1, std::memory_order_acq_rel) == 1) delete this;
+  }
   grpc::CallbackServerContext* const context_;
   RpcScope rpc_;
+  std::atomic<int> refs_{2};  // Done's and OnDone's
 };
 
 // RESOURCE_EXHAUSTED without a retry hint: every one of the executor's

@@ -108,7 +108,8 @@ grpc::ServerUnaryReactor* ShipControlService::Step(grpc::CallbackServerContext* 
                });
 }
 
-// One Control stream, from the call's start to OnDone, which deletes it.
+// One Control stream, from the call's start to OnDone (End and OnDone share
+// its deletion: Release).
 // At most one operation is outstanding at a time (a read, the step that
 // follows it on the executor, or the write of its reply; the next read
 // starts when the write is done), so these reactions run one after another,
@@ -187,7 +188,7 @@ class ShipControlService::ControlReactor final
 
   void OnDone() override {
     AfterHandOff(this);
-    delete this;
+    Release();
   }
 
  private:
@@ -236,6 +237,13 @@ class ShipControlService::ControlReactor final
     HandOff(this);
     Finish(std::move(recorded));
     HandOff(this);
+    Release();
+  }
+
+  // End and OnDone each drop one reference; the last deletes the reactor
+  // (OnDone may run as soon as Finish is called, before End's last HandOff).
+  void Release() {
+    if (refs_.fetch_sub(1, std::memory_order_acq_rel) == 1) delete this;
   }
 
   ShipControlService* const service_;
@@ -246,6 +254,7 @@ class ShipControlService::ControlReactor final
   bool counted_open_ = false;
   v1::StepRequest request_;
   v1::StepReply reply_;
+  std::atomic<int> refs_{2};  // End's and OnDone's
 };
 
 grpc::ServerBidiReactor<v1::StepRequest, v1::StepReply>* ShipControlService::Control(

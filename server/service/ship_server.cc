@@ -211,7 +211,10 @@ absl::StatusOr<std::unique_ptr<ShipServer>> ShipServer::Start(const ShipServerOp
   session_options.max_session_memory_bytes = static_cast<size_t>(options.max_session_memory_mb)
                                              << 20;
   session_options.idle_timeout = options.idle_timeout;
-  session_options.step_history = static_cast<size_t>(options.step_history);
+  // Only the live view reads the history: without its HTTP port none is kept
+  // (nor charged to the sessions' memory budget).
+  session_options.step_history =
+      options.metrics_listen.empty() ? 0 : static_cast<size_t>(options.step_history);
   session_options.on_active_sessions = [metrics](size_t n) { metrics->SetActiveSessions(n); };
   session_options.on_session_reaped = [metrics] { metrics->SessionReaped(); };
   if (StateStore* store = server->state_store_.get()) {

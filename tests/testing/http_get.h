@@ -43,9 +43,13 @@ inline HttpResult HttpRequestTo(
   addr.sin_port = htons(static_cast<uint16_t>(port));
   inet_pton(AF_INET, address.substr(0, colon).c_str(), &addr.sin_addr);
   if (connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) == 0) {
-    std::string req = absl::StrCat(method, " ", target, " HTTP/1.0\r\nHost: x\r\n");
-    for (const auto& [name, value] : request_headers)
+    std::string req = absl::StrCat(method, " ", target, " HTTP/1.0\r\n");
+    bool host_given = false;
+    for (const auto& [name, value] : request_headers) {
       absl::StrAppend(&req, name, ": ", value, "\r\n");
+      host_given = host_given || absl::AsciiStrToLower(name) == "host";
+    }
+    if (!host_given) absl::StrAppend(&req, "Host: ", address, "\r\n");
     req += "\r\n";
     if (write(fd, req.data(), req.size()) == static_cast<ssize_t>(req.size())) {
       char buf[4096];
