@@ -80,8 +80,9 @@ client "${tls[@]}" --token="$alice_token" list >"$work/list" || fail "list after
 if grep -q "$id" "$work/list"; then fail "closed session still listed"; fi
 echo "ship_client: ok"
 
+# 3 s: under TSan on a loaded machine the mTLS handshakes alone took most of 1 s (0 steps measured).
 "$load_bin" --server="$addr" "${tls[@]}" --token="$alice_token" --sessions=2 --rate_hz=20 \
-  --duration_s=1 --mode=stream --report_json="$work/load.json" >"$work/load.out" 2>&1 ||
+  --duration_s=3 --mode=stream --report_json="$work/load.json" >"$work/load.out" 2>&1 ||
   { cat "$work/load.out" >&2; fail "ship_load"; }
 echo "ship_load: ok"
 
