@@ -4,6 +4,7 @@
 // prediction output, the GA solver, and no heap allocation after the first
 // step.
 #include "control/mpc_controller.h"
+#include "control/ship_model.h"
 
 #include <algorithm>
 #include <cmath>
@@ -567,6 +568,28 @@ TEST(MpcControllerTest, DriftAngleReferenceFromAPathOrItsPreviewGivesTheSameStep
   MpcConfig paper = MakeConfig(on);
   paper.prediction.mode = LinearizationMode::kPaper;
   EXPECT_EQ(paper.Validate().message(), "drift_angle_reference is for the LTV mode only");
+}
+
+// With the drift-angle reference, the tracking error that reference shaping
+// (section 3.5) feeds back is taken against the heading the hull is asked
+// to hold: in a steady turn its heading part goes to ~0, not to the drift
+// angle (which K' > 0 would then add to the reference every step).
+TEST(MpcControllerTest, TheShapingErrorIsAgainstTheDriftCorrectedHeading) {
+  auto arc = SegmentPath::Create(Vector3d(0, 10, 0), 0.0,
+                                 {ArcSegmentSpec{150.0, 2 * std::numbers::pi, 4.0}});
+  ASSERT_TRUE(arc.ok()) << arc.status();
+  Options o;
+  o.reference = std::shared_ptr<const Reference>(std::move(*arc));
+  o.drift_angle_reference = true;
+  Loop loop(MakeController(o));
+  for (int k = 0; k < 200; ++k) ASSERT_TRUE(loop.Step().ok()) << k;
+  const double beta = SteadyTurnDriftAngle(ShipParams{}, 4.0, 4.0 / 150.0);
+  ASSERT_GT(std::abs(beta), 0.01);  // ~0.9 deg: what the old error kept
+  const ControllerState state = loop.ctl().GetState();
+  const MpcState* mpc = std::get_if<MpcState>(&state);
+  ASSERT_NE(mpc, nullptr);
+  EXPECT_LT(std::abs(mpc->error_prev[2]), 0.3 * std::abs(beta))
+      << "heading error " << mpc->error_prev[2] << " rad, drift angle " << beta << " rad";
 }
 
 TEST(MpcControllerTest, GaSolverWithControlHorizonOneRunsDeterministically) {
