@@ -42,7 +42,7 @@ import grpc
 import numpy as np
 from google.protobuf import json_format
 
-from shipctl import ShipControlClient, pb
+from shipctl import ShipControlClient, failure_text, pb
 from shipctl.plant import Ship, no_disturbance, paper_disturbance, wrap
 
 PLAN_KEYS = {"label", "speed_mps", "waypoints", "path", "start", "duration_s", "controller",
@@ -277,11 +277,8 @@ def main(argv):
         with ShipControlClient(args.server, token=args.token, tls_ca_file=args.tls_ca,
                                timeout_s=args.timeout_s) as client:
             summary = fly(client, request, state, duration, disturbance)
-    except grpc.RpcError as e:
-        print("ERROR %s: %s" % (e.code().name, e.details()), file=sys.stderr)
-        return 1
-    except ConnectionError as e:
-        print("ERROR UNAVAILABLE: %s" % e, file=sys.stderr)
+    except (grpc.RpcError, ConnectionError) as e:
+        print("ERROR " + failure_text(e), file=sys.stderr)
         return 1
     print_summary(summary)
     failures = failed_checks(summary, checks)

@@ -23,7 +23,7 @@ import grpc
 import numpy as np
 from google.protobuf import text_format
 
-from shipctl import ShipControlClient, pb
+from shipctl import ShipControlClient, failure_text, pb
 from shipctl.plant import Ship, paper_disturbance, segment_reference_pose, wrap
 
 LINE_SPEED = 4.0
@@ -178,11 +178,8 @@ def main(argv):
         return 2
     try:
         return run(args, config)
-    except grpc.RpcError as e:
-        print("ERROR %s: %s" % (e.code().name, e.details()), file=sys.stderr)
-        return 1
-    except ConnectionError as e:
-        print("ERROR UNAVAILABLE: %s" % e, file=sys.stderr)
+    except (grpc.RpcError, ConnectionError) as e:
+        print("ERROR " + failure_text(e), file=sys.stderr)
         return 1
 
 

@@ -11,12 +11,12 @@ scripted clients (needs numpy).
 from importlib import metadata as _metadata
 
 from shipctl.client import (RETRY_AFTER_HEADER, SESSION_HEADER, ControlStream,
-                            ShipControlClient, pb, retry_hint_s)
+                            ShipControlClient, failure_text, pb, retry_hint_s)
 
 try:
     __version__ = _metadata.version("shipctl")
 except _metadata.PackageNotFoundError:  # imported from a build tree, not installed
     __version__ = "0+unknown"
 
-__all__ = ["ControlStream", "RETRY_AFTER_HEADER", "SESSION_HEADER", "ShipControlClient", "pb",
-           "retry_hint_s", "__version__"]
+__all__ = ["ControlStream", "RETRY_AFTER_HEADER", "SESSION_HEADER", "ShipControlClient",
+           "failure_text", "pb", "retry_hint_s", "__version__"]

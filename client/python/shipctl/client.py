@@ -112,6 +112,15 @@ def _read_varint(data, i):
 _RETRIABLE = (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED)
 
 
+def failure_text(error):
+    """One line for a call that failed for good: "CODE: details" of a grpc.RpcError, or
+    "UNAVAILABLE: ..." of the ConnectionError a client raises when its reconnect window ran
+    out. What a scripted client prints after "ERROR " before it exits 1."""
+    if isinstance(error, grpc.RpcError):
+        return "%s: %s" % (error.code().name, error.details())
+    return "UNAVAILABLE: %s" % error
+
+
 def retry_hint_s(error, cap_s):
     """The server's retry hint (RETRY_AFTER_HEADER) of a RESOURCE_EXHAUSTED error, in s,
     capped at ``cap_s``; None when the error is not such a refusal."""
