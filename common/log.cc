@@ -233,6 +233,9 @@ std::shared_ptr<spdlog::logger> MakeLogger(const std::string& name, spdlog::sink
 // pthread calls but cannot see inside Debian's uninstrumented libabsl.
 std::shared_mutex logs_mutex;
 Logs* logs = nullptr;  // guarded by logs_mutex
+// Whether logs->access is set: asked by every RPC (RpcScope), so it is read
+// without the lock and without copying the loggers.
+std::atomic<bool> access_log_on{false};
 
 // The logs in effect, set up with the defaults on first use.
 Logs Current() {
@@ -313,6 +316,7 @@ absl::Status InitLogging(const LogOptions& options) {
   std::unique_lock lock(logs_mutex);
   if (logs == nullptr) logs = new Logs;
   *logs = std::move(next);
+  access_log_on.store(logs->access != nullptr, std::memory_order_release);
   return absl::OkStatus();
 }
 
@@ -328,7 +332,7 @@ void Log(LogLevel level, absl::string_view message, std::initializer_list<LogFie
   current.main->log(ToSpdlog(level), spdlog::string_view_t(payload.data(), payload.size()));
 }
 
-bool AccessLogEnabled() { return Current().access != nullptr; }
+bool AccessLogEnabled() { return access_log_on.load(std::memory_order_acquire); }
 
 void LogAccess(std::initializer_list<LogField> fields) {
   const Logs current = Current();
