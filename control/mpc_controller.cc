@@ -338,9 +338,10 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
     ref_speed_[i] = rs.speed;
     ref_yaw_rate_[i] = rs.yaw_rate;
   }
-  if (in.preview != nullptr && n >= 2) {
+  if (config_.drift_angle_reference && in.preview != nullptr && n >= 2) {
     // A preview carries poses only: speed and yaw rate from its differences
-    // (the forward one for the first pose, the backward one after).
+    // (the forward one for the first pose, the backward one after); only the
+    // drift angle reads them.
     for (int i = 0; i < n; ++i) {
       const int a = i == 0 ? 0 : i - 1;
       const int b = i == 0 ? 1 : i;
