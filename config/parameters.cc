@@ -85,6 +85,14 @@ constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit,
           .doc = doc};
 }
 
+// The input-increment weight at the paper's ship, per (1e5 N)^2 and (1e5 N
+// m)^2; on another vessel it scales per the square of its bounds. Small: with
+// the course in the objective (mpc.drift_angle_reference) the hull tracks
+// best with its inputs nearly free to move, on exact and on noisy poses alike
+// (0.1, the former default, left 1.4-2x the position error on the three
+// vessel profiles; below 0.001 the paper's ship starts to ring).
+constexpr double kInputWeightAtPaperShip = 0.001;
+
 // A position error weighs per the square of the vessel's size (its radius
 // of gyration sqrt(m33 / m11); 1 / m^2 at the paper's ship, 23 m): an error
 // of one radius weighs the same on any vessel.
@@ -266,11 +274,11 @@ const Parameter kParameters[] = {
      .derive =
          [](const v1::ControllerConfig& c) {
            const double s = kPaperSurgeBound / SurgeBound(c);
-           return 0.1 * (s * s);
+           return kInputWeightAtPaperShip * (s * s);
          },
-     .rule = "0.1 x (2e5 N / max |surge bound|)^2",
+     .rule = "0.001 x (2e5 N / max |surge bound|)^2",
      .min_open = true,
-     // 0.1 x [1e-9, 1e9] at the paper's ship, as the weight's share scales.
+     // The default x [1e-9, 1e9], as the weight's share scales.
      .default_factor = 1e9,
      .doc = "Input weight on the surge-force increments, per stage (eq. 18)."},
     {.path = "mpc.r.yaw",
@@ -280,11 +288,11 @@ const Parameter kParameters[] = {
      .derive =
          [](const v1::ControllerConfig& c) {
            const double s = kPaperYawBound / YawBound(c);
-           return 0.1 * (s * s);
+           return kInputWeightAtPaperShip * (s * s);
          },
-     .rule = "0.1 x (3e5 N m / max |yaw bound|)^2",
+     .rule = "0.001 x (3e5 N m / max |yaw bound|)^2",
      .min_open = true,
-     // 0.1 x [1e-9, 1e9] at the paper's ship, as the weight's share scales.
+     // The default x [1e-9, 1e9], as the weight's share scales.
      .default_factor = 1e9,
      .doc = "Input weight on the yaw-moment increments, per stage."},
     {.path = "mpc.terminal_weight",

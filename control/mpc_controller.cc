@@ -69,6 +69,18 @@ absl::StatusOr<std::unique_ptr<MpcController>> MpcController::Create(
       config, std::move(observer), std::move(estimator), std::move(reference), std::move(delayed)));
 }
 
+namespace {
+
+// The predictor's configuration: with the drift angle reference its third
+// output is the course.
+PredictionConfig PredictionWithCourse(const MpcConfig& config) {
+  PredictionConfig p = config.prediction;
+  p.course_output = config.drift_angle_reference;
+  return p;
+}
+
+}  // namespace
+
 MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObserver> observer,
                              std::unique_ptr<DisturbanceEstimator> estimator,
                              std::shared_ptr<const Reference> reference,
@@ -78,7 +90,7 @@ MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObser
       estimator_(std::move(estimator)),
       delayed_(std::move(delayed)),
       reference_(std::move(reference)),
-      predictor_(config.prediction),
+      predictor_(PredictionWithCourse(config)),
       qp_solver_(config.qp),
       ga_solver_(config.ga),
       gate_(config.gate) {
@@ -93,8 +105,6 @@ MpcController::MpcController(const MpcConfig& config, std::unique_ptr<StateObser
   u_nominal_.assign(n, Vector2d::Zero());
   ref_.setZero(3 * n);
   ref_pose_.assign(n, Vector3d::Zero());
-  ref_speed_.assign(n, 0.0);
-  ref_yaw_rate_.assign(n, 0.0);
   qdiag_.setZero(3 * n);
   hs_.setZero(3 * n, 2 * nc);
   hq_.setZero(2 * nc, 3 * n);
@@ -335,26 +345,11 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
       rs.pose[2] += psi_shift;
     }
     ref_pose_[i] = rs.pose;
-    ref_speed_[i] = rs.speed;
-    ref_yaw_rate_[i] = rs.yaw_rate;
-  }
-  if (config_.drift_angle_reference && in.preview != nullptr && n >= 2) {
-    // A preview carries poses only: speed and yaw rate from its differences
-    // (the forward one for the first pose, the backward one after); only the
-    // drift angle reads them.
-    for (int i = 0; i < n; ++i) {
-      const int a = i == 0 ? 0 : i - 1;
-      const int b = i == 0 ? 1 : i;
-      ref_speed_[i] = (ref_pose_[b].head<2>() - ref_pose_[a].head<2>()).norm() / ta;
-      ref_yaw_rate_[i] = (ref_pose_[b][2] - ref_pose_[a][2]) / ta;
-    }
   }
   for (int i = 0; i < n; ++i) {
-    Vector3d r = ref_pose_[i];
-    if (config_.drift_angle_reference) {
-      r[2] -= SteadyTurnDriftAngle(config_.prediction.ship, ref_speed_[i], ref_yaw_rate_[i]);
-    }
-    ref_.segment<3>(3 * i) = r - shaping;  // section 3.5: r = eta_ref - K' e_k
+    // With the drift angle reference the third output is the course (the
+    // predictor's course_output), and the path's tangent is its reference.
+    ref_.segment<3>(3 * i) = ref_pose_[i] - shaping;  // section 3.5: r = eta_ref - K' e_k
   }
 
   // Compensation (step 7) and what the prediction assumes the plant sees.
@@ -406,14 +401,13 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   // a non-finite control. Nothing is committed yet.
   // The tracking error is state too (reference shaping): a snapshot must
   // always restore.
-  // Against the heading the controller tracks (with the drift angle when it
-  // is on), so that the shaping of section 3.5 does not add a standing error
-  // of beta in a turn; the reply's reference stays the path's pose.
+  // Against the output the controller tracks: with the drift angle reference
+  // the course over ground (heading + the estimated drift and crab angle), so that the shaping of
+  // section 3.5 does not add a standing error of beta in a turn; the reply's
+  // reference stays the path's pose.
   Vector3d tracked_now = ref_now;
   if (config_.drift_angle_reference) {
-    const double speed = reference_ != nullptr ? now.speed : ref_speed_[0];
-    const double yaw_rate = reference_ != nullptr ? now.yaw_rate : ref_yaw_rate_[0];
-    tracked_now[2] -= SteadyTurnDriftAngle(config_.prediction.ship, speed, yaw_rate);
+    tracked_now[2] -= CourseMinusHeading(nu_hat, x_hat[kPsi], current);
   }
   const Vector3d error = tracked_now - y_hat;
   if (!u.allFinite() || !applied.allFinite() || !error.allFinite()) {

@@ -80,7 +80,7 @@ inline constexpr double kMaxInputWeightPerBound = 1e9;
 // Weights and bounds that may change during a session (UpdateSession).
 struct MpcTuning {
   Vector3d q{1.0, 1.0, 100.0};           // Q diagonal per stage: x, y (1/m^2), psi (1/rad^2)
-  Vector2d r{0.1, 0.1};                  // R diagonal per stage on du, per (1e5 N)^2, (1e5 N m)^2
+  Vector2d r{0.001, 0.001};              // R diagonal per stage on du, per (1e5 N)^2, (1e5 N m)^2
   double terminal_weight = 1.0;          // multiplier on Q at stage N
   double reference_gain = 0.0;           // K' of section 3.5, in [0, 1)
   Vector2d rate_max = Vector2d::Zero();  // |du| bound per step (N, N m); 0 = none
@@ -96,8 +96,12 @@ struct MpcConfig {
   QpSolverSettings qp;
   GaSolverSettings ga;
   bool compensate = true;  // step 7: apply u - d_hat
-  // LTV only: subtract the hull's steady-turn drift angle from the reference
-  // heading (SteadyTurnDriftAngle, ship_model.h).
+  // LTV only: the heading term of the objective weighs the course error
+  // instead, course = heading + the drift angle beta = atan2(v, u) the hull
+  // slides at, linearised along the plan (PredictionConfig::course_output),
+  // against the path's tangent. An underactuated hull turns at a drift angle
+  // (no sway input) and builds it with its sway time constant; a heading
+  // held on the tangent pulls against the position terms there.
   bool drift_angle_reference = false;
   PoseGateConfig gate;     // outlier rejection and recovery in front of the observer
 
@@ -168,8 +172,6 @@ class MpcController : public Controller {
   std::vector<Vector2d> u_nominal_;  // shifted plan for the next linearisation
   Eigen::VectorXd ref_;              // stacked reference r (3N)
   std::vector<Vector3d> ref_pose_;   // the reference poses of the horizon, unwrapped
-  std::vector<double> ref_speed_;    // their along-path speed, m/s
-  std::vector<double> ref_yaw_rate_;  // and yaw rate, rad/s
   Eigen::VectorXd qdiag_;            // stacked Q (3N)
   Eigen::MatrixXd hs_;               // H scaled to kInputScale units
   Eigen::MatrixXd hq_;               // hs' * Q

@@ -30,6 +30,13 @@ absl::Status PredictionConfig::Validate() const {
   return absl::OkStatus();
 }
 
+double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current) {
+  const double c = std::cos(psi), s = std::sin(psi);
+  const double ug = nu[0] + c * current[0] + s * current[1];
+  const double vg = nu[1] - s * current[0] + c * current[1];
+  return std::atan2(vg, std::max(ug, kMinCourseSpeed));
+}
+
 AugmentedModel PaperAugmentedModel(const ShipParams& p, const Vector6d& x, double ta) {
   AugmentedModel m;
   m.A_bar.setZero();
@@ -61,6 +68,7 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
 
   // The frozen models: one A, B (and affine c) for the whole horizon.
   const bool frozen = config_.mode != LinearizationMode::kLtv;
+  const bool course = config_.course_output && !frozen;
   Matrix6d a_paper;
   Matrix62d b_paper;
   Vector6d c_paper = Vector6d::Zero();
@@ -102,6 +110,26 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
     s_aff = (*a) * s_aff + c;
     h_.block(3 * i, 0, 3, 2 * nc) = s_.topRows<3>();
     b_.segment<3>(3 * i) = s_aff.head<3>();
+    if (course) {
+      // chi = psi + beta(psi, u, v) ~ psi + beta_nom + g' ([psi; u; v] -
+      // nominal): the path follows the course over ground, and an
+      // underactuated hull's heading differs from it by the drift angle it
+      // slides at (in a turn, and while its sway builds or decays) and by
+      // the crab angle of a current.
+      const Vector6d& xn = x_nom_[i + 1];
+      const double c = std::cos(xn[kPsi]), sn = std::sin(xn[kPsi]);
+      const double ug = xn[kU] + c * current[0] + sn * current[1];
+      const double vg = xn[kV] - sn * current[0] + c * current[1];
+      const bool moving = ug > kMinCourseSpeed;
+      const double u = moving ? ug : kMinCourseSpeed;
+      const double inv = 1.0 / (u * u + vg * vg);
+      const double gu = moving ? -vg * inv : 0.0, gv = u * inv;  // d beta / d(u_g, v_g)
+      // d(u_g, v_g) / d psi = (v_g - v, -(u_g - u)).
+      const double gpsi = gu * (vg - xn[kV]) - gv * (ug - xn[kU]);
+      h_.row(3 * i + 2) += gpsi * s_.row(kPsi) + gu * s_.row(kU) + gv * s_.row(kV);
+      b_[3 * i + 2] += gpsi * (s_aff[kPsi] - xn[kPsi]) + gu * (s_aff[kU] - xn[kU]) +
+                       gv * (s_aff[kV] - xn[kV]) + std::atan2(vg, u);
+    }
   }
 }
 

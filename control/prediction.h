@@ -1,6 +1,7 @@
 // Condensed output prediction over the horizon, eq. 16-17:
 //
 //   Y = [y_{k+1}; ...; y_{k+N}] = H v + b,     y = C x = [x, y, psi]
+//   (psi + beta, the course, with PredictionConfig::course_output)
 //
 // as an affine function of the free inputs v = [u_k; ...; u_{k+Nc-1}]
 // (absolute inputs, SI units; u_{k+i} = u_{k+Nc-1} for i >= Nc). The paper
@@ -44,9 +45,23 @@ struct PredictionConfig {
   int control_horizon = 20;                    // Nc, 1..N
   LinearizationMode mode = LinearizationMode::kLtv;
   int rk4_substeps = 1;  // per sample, kLtv only
+  // kLtv only: the third output is the course over ground chi = psi + beta
+  // (beta = CourseMinusHeading, in Build's current), linearised along the
+  // nominal trajectory, instead of the heading psi. Ignored by the frozen modes.
+  bool course_output = false;
 
   absl::Status Validate() const;
 };
+
+// The angle beta = course over ground - heading, rad, of a hull at heading
+// psi with body velocity nu = (u, v, r) through the water in the earth-fixed
+// current (north, east; m/s): the drift angle of a turn plus the crab angle
+// of a current. atan2(v_g, max(u_g, kMinCourseSpeed)) of the body-frame
+// velocity over ground (u_g, v_g), since the direction of motion is not
+// defined at rest (nor astern, where the course keeps the heading's sense).
+// Exactly 0 when v = 0 and there is no current.
+inline constexpr double kMinCourseSpeed = 0.1;  // m/s
+double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current);
 
 // The paper's augmented model, eq. 8, for z = [x; u_{k-1}] and increments:
 // z_{k+1} = A_bar z_k + B_bar du_k, y_k = C_bar z_k.

@@ -53,8 +53,8 @@ TEST(ConfigConvertTest, EmptyConfigGetsTheDocumentedDefaults) {
   EXPECT_EQ(e.mpc().q().x(), 1.0);
   EXPECT_EQ(e.mpc().q().y(), 1.0);
   EXPECT_EQ(e.mpc().q().psi(), 100.0);
-  EXPECT_EQ(e.mpc().r().surge(), 0.1);
-  EXPECT_EQ(e.mpc().r().yaw(), 0.1);
+  EXPECT_EQ(e.mpc().r().surge(), 0.001);
+  EXPECT_EQ(e.mpc().r().yaw(), 0.001);
   EXPECT_EQ(e.mpc().terminal_weight(), 1.0);
   EXPECT_EQ(e.mpc().reference_gain(), 0.0);
   EXPECT_EQ(e.mpc().linearization(), v1::LINEARIZATION_MODE_LTV);
@@ -460,7 +460,7 @@ TEST(ConfigConvertTest, ShipParamsAndBoundsConversions) {
   c.mutable_mpc()->mutable_rate_max()->set_surge_n(1e4);
   const control::MpcTuning t = ToMpcTuning(Effective(c));
   EXPECT_EQ(t.q, control::Vector3d(1, 1, 100));
-  EXPECT_EQ(t.r, control::Vector2d(0.1, 0.1));
+  EXPECT_EQ(t.r, control::Vector2d(0.001, 0.001));
   EXPECT_EQ(t.rate_max, control::Vector2d(1e4, 0));
   EXPECT_EQ(t.bounds.max, control::Vector2d(2e5, 3e5));
   EXPECT_TRUE(t.Validate().ok());

@@ -125,8 +125,8 @@ TEST(ParametersTest, TheVesselSizedDefaultsAreThePapersNumbersAtThePapersShip) {
     ASSERT_TRUE(e.ok()) << e.status();
     EXPECT_EQ(e->mpc().q().x(), 1.0);
     EXPECT_EQ(e->mpc().q().y(), 1.0);
-    EXPECT_EQ(e->mpc().r().surge(), 0.1);
-    EXPECT_EQ(e->mpc().r().yaw(), 0.1);
+    EXPECT_EQ(e->mpc().r().surge(), 0.001);
+    EXPECT_EQ(e->mpc().r().yaw(), 0.001);
     EXPECT_EQ(e->ekf().velocity_process_sigma(), 0.01);
     EXPECT_EQ(e->ekf().yaw_rate_process_sigma(), 0.001);
     EXPECT_EQ(e->ekf().disturbance_process_sigma(), 2000.0);
@@ -159,9 +159,9 @@ TEST(ParametersTest, TheVesselSizedDefaultsScaleWithTheVessel) {
   c.set_observer(v1::OBSERVER_KIND_EKF);
   absl::StatusOr<v1::ControllerConfig> e = EffectiveControllerConfig(c);
   ASSERT_TRUE(e.ok()) << e.status();
-  // Per the square of the larger |bound|: 0.1 per (2e5 N)^2 -> per (100 N)^2.
-  EXPECT_DOUBLE_EQ(e->mpc().r().surge(), 0.1 * 2000 * 2000);
-  EXPECT_DOUBLE_EQ(e->mpc().r().yaw(), 0.1 * 15000 * 15000);
+  // Per the square of the larger |bound|: 0.001 per (2e5 N)^2 -> per (100 N)^2.
+  EXPECT_DOUBLE_EQ(e->mpc().r().surge(), 0.001 * 2000 * 2000);
+  EXPECT_DOUBLE_EQ(e->mpc().r().yaw(), 0.001 * 15000 * 15000);
   // Per the radius of gyration squared: 636e5 / 120e3 m^2 at the paper's ship, 1 m^2 here.
   EXPECT_DOUBLE_EQ(e->mpc().q().x(), (636e5 / 120e3) / (30.0 / 90));
   EXPECT_DOUBLE_EQ(e->mpc().q().y(), (636e5 / 120e3) / (30.0 / 90));

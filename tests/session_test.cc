@@ -370,7 +370,7 @@ TEST(SessionTest, ValidUpdatesTakeEffect) {
   for (int k = 0; k < 10; ++k) ASSERT_TRUE(d.Step().ok());
   ASSERT_TRUE(d.session().Update(WeightsUpdate(2, 3, 50)).ok());
   EXPECT_EQ(d.session().effective_config().mpc().q().y(), 3.0);
-  EXPECT_EQ(d.session().effective_config().mpc().r().surge(), 0.1);  // untouched
+  EXPECT_EQ(d.session().effective_config().mpc().r().surge(), 0.001);  // untouched
 
   v1::UpdateSessionRequest u;
   u.set_update_bounds(true);

@@ -101,8 +101,10 @@ TEST(VesselProfilesTest, ThePapersProfileLeavesThePaperScenarioAsItIs) {
 // Another hull replaces the nominal model, the bounds, a plant mismatch and
 // the saturation; path, sample time, weights and disturbances stay.
 TEST(VesselProfilesTest, AProfileReplacesTheHullAndNothingElse) {
-  const v1::Scenario s = Scenario("current_mismatch");
+  v1::Scenario s = Scenario("current_mismatch");
   ASSERT_TRUE(s.has_plant());
+  // An explicit weight (the scenario leaves them to the defaults).
+  s.mutable_controller()->mutable_mpc()->mutable_q()->set_x(3);
   const v1::VesselProfile otter = Profile("otter");
   v1::Scenario with = s;
   ApplyVesselProfile(otter, &with);
