@@ -534,10 +534,10 @@ TEST(MpcControllerTest, PreviewEqualToThePathGivesTheSameStep) {
   EXPECT_GT(c.x()[kX], 20.0);
 }
 
-// On a circle the drift-angle reference changes the step (the heading
-// reference is the tangent minus the hull's drift angle), and a preview of
-// the same path gives the same step: its speed and yaw rate come from the
-// differences of its poses, which on an arc are the path's to ~1e-5.
+// On a circle the drift-angle reference changes the step (the objective
+// weighs the course, heading + drift angle, against the tangent), and a
+// preview of the same path gives the same step: the course needs the poses
+// alone.
 TEST(MpcControllerTest, DriftAngleReferenceFromAPathOrItsPreviewGivesTheSameStep) {
   auto arc = SegmentPath::Create(Vector3d::Zero(), 0.0,
                                  {ArcSegmentSpec{200.0, 2 * std::numbers::pi, 4.0}});
@@ -571,9 +571,9 @@ TEST(MpcControllerTest, DriftAngleReferenceFromAPathOrItsPreviewGivesTheSameStep
 }
 
 // With the drift-angle reference, the tracking error that reference shaping
-// (section 3.5) feeds back is taken against the heading the hull is asked
-// to hold: in a steady turn its heading part goes to ~0, not to the drift
-// angle (which K' > 0 would then add to the reference every step).
+// (section 3.5) feeds back is taken against the output the objective weighs,
+// the course: in a steady turn its heading part goes to ~0, not to the
+// drift angle (which K' > 0 would then add to the reference every step).
 TEST(MpcControllerTest, TheShapingErrorIsAgainstTheDriftCorrectedHeading) {
   auto arc = SegmentPath::Create(Vector3d(0, 10, 0), 0.0,
                                  {ArcSegmentSpec{150.0, 2 * std::numbers::pi, 4.0}});

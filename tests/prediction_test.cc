@@ -7,6 +7,7 @@
 #include "control/prediction.h"
 
 #include <cmath>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -256,15 +257,17 @@ VectorXd Stack(const std::vector<Vector2d>& u, int nc) {
   return v;
 }
 
-// RK4 rollout of the held inputs of v; outputs y_1..y_N.
+// RK4 rollout of the held inputs of v; outputs y_1..y_N (with `course`, the
+// third output of each is the course over ground).
 VectorXd Rollout(const PredictionConfig& cfg, const Vector6d& x0, const VectorXd& v,
-                 const Vector2d& d, const Vector2d& current) {
+                 const Vector2d& d, const Vector2d& current, bool course = false) {
   const int n = cfg.horizon, nc = cfg.control_horizon;
   VectorXd y(3 * n);
   Vector6d x = x0;
   for (int i = 0; i < n; ++i) {
     x = Rk4Step(cfg.ship, x, InputAt(v, i, nc), d, current, cfg.sample_time_s, cfg.rk4_substeps);
     y.segment<3>(3 * i) = x.head<3>();
+    if (course) y[3 * i + 2] += CourseMinusHeading(x.tail<3>(), x[kPsi], current);
   }
   return y;
 }
@@ -322,6 +325,79 @@ TEST(PredictionTest, LtvModeErrorIsSecondOrderInTheInputPerturbation) {
       }
       prev = err;
     }
+  }
+}
+
+TEST(PredictionTest, CourseMinusHeadingIsTheDirectionOfTheVelocityOverGround) {
+  const Vector3d nu(3.2, -0.4, 0.01);
+  EXPECT_DOUBLE_EQ(CourseMinusHeading(nu, 0.7, Vector2d::Zero()), std::atan2(-0.4, 3.2));
+  EXPECT_EQ(CourseMinusHeading(Vector3d(2, 0, 0.1), 1.0, Vector2d::Zero()), 0.0);
+  for (const double psi : {-2.5, 0.0, 0.4, 3.0}) {
+    const Vector2d current(0.6, -0.9);
+    // Earth-fixed velocity J(psi) nu + current, its direction less the heading.
+    const Vector2d ground(std::cos(psi) * nu[0] - std::sin(psi) * nu[1] + current[0],
+                          std::sin(psi) * nu[0] + std::cos(psi) * nu[1] + current[1]);
+    const double want = std::remainder(std::atan2(ground[1], ground[0]) - psi, 2 * std::numbers::pi);
+    EXPECT_NEAR(CourseMinusHeading(nu, psi, current), want, 1e-14) << psi;
+  }
+  // At rest (and astern) the course keeps the heading's sense: bounded, and
+  // 0 without sway.
+  EXPECT_EQ(CourseMinusHeading(Vector3d(0, 0, 0), 0.3, Vector2d::Zero()), 0.0);
+  EXPECT_NEAR(CourseMinusHeading(Vector3d(-1, 0.05, 0), 0, Vector2d::Zero()),
+              std::atan2(0.05, kMinCourseSpeed), 1e-15);
+}
+
+// With course_output the third output is the course over ground: exact at
+// the nominal inputs, its error second order in a perturbation (the
+// linearisation of atan2 along the plan, heading included through the
+// current's crab angle).
+TEST(PredictionTest, TheCourseOutputIsTheLinearisedCourseOverGround) {
+  const int n = 20, nc = 5;
+  PredictionConfig cfg = Config(LinearizationMode::kLtv, n, nc);
+  cfg.course_output = true;
+  Predictor pred(cfg);
+  const Vector6d x0 = SomeState();
+  const Vector2d d(1e4, -1e4), current(0.5, -0.7);
+  const std::vector<Vector2d> unom = NominalInputs(n, nc);
+  pred.Build(x0, unom, d, current);
+  const VectorXd vnom = Stack(unom, nc);
+  const VectorXd at_nominal = Rollout(cfg, x0, vnom, d, current, /*course=*/true);
+  ExpectPredictionNear(pred.H() * vnom + pred.b(), at_nominal, 1e-11, "course at v_nom");
+  // The course differs from the heading here (a turn in a current).
+  EXPECT_GT((at_nominal - Rollout(cfg, x0, vnom, d, current)).cwiseAbs().maxCoeff(), 0.05);
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  VectorXd dir(2 * nc);
+  for (int j = 0; j < nc; ++j) dir.segment<2>(2 * j) = Vector2d(5e4 * unit(rng), 8e4 * unit(rng));
+  double prev = 0;
+  for (double scale : {1.0, 0.5, 0.25}) {
+    const VectorXd v = vnom + scale * dir;
+    const double err = (pred.H() * v + pred.b() - Rollout(cfg, x0, v, d, current, true)).norm();
+    EXPECT_LT(err, 0.05 * (Rollout(cfg, x0, v, d, current, true) - at_nominal).norm()) << scale;
+    if (prev > 0) EXPECT_NEAR(prev / err, 4.0, 0.6) << scale;
+    prev = err;
+  }
+  // Positions are the same as without it.
+  PredictionConfig plain_cfg = cfg;
+  plain_cfg.course_output = false;
+  Predictor plain(plain_cfg);
+  plain.Build(x0, unom, d, current);
+  for (int i = 0; i < n; ++i) {
+    EXPECT_EQ(pred.H().middleRows(3 * i, 2), plain.H().middleRows(3 * i, 2)) << i;
+    EXPECT_EQ(pred.b().segment<2>(3 * i), plain.b().segment<2>(3 * i)) << i;
+  }
+}
+
+TEST(PredictionTest, TheFrozenModesIgnoreTheCourseOutput) {
+  for (const LinearizationMode mode : {LinearizationMode::kPaper, LinearizationMode::kPaperJacobian}) {
+    PredictionConfig with = Config(mode, 10, 3), without = with;
+    with.course_output = true;
+    Predictor a(with), b(without);
+    const std::vector<Vector2d> unom = NominalInputs(10, 3);
+    a.Build(SomeState(), unom, Vector2d(1e4, 0), Vector2d(0.3, 0.2));
+    b.Build(SomeState(), unom, Vector2d(1e4, 0), Vector2d(0.3, 0.2));
+    EXPECT_EQ(a.H(), b.H());
+    EXPECT_EQ(a.b(), b.b());
   }
 }
 
