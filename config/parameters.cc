@@ -89,8 +89,9 @@ constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit,
 // m)^2; on another vessel it scales per the square of its bounds. Small: with
 // the course in the objective (mpc.drift_angle_reference) the hull tracks
 // best with its inputs nearly free to move, on exact and on noisy poses alike
-// (0.1, the former default, left 1.4-2x the position error on the three
-// vessel profiles; below 0.001 the paper's ship starts to ring).
+// (0.1, the former default, leaves 1.98x, 1.57x and 3.1x the position error
+// on the paper's, the Otter's and the supply vessel's circles; below 0.001
+// the paper's ship does worse again: 0.0182 m at 1e-4 against 0.0068 m).
 constexpr double kInputWeightAtPaperShip = 0.001;
 
 // A position error weighs per the square of the vessel's size (its radius
@@ -278,8 +279,10 @@ const Parameter kParameters[] = {
          },
      .rule = "0.001 x (2e5 N / max |surge bound|)^2",
      .min_open = true,
-     // The default x [1e-9, 1e9], as the weight's share scales.
-     .default_factor = 1e9,
+     // The default x [1e-11, 1e11], as the weight's share scales (at the
+     // paper's ship (1e-14, 1e8]: the upper end of the former default 0.1's
+     // range, so that configurations and snapshots valid before stay valid).
+     .default_factor = 1e11,
      .doc = "Input weight on the surge-force increments, per stage (eq. 18)."},
     {.path = "mpc.r.yaw",
      .symbol = "R",
@@ -292,8 +295,10 @@ const Parameter kParameters[] = {
          },
      .rule = "0.001 x (3e5 N m / max |yaw bound|)^2",
      .min_open = true,
-     // The default x [1e-9, 1e9], as the weight's share scales.
-     .default_factor = 1e9,
+     // The default x [1e-11, 1e11], as the weight's share scales (at the
+     // paper's ship (1e-14, 1e8]: the upper end of the former default 0.1's
+     // range, so that configurations and snapshots valid before stay valid).
+     .default_factor = 1e11,
      .doc = "Input weight on the yaw-moment increments, per stage."},
     {.path = "mpc.terminal_weight",
      .default_value = 1,
@@ -328,9 +333,9 @@ const Parameter kParameters[] = {
            return c.mpc().linearization() == v1::LINEARIZATION_MODE_LTV ? 1.0 : 0.0;
          },
      .rule = "true in LTV mode, false in the PAPER modes",
-     .doc = "Heading reference = path tangent - the hull's steady-turn drift angle (the "
-            "heading it has while turning; 0 on straight legs) instead of the tangent; LTV "
-            "mode only."},
+     .doc = "The heading term weighs the course over ground (heading + the drift angle the "
+            "hull slides at + a current's crab angle, linearised along the plan) against the "
+            "path tangent, instead of the heading; LTV mode only."},
     {.path = "mpc.qp.max_iterations",
      .derive =
          [](const v1::ControllerConfig& c) {
@@ -339,7 +344,7 @@ const Parameter kParameters[] = {
            const int nv = 2 * static_cast<int>(c.mpc().control_horizon());
            return double(control::QpIterationCap(nv, nv));
          },
-     .rule = "max(200, 8 x mpc.control_horizon)",
+     .rule = "max(200, 16 x mpc.control_horizon)",
      .min = 1,
      .max = 100000,
      .doc = "Cap on the QP's working-set changes per solve; the default suffices for a cold "

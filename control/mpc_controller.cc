@@ -330,7 +330,11 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   } else {
     now.pose = (*in.preview)[0];  // best available: the next reference pose
   }
-  const double psi_shift = UnwrapNear(now.pose[2], x_hat[kPsi]) - now.pose[2];
+  // With the course in the objective, the tangent is unwrapped near the
+  // estimated course, so that the course error never takes the long way.
+  const double beta_hat =
+      config_.drift_angle_reference ? CourseMinusHeading(nu_hat, x_hat[kPsi], current) : 0.0;
+  const double psi_shift = UnwrapNear(now.pose[2], x_hat[kPsi] + beta_hat) - now.pose[2];
   const Vector3d y_hat = x_hat.head<3>();
   Vector3d ref_now = now.pose;
   ref_now[2] += psi_shift;
@@ -406,9 +410,7 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   // section 3.5 does not add a standing error of beta in a turn; the reply's
   // reference stays the path's pose.
   Vector3d tracked_now = ref_now;
-  if (config_.drift_angle_reference) {
-    tracked_now[2] -= CourseMinusHeading(nu_hat, x_hat[kPsi], current);
-  }
+  tracked_now[2] -= beta_hat;
   const Vector3d error = tracked_now - y_hat;
   if (!u.allFinite() || !applied.allFinite() || !error.allFinite()) {
     return reject(absl::InvalidArgumentError("step rejected: the control would not be finite"));
@@ -435,6 +437,13 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   if (in.want_prediction) {
     y_pred_ = predictor_.b();
     if (ok) y_pred_.noalias() += hs_ * sol->x;
+    if (config_.drift_angle_reference) {
+      // The reply predicts poses: the heading, not the course the objective weighs.
+      for (int i = 0; i < n; ++i) {
+        y_pred_[3 * i + 2] = predictor_.heading_offsets()[i];
+        if (ok) y_pred_[3 * i + 2] += kInputScale * predictor_.heading_rows().row(i).dot(sol->x);
+      }
+    }
     out->predicted.resize(n);
     for (int i = 0; i < n; ++i) out->predicted[i] = y_pred_.segment<3>(3 * i);
   } else {

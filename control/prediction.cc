@@ -30,11 +30,37 @@ absl::Status PredictionConfig::Validate() const {
   return absl::OkStatus();
 }
 
+namespace {
+
+// beta of the velocity over ground (u_g, v_g) in the body frame
+// (CourseMinusHeading), and its derivatives.
+double DriftAngleOverGround(double ug, double vg, double* d_ug, double* d_vg) {
+  *d_ug = *d_vg = 0;
+  if (ug <= kCourseFadeStart) return 0;
+  const double angle = std::atan2(vg, ug);
+  const double inv = 1.0 / (ug * ug + vg * vg);
+  if (ug >= kCourseFadeFull) {
+    *d_ug = -vg * inv;
+    *d_vg = ug * inv;
+    return angle;
+  }
+  // s = 3 z^2 - 2 z^3 (C1 at both ends), z the place in the fade.
+  const double width = kCourseFadeFull - kCourseFadeStart;
+  const double z = (ug - kCourseFadeStart) / width;
+  const double s = z * z * (3 - 2 * z), ds = 6 * z * (1 - z) / width;
+  *d_ug = ds * angle - s * vg * inv;
+  *d_vg = s * ug * inv;
+  return s * angle;
+}
+
+}  // namespace
+
 double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current) {
   const double c = std::cos(psi), s = std::sin(psi);
   const double ug = nu[0] + c * current[0] + s * current[1];
   const double vg = nu[1] - s * current[0] + c * current[1];
-  return std::atan2(vg, std::max(ug, kMinCourseSpeed));
+  double gu = 0, gv = 0;
+  return DriftAngleOverGround(ug, vg, &gu, &gv);
 }
 
 AugmentedModel PaperAugmentedModel(const ShipParams& p, const Vector6d& x, double ta) {
@@ -57,6 +83,10 @@ Predictor::Predictor(const PredictionConfig& config) : config_(config) {
   s_.setZero(6, 2 * nc);
   tmp_.setZero(6, 2 * nc);
   x_nom_.assign(n + 1, Vector6d::Zero());
+  if (config_.course_output && config_.mode == LinearizationMode::kLtv) {
+    h_heading_.setZero(n, 2 * nc);
+    b_heading_.setZero(n);
+  }
 }
 
 void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal,
@@ -116,19 +146,19 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
       // underactuated hull's heading differs from it by the drift angle it
       // slides at (in a turn, and while its sway builds or decays) and by
       // the crab angle of a current.
+      h_heading_.row(i) = h_.row(3 * i + 2);
+      b_heading_[i] = b_[3 * i + 2];
       const Vector6d& xn = x_nom_[i + 1];
-      const double c = std::cos(xn[kPsi]), sn = std::sin(xn[kPsi]);
-      const double ug = xn[kU] + c * current[0] + sn * current[1];
-      const double vg = xn[kV] - sn * current[0] + c * current[1];
-      const bool moving = ug > kMinCourseSpeed;
-      const double u = moving ? ug : kMinCourseSpeed;
-      const double inv = 1.0 / (u * u + vg * vg);
-      const double gu = moving ? -vg * inv : 0.0, gv = u * inv;  // d beta / d(u_g, v_g)
+      const double cs = std::cos(xn[kPsi]), sn = std::sin(xn[kPsi]);
+      const double ug = xn[kU] + cs * current[0] + sn * current[1];
+      const double vg = xn[kV] - sn * current[0] + cs * current[1];
+      double gu = 0, gv = 0;  // d beta / d(u_g, v_g)
+      const double beta = DriftAngleOverGround(ug, vg, &gu, &gv);
       // d(u_g, v_g) / d psi = (v_g - v, -(u_g - u)).
       const double gpsi = gu * (vg - xn[kV]) - gv * (ug - xn[kU]);
       h_.row(3 * i + 2) += gpsi * s_.row(kPsi) + gu * s_.row(kU) + gv * s_.row(kV);
       b_[3 * i + 2] += gpsi * (s_aff[kPsi] - xn[kPsi]) + gu * (s_aff[kU] - xn[kU]) +
-                       gv * (s_aff[kV] - xn[kV]) + std::atan2(vg, u);
+                       gv * (s_aff[kV] - xn[kV]) + beta;
     }
   }
 }

@@ -56,11 +56,16 @@ struct PredictionConfig {
 // The angle beta = course over ground - heading, rad, of a hull at heading
 // psi with body velocity nu = (u, v, r) through the water in the earth-fixed
 // current (north, east; m/s): the drift angle of a turn plus the crab angle
-// of a current. atan2(v_g, max(u_g, kMinCourseSpeed)) of the body-frame
-// velocity over ground (u_g, v_g), since the direction of motion is not
-// defined at rest (nor astern, where the course keeps the heading's sense).
+// of a current. With (u_g, v_g) the body-frame velocity over ground,
+//   beta = s(u_g) atan2(v_g, u_g),
+// s a smooth step from 0 at kCourseFadeStart to 1 at kCourseFadeFull (and 0
+// astern): under way it is exactly the direction of motion less the heading;
+// towards rest, where the direction of motion means little and a small sway
+// speed would swing it, the objective weighs the heading instead (at 0.12-0.3
+// m/s the plain course made the supply vessel's position error 2-4x worse).
 // Exactly 0 when v = 0 and there is no current.
-inline constexpr double kMinCourseSpeed = 0.1;  // m/s
+inline constexpr double kCourseFadeStart = 0.2;  // m/s
+inline constexpr double kCourseFadeFull = 0.6;   // m/s
 double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current);
 
 // The paper's augmented model, eq. 8, for z = [x; u_{k-1}] and increments:
@@ -92,12 +97,19 @@ class Predictor {
   const Eigen::VectorXd& b() const { return b_; }
   // Nominal states x_0..x_N of the last kLtv build (x_0 = x0).
   const std::vector<Vector6d>& nominal_states() const { return x_nom_; }
+  // With course_output, the heading rows the course rows replaced: the
+  // predicted heading psi_{k+1+i} = heading_rows().row(i) v + heading_offsets()[i]
+  // (N x 2Nc and N; empty without course_output).
+  const Eigen::MatrixXd& heading_rows() const { return h_heading_; }
+  const Eigen::VectorXd& heading_offsets() const { return b_heading_; }
   const PredictionConfig& config() const { return config_; }
 
  private:
   PredictionConfig config_;
   Eigen::MatrixXd h_;
   Eigen::VectorXd b_;
+  Eigen::MatrixXd h_heading_;
+  Eigen::VectorXd b_heading_;
   Eigen::Matrix<double, 6, Eigen::Dynamic> s_;  // S_i = d x_i / d v
   Eigen::Matrix<double, 6, Eigen::Dynamic> tmp_;
   std::vector<Vector6d> x_nom_;

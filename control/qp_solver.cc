@@ -122,7 +122,7 @@ inline void RotateColumns(Eigen::MatrixXd& m, int p, int q, double c, double s) 
 }  // namespace
 
 int QpIterationCap(int num_variables, int num_rows) {
-  return std::max(200, 2 * (num_variables + num_rows));
+  return std::max(200, 4 * (num_variables + num_rows));
 }
 
 QpSolver::QpSolver(QpSolverSettings settings) : settings_(settings) {}

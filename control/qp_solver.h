@@ -38,11 +38,12 @@
 namespace shipctl::control {
 
 // The automatic iteration cap for a problem of n variables and m general rows:
-// max(200, 2 (n + m)). A cold solve adds at least every constraint of the optimal working set
+// max(200, 4 (n + m)). A cold solve adds at least every constraint of the optimal working set
 // (up to n of them) and drops some on the way; measured on the MPC's largest problems (N = Nc =
-// 200: n = 400, with rate rows m = 400; from rest 100 m off a line-arc-line path) cold solves
-// took up to 231 iterations without rate rows and 388 with them, which a fixed cap of 200 cuts
-// off (solver fallback) and this one does not.
+// 200: n = 400, with rate rows m = 400, the default weights): from rest 100 m off a
+// line-arc-line path cold solves take up to 239 iterations without rate rows and 613 with them,
+// which a fixed cap of 200 cuts off (solver fallback); with tight rate bounds (50 N, 20 N m)
+// 0.3 m off a line, 2,600-2,840, which 2 (n + m) = 1,600 cut off and this cap does not.
 int QpIterationCap(int num_variables, int num_rows);
 
 struct QpSolverSettings {

@@ -400,7 +400,8 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
   // A snapshot's configuration is the effective one, so every field is set,
   // except those added after it was written: mpc.drift_angle_reference. Such a
   // session keeps the heading reference it ran with (the path tangent) rather
-  // than changing it mid-run on an upgrade.
+  // than changing it mid-run on an upgrade. (A snapshot written with the field
+  // true, before its release, restores into the course objective.)
   v1::CreateSessionRequest request = snap.create_request();
   if (!request.config().mpc().has_drift_angle_reference()) {
     request.mutable_config()->mutable_mpc()->set_drift_angle_reference(false);

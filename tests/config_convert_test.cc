@@ -59,7 +59,7 @@ TEST(ConfigConvertTest, EmptyConfigGetsTheDocumentedDefaults) {
   EXPECT_EQ(e.mpc().reference_gain(), 0.0);
   EXPECT_EQ(e.mpc().linearization(), v1::LINEARIZATION_MODE_LTV);
   EXPECT_EQ(e.mpc().solver(), v1::SOLVER_KIND_QP);
-  EXPECT_EQ(e.mpc().qp().max_iterations(), 200u);
+  EXPECT_EQ(e.mpc().qp().max_iterations(), 320u);  // 16 Nc, Nc = 20
   EXPECT_EQ(e.mpc().ga().population(), 60u);
   EXPECT_EQ(e.mpc().ga().generations(), 60u);
   EXPECT_EQ(e.mpc().ga().seed(), 1u);
@@ -193,9 +193,9 @@ TEST(ConfigConvertTest, EkfMeasurementNoiseModeFollowsTheGivenSigmas) {
 TEST(ConfigConvertTest, QpIterationCapDefaultScalesWithTheControlHorizon) {
   v1::ControllerConfig c;
   c.mutable_mpc()->set_horizon(200);
-  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 1600u);  // 2 (n + m), n = m = 400
+  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 3200u);  // 4 (n + m), n = m = 400
   c.mutable_mpc()->set_control_horizon(50);
-  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 400u);
+  EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 800u);
   c.mutable_mpc()->set_control_horizon(5);
   EXPECT_EQ(Effective(c).mpc().qp().max_iterations(), 200u);  // the floor
   c.mutable_mpc()->mutable_qp()->set_max_iterations(30);

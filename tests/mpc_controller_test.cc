@@ -385,7 +385,7 @@ TEST(MpcControllerTest, IterationLimitFallsBackWithinBounds) {
 TEST(MpcControllerTest, DefaultIterationCapSufficesForColdSolvesOfTheLargestProblems) {
   // N = Nc = 200 (the largest the server accepts), rate bounds, from rest
   // 100 m off the path: inputs saturate over most of the horizon and the
-  // first (cold) solve takes ~390 working-set changes (qp_solver.h).
+  // first (cold) solve takes ~610 working-set changes (qp_solver.h).
   Options o;
   o.horizon = 200;
   o.control_horizon = 200;
@@ -412,6 +412,18 @@ TEST(MpcControllerTest, DefaultIterationCapSufficesForColdSolvesOfTheLargestProb
   ASSERT_TRUE(make(config)->Step(in, &r).ok());
   EXPECT_EQ(r.solver_status, QpStatus::kIterationLimit);
   EXPECT_TRUE(r.fallback);
+
+  // Very tight rate bounds (50 N, 20 N m per step) near the path: the cold
+  // solve needs more working-set changes than the former cap 2 (n + m).
+  o.rate_max = Vector2d(50, 20);
+  config = MakeConfig(o);
+  config.qp = QpSolverSettings{};
+  in.pose << 0.0, 0.3, 0.0;
+  ASSERT_TRUE(make(config)->Step(in, &r).ok());
+  std::printf("tight rate bounds: %d iterations\n", r.solver_iterations);
+  EXPECT_EQ(r.solver_status, QpStatus::kOptimal);
+  EXPECT_FALSE(r.fallback);
+  EXPECT_GT(r.solver_iterations, 1600);
 }
 
 TEST(MpcControllerTest, SetTuningValidatesAndChangesNothingOnError) {
@@ -574,7 +586,7 @@ TEST(MpcControllerTest, DriftAngleReferenceFromAPathOrItsPreviewGivesTheSameStep
 // (section 3.5) feeds back is taken against the output the objective weighs,
 // the course: in a steady turn its heading part goes to ~0, not to the
 // drift angle (which K' > 0 would then add to the reference every step).
-TEST(MpcControllerTest, TheShapingErrorIsAgainstTheDriftCorrectedHeading) {
+TEST(MpcControllerTest, TheShapingErrorIsAgainstTheCourse) {
   auto arc = SegmentPath::Create(Vector3d(0, 10, 0), 0.0,
                                  {ArcSegmentSpec{150.0, 2 * std::numbers::pi, 4.0}});
   ASSERT_TRUE(arc.ok()) << arc.status();

@@ -102,7 +102,7 @@ TEST(ParametersTest, TheDefaultsAreWhatEffectiveControllerConfigFills) {
   ASSERT_TRUE(e.ok()) << e.status();
   EXPECT_EQ(e->mpc().control_horizon(), 50u);
   EXPECT_EQ(e->max_step_gap_s(), 80.0);
-  EXPECT_EQ(e->mpc().qp().max_iterations(), 400u);
+  EXPECT_EQ(e->mpc().qp().max_iterations(), 800u);
   EXPECT_EQ(e->pose_gate().max_speed_mps(), 2.0 * 2e5 / 215e2 + 5.0);
   EXPECT_EQ(e->pose_gate().heading_gate_deg(), 30.0);
 }

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "control/discretization.h"
@@ -334,57 +335,96 @@ TEST(PredictionTest, CourseMinusHeadingIsTheDirectionOfTheVelocityOverGround) {
   EXPECT_EQ(CourseMinusHeading(Vector3d(2, 0, 0.1), 1.0, Vector2d::Zero()), 0.0);
   for (const double psi : {-2.5, 0.0, 0.4, 3.0}) {
     const Vector2d current(0.6, -0.9);
-    // Earth-fixed velocity J(psi) nu + current, its direction less the heading.
+    // Earth-fixed velocity J(psi) nu + current: its direction less the heading.
     const Vector2d ground(std::cos(psi) * nu[0] - std::sin(psi) * nu[1] + current[0],
                           std::sin(psi) * nu[0] + std::cos(psi) * nu[1] + current[1]);
-    const double want = std::remainder(std::atan2(ground[1], ground[0]) - psi, 2 * std::numbers::pi);
-    EXPECT_NEAR(CourseMinusHeading(nu, psi, current), want, 1e-14) << psi;
+    const double direction =
+        std::remainder(std::atan2(ground[1], ground[0]) - psi, 2 * std::numbers::pi);
+    EXPECT_NEAR(CourseMinusHeading(nu, psi, current), direction, 1e-14) << psi;
   }
-  // At rest (and astern) the course keeps the heading's sense: bounded, and
-  // 0 without sway.
-  EXPECT_EQ(CourseMinusHeading(Vector3d(0, 0, 0), 0.3, Vector2d::Zero()), 0.0);
-  EXPECT_NEAR(CourseMinusHeading(Vector3d(-1, 0.05, 0), 0, Vector2d::Zero()),
-              std::atan2(0.05, kMinCourseSpeed), 1e-15);
+  // Towards rest it fades to 0 (half of the angle half-way through the fade),
+  // and astern it is 0: the heading is weighed there, not a direction of
+  // motion that a small sway speed would swing towards 90 deg.
+  const double mid = 0.5 * (kCourseFadeStart + kCourseFadeFull);
+  EXPECT_NEAR(CourseMinusHeading(Vector3d(mid, 0.05, 0), 0, Vector2d::Zero()),
+              0.5 * std::atan2(0.05, mid), 1e-15);
+  EXPECT_EQ(CourseMinusHeading(Vector3d(kCourseFadeStart, 0.2, 0), 0.3, Vector2d::Zero()), 0.0);
+  EXPECT_EQ(CourseMinusHeading(Vector3d(0, 0.2, 0), 0.3, Vector2d::Zero()), 0.0);
+  EXPECT_EQ(CourseMinusHeading(Vector3d(-1, 0.05, 0), 0, Vector2d::Zero()), 0.0);
+  EXPECT_DOUBLE_EQ(CourseMinusHeading(Vector3d(kCourseFadeFull, 0.05, 0), 0, Vector2d::Zero()),
+                   std::atan2(0.05, kCourseFadeFull));
 }
 
 // With course_output the third output is the course over ground: exact at
-// the nominal inputs, its error second order in a perturbation (the
-// linearisation of atan2 along the plan, heading included through the
-// current's crab angle).
+// the nominal inputs, and its rows are the derivative of the rolled-out
+// course (central differences) under way, slow in a current (inside the
+// fade) and on the full model; the position rows are those without it.
 TEST(PredictionTest, TheCourseOutputIsTheLinearisedCourseOverGround) {
-  const int n = 20, nc = 5;
-  PredictionConfig cfg = Config(LinearizationMode::kLtv, n, nc);
-  cfg.course_output = true;
-  Predictor pred(cfg);
-  const Vector6d x0 = SomeState();
-  const Vector2d d(1e4, -1e4), current(0.5, -0.7);
-  const std::vector<Vector2d> unom = NominalInputs(n, nc);
-  pred.Build(x0, unom, d, current);
-  const VectorXd vnom = Stack(unom, nc);
-  const VectorXd at_nominal = Rollout(cfg, x0, vnom, d, current, /*course=*/true);
-  ExpectPredictionNear(pred.H() * vnom + pred.b(), at_nominal, 1e-11, "course at v_nom");
-  // The course differs from the heading here (a turn in a current).
-  EXPECT_GT((at_nominal - Rollout(cfg, x0, vnom, d, current)).cwiseAbs().maxCoeff(), 0.05);
-  std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> unit(-1.0, 1.0);
-  VectorXd dir(2 * nc);
-  for (int j = 0; j < nc; ++j) dir.segment<2>(2 * j) = Vector2d(5e4 * unit(rng), 8e4 * unit(rng));
-  double prev = 0;
-  for (double scale : {1.0, 0.5, 0.25}) {
-    const VectorXd v = vnom + scale * dir;
-    const double err = (pred.H() * v + pred.b() - Rollout(cfg, x0, v, d, current, true)).norm();
-    EXPECT_LT(err, 0.05 * (Rollout(cfg, x0, v, d, current, true) - at_nominal).norm()) << scale;
-    if (prev > 0) EXPECT_NEAR(prev / err, 4.0, 0.6) << scale;
-    prev = err;
-  }
-  // Positions are the same as without it.
-  PredictionConfig plain_cfg = cfg;
-  plain_cfg.course_output = false;
-  Predictor plain(plain_cfg);
-  plain.Build(x0, unom, d, current);
-  for (int i = 0; i < n; ++i) {
-    EXPECT_EQ(pred.H().middleRows(3 * i, 2), plain.H().middleRows(3 * i, 2)) << i;
-    EXPECT_EQ(pred.b().segment<2>(3 * i), plain.b().segment<2>(3 * i)) << i;
+  const int n = 12, nc = 4;
+  ShipParams full;
+  full.m23 = 2e5;
+  full.d23 = 1e4;
+  full.d32 = 5e3;
+  full.dv_quad = 1e4;
+  ASSERT_TRUE(full.Validate().ok());
+  Vector6d slow = SomeState();
+  slow[kU] = 0.3;  // with the current's share, in the fade
+  slow[kV] = 0.03;
+  struct Case {
+    const char* what;
+    ShipParams ship;
+    Vector6d x0;
+    Vector2d current;
+    double surge_scale;  // of the nominal inputs (the disturbance adds 1e4 N)
+  };
+  const Case cases[] = {{"under way", ShipParams{}, SomeState(), Vector2d(0.5, -0.7), 1.0},
+                        {"slow", ShipParams{}, slow, Vector2d(0.1, 0.15), -0.015},
+                        {"full model", full, SomeState(), Vector2d(-0.3, 0.2), 1.0}};
+  for (const Case& c : cases) {
+    PredictionConfig cfg = Config(LinearizationMode::kLtv, n, nc);
+    cfg.ship = c.ship;
+    cfg.course_output = true;
+    Predictor pred(cfg);
+    const Vector2d d(1e4, -1e4);
+    std::vector<Vector2d> unom = NominalInputs(n, nc);
+    for (Vector2d& u : unom) u[0] *= c.surge_scale;
+    pred.Build(c.x0, unom, d, c.current);
+    if (std::string(c.what) == "slow") {
+      for (const Vector6d& x : pred.nominal_states()) {
+        const double ug =
+            x[kU] + std::cos(x[kPsi]) * c.current[0] + std::sin(x[kPsi]) * c.current[1];
+        ASSERT_GT(ug, kCourseFadeStart);
+        ASSERT_LT(ug, kCourseFadeFull);
+      }
+    }
+    const VectorXd vnom = Stack(unom, nc);
+    const VectorXd at_nominal = Rollout(cfg, c.x0, vnom, d, c.current, /*course=*/true);
+    ExpectPredictionNear(pred.H() * vnom + pred.b(), at_nominal, 1e-11, c.what);
+    for (int j = 0; j < 2 * nc; ++j) {
+      const double h = 1.0;  // N or N m, against inputs of 1e3-1e5
+      VectorXd up = vnom, down = vnom;
+      up[j] += h;
+      down[j] -= h;
+      const VectorXd fd = (Rollout(cfg, c.x0, up, d, c.current, true) -
+                           Rollout(cfg, c.x0, down, d, c.current, true)) /
+                          (2 * h);
+      for (int i = 0; i < n; ++i) {
+        const double want = fd[3 * i + 2], got = pred.H()(3 * i + 2, j);
+        EXPECT_NEAR(got, want, 1e-5 * std::abs(want) + 1e-12)
+            << c.what << ": course row " << i << ", input " << j;
+      }
+    }
+    // The heading it replaced is kept for the reply's predicted poses.
+    PredictionConfig plain_cfg = cfg;
+    plain_cfg.course_output = false;
+    Predictor plain(plain_cfg);
+    plain.Build(c.x0, unom, d, c.current);
+    for (int i = 0; i < n; ++i) {
+      EXPECT_EQ(pred.H().middleRows(3 * i, 2), plain.H().middleRows(3 * i, 2)) << i;
+      EXPECT_EQ(pred.b().segment<2>(3 * i), plain.b().segment<2>(3 * i)) << i;
+      EXPECT_EQ(pred.heading_rows().row(i), plain.H().row(3 * i + 2)) << i;
+      EXPECT_EQ(pred.heading_offsets()[i], plain.b()[3 * i + 2]) << i;
+    }
   }
 }
 

@@ -620,8 +620,8 @@ TEST(QpSolverTest, IterationLimit) {
 
 TEST(QpSolverTest, DefaultIterationCapScalesWithTheProblemSize) {
   EXPECT_EQ(QpIterationCap(40, 0), 200);
-  EXPECT_EQ(QpIterationCap(400, 0), 800);
-  EXPECT_EQ(QpIterationCap(400, 400), 1600);
+  EXPECT_EQ(QpIterationCap(400, 0), 1600);
+  EXPECT_EQ(QpIterationCap(400, 400), 3200);
   EXPECT_LE(QpSolverSettings{}.max_iterations, 0) << "the default is automatic";
   // As large as the MPC's largest problem (N = Nc = 200: 400 inputs), with
   // every bound active at the optimum: a cold solve needs 400 additions.

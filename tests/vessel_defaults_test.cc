@@ -3,7 +3,9 @@
 // EKF's process and initial noises from the bounds, masses and damping) make
 // a vessel 1000x smaller than the paper's ship track without tuning: a 2 m,
 // 88 kg (added mass included) twin-thruster boat, closed loop in process,
-// tracks within 1.5x of the best of a grid of hand-tuned weights.
+// tracks within 1.5x of the best of a grid of hand-tuned weights (in a
+// current, on exact poses, where both are below a millimetre: within 1.5x
+// or 1 mm).
 #include <algorithm>
 #include <string>
 
@@ -77,7 +79,7 @@ double PositionRms(const std::string& disturbance, const std::string& weights) {
 // 2 m boat, where a ratio no longer says anything about tracking: the
 // defaults must be within 1.5x of tuned or within 0.05 % of the length
 // (1 mm) of it.
-TEST(VesselDefaultsTest, ASmallBoatTracksWithinOneAndAHalfOfHandTunedInACurrent) {
+TEST(VesselDefaultsTest, ASmallBoatTracksWithinOneAndAHalfOrAMillimetreOfHandTunedInACurrent) {
   const double defaults = PositionRms(kCurrent, "");
   const double tuned =
       PositionRms(kCurrent, "q { x: 100 y: 100 psi: 100 } r { surge: 1e4 yaw: 1e5 }");
