@@ -429,7 +429,8 @@ TEST(PredictionTest, TheCourseOutputIsTheLinearisedCourseOverGround) {
 }
 
 TEST(PredictionTest, TheFrozenModesIgnoreTheCourseOutput) {
-  for (const LinearizationMode mode : {LinearizationMode::kPaper, LinearizationMode::kPaperJacobian}) {
+  for (const LinearizationMode mode :
+       {LinearizationMode::kPaper, LinearizationMode::kPaperJacobian}) {
     PredictionConfig with = Config(mode, 10, 3), without = with;
     with.course_output = true;
     Predictor a(with), b(without);
