@@ -4,9 +4,10 @@
 // replaces the hull and nothing else. Closed loop in process, each profile on
 // its scenarios with the defaults sized by the vessel (no weight and no
 // process noise set; the noisy scenarios give the EKF their sensors'
-// sigmas): position RMS within a stated fraction of the hull's length, and on
+// sigmas): position RMS within a stated fraction of the hull's length, on
 // the noisy-pose scenario within 1.5x of the best point of a weight grid
-// (scripts/tracking.sh, docs/tracking.md "Vessels").
+// (scripts/tracking.sh, docs/tracking.md "Vessels"), on the exact-pose one
+// within a guard of it (1.5x on the paper's ship, 2.5x on the others).
 #include <filesystem>
 #include <string>
 #include <vector>
