@@ -406,9 +406,9 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   // The tracking error is state too (reference shaping): a snapshot must
   // always restore.
   // Against the output the controller tracks: with the drift angle reference
-  // the course over ground (heading + the estimated drift and crab angle), so that the shaping of
-  // section 3.5 does not add a standing error of beta in a turn; the reply's
-  // reference stays the path's pose.
+  // the course over ground (heading + the estimated drift and crab angle), so
+  // that the shaping of section 3.5 does not add a standing error of beta in a
+  // turn; the reply's reference stays the path's pose.
   Vector3d tracked_now = ref_now;
   tracked_now[2] -= beta_hat;
   const Vector3d error = tracked_now - y_hat;

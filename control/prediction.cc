@@ -32,6 +32,14 @@ absl::Status PredictionConfig::Validate() const {
 
 namespace {
 
+// The body-frame velocity over ground (u_g, v_g) of a hull at heading psi
+// moving at (u, v) through the water in the earth-fixed current: the
+// current rotated into the body frame (J(psi)^T) added.
+Vector2d BodyVelocityOverGround(double u, double v, double psi, const Vector2d& current) {
+  const double c = std::cos(psi), s = std::sin(psi);
+  return Vector2d(u + c * current[0] + s * current[1], v - s * current[0] + c * current[1]);
+}
+
 // beta of the velocity over ground (u_g, v_g) in the body frame
 // (CourseMinusHeading), and its derivatives.
 double DriftAngleOverGround(double ug, double vg, double* d_ug, double* d_vg) {
@@ -56,11 +64,9 @@ double DriftAngleOverGround(double ug, double vg, double* d_ug, double* d_vg) {
 }  // namespace
 
 double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current) {
-  const double c = std::cos(psi), s = std::sin(psi);
-  const double ug = nu[0] + c * current[0] + s * current[1];
-  const double vg = nu[1] - s * current[0] + c * current[1];
+  const Vector2d g = BodyVelocityOverGround(nu[0], nu[1], psi, current);
   double gu = 0, gv = 0;
-  return DriftAngleOverGround(ug, vg, &gu, &gv);
+  return DriftAngleOverGround(g[0], g[1], &gu, &gv);
 }
 
 AugmentedModel PaperAugmentedModel(const ShipParams& p, const Vector6d& x, double ta) {
@@ -149,9 +155,8 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
       h_heading_.row(i) = h_.row(3 * i + 2);
       b_heading_[i] = b_[3 * i + 2];
       const Vector6d& xn = x_nom_[i + 1];
-      const double cs = std::cos(xn[kPsi]), sn = std::sin(xn[kPsi]);
-      const double ug = xn[kU] + cs * current[0] + sn * current[1];
-      const double vg = xn[kV] - sn * current[0] + cs * current[1];
+      const Vector2d g = BodyVelocityOverGround(xn[kU], xn[kV], xn[kPsi], current);
+      const double ug = g[0], vg = g[1];
       double gu = 0, gv = 0;  // d beta / d(u_g, v_g)
       const double beta = DriftAngleOverGround(ug, vg, &gu, &gv);
       // d(u_g, v_g) / d psi = (v_g - v, -(u_g - u)).
