@@ -200,12 +200,12 @@ TEST_F(LiveViewTest, BadPathsSinceAndMethodsHaveTheirCodes) {
 TEST_F(LiveViewTest, ALoopbackListenerServesTheViewToLoopbackHostNamesOnly) {
   Start(nullptr);
   const std::string port = http_.substr(http_.rfind(':') + 1);
-  for (const std::string host : {"localhost:" + port, "127.0.0.1:" + port, "[::1]:" + port,
+  for (const std::string& host : {"localhost:" + port, "127.0.0.1:" + port, "[::1]:" + port,
                                  std::string("LOCALHOST")}) {
     EXPECT_EQ(HttpGet(http_, "/api/sessions", {{"Host", host}}).status, 200) << host;
     EXPECT_EQ(HttpGet(http_, "/live", {{"Host", host}}).status, 200) << host;
   }
-  for (const std::string host : {"attacker.example:" + port, std::string("attacker.example"),
+  for (const std::string& host : {"attacker.example:" + port, std::string("attacker.example"),
                                  std::string("127.0.0.1.attacker.example"), "[::2]:" + port}) {
     const HttpResult api = HttpGet(http_, "/api/sessions", {{"Host", host}});
     EXPECT_EQ(api.status, 403) << host;
