@@ -202,6 +202,30 @@ class Proc:
             fields = f.read().rsplit(")", 1)[1].split()
         return int(fields[11]) + int(fields[12])  # fields 14 and 15 of stat(5)
 
+    def thread_states(self):
+        """The state letter of each of the process's threads (stat(5) field 3), by thread id."""
+        states = {}
+        for tid in os.listdir("/proc/%d/task" % self.pid):
+            try:
+                with open("/proc/%d/task/%s/stat" % (self.pid, tid)) as f:
+                    states[int(tid)] = f.read().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                pass  # the thread ended meanwhile
+        return states
+
+    def wait_stopped(self, timeout_s=5.0):
+        """After SIGSTOP: waits until every thread of the process is stopped ('T'), so that
+        nothing sent to it from now on is read before SIGCONT. Raises Failure otherwise."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            states = self.thread_states()
+            if states and all(s in "TtXZ" for s in states.values()):  # X, Z: exited threads
+                return
+            if time.monotonic() > deadline:
+                raise Failure("%s (pid %d) did not stop within %gs: thread states %s"
+                              % (self.name, self.pid, timeout_s, sorted(states.items())))
+            time.sleep(0.005)
+
     def tail(self, lines=25):
         try:
             with open(self.log_path, errors="replace") as f:

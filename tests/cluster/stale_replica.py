@@ -95,9 +95,14 @@ def scenario(tools, args):
         C.log("after %d steps on r1 the store has %s" % (K, before))
         fenced_before = r1.metric("shipctl_store_fenced_writes_total")
         takeovers_before = r2.metric("shipctl_store_takeovers_total")
+        r1_takeovers_before = r1.metric("shipctl_store_takeovers_total")
+        r1_steps_before = r1.metric("shipctl_steps_total")
 
         r1.proc.signal(signal.SIGSTOP)
         try:
+            # kill() returns before every thread has stopped: a request sent meanwhile could
+            # be read and answered first, and the test would prove nothing.
+            r1.proc.wait_stopped()
             late = stub(r1.addr).Step.future(request(sid, K), timeout=20,
                                              metadata=[("x-shipctl-session", sid)])
             time.sleep(0.2)  # the request is in r1's socket
@@ -107,11 +112,23 @@ def scenario(tools, args):
             C.check(taken["epoch"] == before["epoch"] + 1 and taken["holder"] == "r2"
                     and taken["last_seq"] == K,
                     "r2 did not take the session over: %s before, %s after" % (before, taken))
+            states = r1.proc.thread_states()
+            C.check(states and all(s in "TtXZ" for s in states.values()),
+                    "r1 ran while it should have been stopped: thread states %s"
+                    % sorted(states.items()))
         finally:
             r1.proc.signal(signal.SIGCONT)
         try:
             reply = late.result()
-            raise C.Failure("the stale replica r1 answered step %d: %s" % (K, reply))
+            # What r1 did, so that a failure says which of its paths answered: a fenced
+            # write (+1) with a takeover (+1) means it took the session back and replayed.
+            raise C.Failure(
+                "the stale replica r1 answered step %d (r1: fenced writes +%g, takeovers +%g, "
+                "steps +%g; the store has %s): %s"
+                % (K, r1.metric("shipctl_store_fenced_writes_total") - fenced_before,
+                   r1.metric("shipctl_store_takeovers_total") - r1_takeovers_before,
+                   r1.metric("shipctl_steps_total") - r1_steps_before, c.store_record(sid),
+                   reply))
         except grpc.RpcError as e:
             C.log("r1's late step %d: %s: %s" % (K, e.code().name, e.details()))
             C.check(e.code() == grpc.StatusCode.UNAVAILABLE,
