@@ -36,6 +36,7 @@ def scenario(tools, args):
 
         t = c.wait_sim_time(sim, 500)
         sim.signal(signal.SIGSTOP)
+        sim.wait_stopped()
         time.sleep(0.3)  # a step in flight is answered meanwhile
         acked = C.sim_time(sim.csv) / SAMPLE_TIME_S  # a lower bound: the CSV is buffered
         before = c.store_record(sid)

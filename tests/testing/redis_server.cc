@@ -10,6 +10,9 @@
 
 #include <chrono>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -141,8 +144,36 @@ absl::Status RedisServer::RestartEmpty() {
   return Launch();
 }
 
+namespace {
+
+// True when every thread of `pid` is stopped (stat(5) state T or t; X and Z
+// for threads that are exiting).
+bool AllThreadsStopped(pid_t pid) {
+  std::error_code error;
+  std::filesystem::directory_iterator tasks(absl::StrCat("/proc/", pid, "/task"), error);
+  if (error) return false;
+  bool any = false;
+  for (const auto& task : tasks) {
+    std::ifstream stat(task.path() / "stat");
+    std::string text((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
+    const size_t paren = text.rfind(')');
+    if (paren == std::string::npos || paren + 2 >= text.size()) continue;  // it ended meanwhile
+    if (std::strchr("TtXZ", text[paren + 2]) == nullptr) return false;
+    any = true;
+  }
+  return any;
+}
+
+}  // namespace
+
 void RedisServer::Pause() {
-  if (pid_ > 0) kill(pid_, SIGSTOP);
+  if (pid_ <= 0) return;
+  kill(pid_, SIGSTOP);
+  // kill() returns before the group stop: until every thread has stopped,
+  // Redis may still answer a command sent now.
+  for (int i = 0; i < 1000 && !AllThreadsStopped(pid_); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
 }
 void RedisServer::Resume() {
   if (pid_ > 0) kill(pid_, SIGCONT);

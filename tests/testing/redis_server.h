@@ -37,7 +37,8 @@ class RedisServer {
   // Starts it again on the same port with its data gone (a Redis lost with
   // its disk, replaced by an empty one).
   absl::Status RestartEmpty();
-  // SIGSTOP / SIGCONT: a Redis that is there but does not answer.
+  // SIGSTOP / SIGCONT: a Redis that is there but does not answer. Pause
+  // returns once every thread of it has stopped (at most 5 s).
   void Pause();
   void Resume();
 
