@@ -428,6 +428,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
   m.ga.seed = c.mpc().ga().seed();
   m.compensate = c.estimator().compensate();
   m.drift_angle_reference = c.mpc().drift_angle_reference();
+  m.prediction.course_fade_speed_mps = c.mpc().course_fade_speed_mps();
   m.gate = ToPoseGateConfig(c);
 
   std::unique_ptr<control::DisturbanceEstimator> estimator;
@@ -437,6 +438,7 @@ absl::StatusOr<std::unique_ptr<control::Controller>> BuildController(
     dc.ship = *ship;
     dc.observer_time_constant_s = c.direct_observer().filter_time_constant_s();
     dc.lowpass_time_constant_s = c.estimator().lowpass_time_constant_s();
+    dc.slope_time_constant_s = c.estimator().slope_time_constant_s();
     if (absl::Status s = dc.Validate(); !s.ok()) return s;
     delayed = std::make_unique<control::DelayCompensatedEstimator>(dc);
   } else if (c.observer() != v1::OBSERVER_KIND_EKF) {

@@ -13,6 +13,7 @@
 #include "config/config_convert.h"
 #include "control/discretization.h"
 #include "control/limits.h"
+#include "control/prediction.h"
 #include "control/qp_solver.h"
 #include "google/protobuf/descriptor.h"
 #include "google/protobuf/message.h"
@@ -93,6 +94,18 @@ constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit,
 // on the paper's, the Otter's and the supply vessel's circles; below 0.001
 // the paper's ship does worse again: 0.0182 m at 1e-4 against 0.0068 m).
 constexpr double kInputWeightAtPaperShip = 0.001;
+
+// The course fade's speed at the paper's ship (control/prediction.h).
+constexpr double kDefaultCourseFadeAtPaperShip = control::kDefaultCourseFadeSpeedMps;
+
+// The steady surge speed at the largest |surge bound|: d11 U + du_quad U^2 =
+// F (the linear solution without quadratic damping, so that the paper's ship
+// gets exactly F / d11).
+double SteadySpeedAtFullSurge(const v1::ControllerConfig& c) {
+  const double d = c.ship().d11_kgps(), q = c.ship().du_quad_kgpm(), f = SurgeBound(c);
+  if (q <= 0) return f / d;
+  return 2 * f / (d + std::sqrt(d * d + 4 * q * f));  // the root, without cancellation
+}
 
 // A position error weighs per the square of the vessel's size (its radius
 // of gyration sqrt(m33 / m11); 1 / m^2 at the paper's ship, 23 m): an error
@@ -336,6 +349,23 @@ const Parameter kParameters[] = {
      .doc = "The heading term weighs the course over ground (heading + the drift angle the "
             "hull slides at + a current's crab angle, linearised along the plan) against the "
             "path tangent, instead of the heading; LTV mode only."},
+    {.path = "mpc.course_fade_speed_mps",
+     .unit = "m/s",
+     // A speed of the hull's own scale: its steady speed at full surge force
+     // (a Froude-similar hull at its similar speed fades alike); exactly 0.6
+     // at the paper's ship.
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return Scaled(kDefaultCourseFadeAtPaperShip, SteadySpeedAtFullSurge(c),
+                         kPaperSurgeBound / kPaperD11);
+         },
+     .rule = "0.6 x U / (2e5 N / 215e2 kg/s), U the steady speed at max |surge bound| "
+             "(ship.d11_kgps U + ship.du_quad_kgpm U^2 = max |surge bound|)",
+     .min_open = true,
+     .default_factor = 1e6,
+     .doc = "With mpc.drift_angle_reference: the speed over ground from which the course is "
+            "weighed in full; below it the heading term fades to the heading (all heading "
+            "below a third of it)."},
     {.path = "mpc.qp.max_iterations",
      .derive =
          [](const v1::ControllerConfig& c) {
@@ -495,6 +525,20 @@ const Parameter kParameters[] = {
     {.path = "estimator.lowpass_time_constant_s",
      .unit = "s",
      .doc = "First-order low-pass on the uncertainty estimate of eq. 15 (0: none)."},
+    {.path = "estimator.slope_time_constant_s",
+     .unit = "s",
+     // A time of the hull's own scale, its yaw time constant (a
+     // Froude-similar hull at its similar sample time smooths alike);
+     // exactly 2 s at the paper's ship.
+     .derive =
+         [](const v1::ControllerConfig& c) {
+           return Scaled(2.0, c.ship().m33_kgm2() / c.ship().d33_kgm2ps(), kPaperM33 / kPaperD33);
+         },
+     .rule = "2 x (ship.m33_kgm2 / ship.d33_kgm2ps) / (636e5 / 802e4 s)",
+     .min_open = true,
+     .default_factor = 1e6,
+     .doc = "With estimator.delay_compensated: smoothing time of the estimate's slope, which "
+            "extrapolates it over the observer's lag."},
     {.path = "estimator.compensate",
      .unset = Unset::kAbsent,
      .default_value = 1,

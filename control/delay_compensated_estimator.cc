@@ -12,11 +12,6 @@
 namespace shipctl::control {
 namespace {
 
-// Smoothing of the slope used for extrapolation: differentiating the fits
-// sample by sample would feed the compensation a high-frequency gain that
-// destabilises the loop.
-constexpr double kSlopeTimeConstantS = 2.0;
-
 // Longest RK4 sub-step of the propagation, s.
 constexpr double kMaxSubstep = 0.125;
 
@@ -41,6 +36,10 @@ absl::Status DelayCompensatedEstimatorConfig::Validate() const {
   if (!std::isfinite(observer_time_constant_s) || observer_time_constant_s < 0 ||
       !std::isfinite(lowpass_time_constant_s) || lowpass_time_constant_s < 0) {
     return absl::InvalidArgumentError("estimator time constants must be finite and >= 0");
+  }
+  if (!std::isfinite(slope_time_constant_s) || slope_time_constant_s <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "estimator slope time constant must be finite and > 0 s, got ", slope_time_constant_s));
   }
   return absl::OkStatus();
 }
@@ -140,7 +139,7 @@ absl::Status DelayCompensatedEstimator::UpdateInPlace(const Vector3d& nu_observe
     }
     // Centre of the fit window: lag + dt/2 before t_k.
     if (has_fit_) {
-      const double beta = 1.0 - std::exp(-dt / kSlopeTimeConstantS);
+      const double beta = 1.0 - std::exp(-dt / config_.slope_time_constant_s);
       slope_ += beta * ((d - d_fit_) / dt - slope_);
     }
     d_hat_ = config_.extrapolate ? Vector2d(d + slope_ * (lag + 0.5 * dt)) : d;

@@ -50,6 +50,12 @@ struct DelayCompensatedEstimatorConfig {
   double lowpass_time_constant_s = 0.0;
   // Extrapolate the fit from its centre time to t_k (first order).
   bool extrapolate = true;
+  // The slope used to extrapolate is smoothed with this time constant, s
+  // (> 0): differentiating the fits sample by sample would feed the
+  // compensation a high-frequency gain that destabilises the loop. A time of
+  // the hull's own scale (config: estimator.slope_time_constant_s; 2 s is the
+  // paper's ship's).
+  double slope_time_constant_s = 2.0;
 
   absl::Status Validate() const;
 };

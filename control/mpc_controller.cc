@@ -333,7 +333,10 @@ absl::Status MpcController::Step(const StepInput& in, StepResult* out) {
   // With the course in the objective, the tangent is unwrapped near the
   // estimated course, so that the course error never takes the long way.
   const double beta_hat =
-      config_.drift_angle_reference ? CourseMinusHeading(nu_hat, x_hat[kPsi], current) : 0.0;
+      config_.drift_angle_reference
+          ? CourseMinusHeading(nu_hat, x_hat[kPsi], current,
+                               config_.prediction.course_fade_speed_mps)
+          : 0.0;
   const double psi_shift = UnwrapNear(now.pose[2], x_hat[kPsi] + beta_hat) - now.pose[2];
   const Vector3d y_hat = x_hat.head<3>();
   Vector3d ref_now = now.pose;

@@ -27,6 +27,10 @@ absl::Status PredictionConfig::Validate() const {
   if (rk4_substeps < 1 || rk4_substeps > 100) {
     return absl::InvalidArgumentError("rk4 substeps must be in 1..100");
   }
+  if (!std::isfinite(course_fade_speed_mps) || course_fade_speed_mps <= 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "course fade speed must be finite and > 0 m/s, got ", course_fade_speed_mps));
+  }
   return absl::OkStatus();
 }
 
@@ -42,19 +46,21 @@ Vector2d BodyVelocityOverGround(double u, double v, double psi, const Vector2d& 
 
 // beta of the velocity over ground (u_g, v_g) in the body frame
 // (CourseMinusHeading), and its derivatives.
-double DriftAngleOverGround(double ug, double vg, double* d_ug, double* d_vg) {
+double DriftAngleOverGround(double ug, double vg, double fade_speed, double* d_ug,
+                            double* d_vg) {
   *d_ug = *d_vg = 0;
-  if (ug <= kCourseFadeStart) return 0;
+  const double fade_start = kCourseFadeStartFraction * fade_speed;
+  if (ug <= fade_start) return 0;
   const double angle = std::atan2(vg, ug);
   const double inv = 1.0 / (ug * ug + vg * vg);
-  if (ug >= kCourseFadeFull) {
+  if (ug >= fade_speed) {
     *d_ug = -vg * inv;
     *d_vg = ug * inv;
     return angle;
   }
   // s = 3 z^2 - 2 z^3 (C1 at both ends), z the place in the fade.
-  const double width = kCourseFadeFull - kCourseFadeStart;
-  const double z = (ug - kCourseFadeStart) / width;
+  const double width = fade_speed - fade_start;
+  const double z = (ug - fade_start) / width;
   const double s = z * z * (3 - 2 * z), ds = 6 * z * (1 - z) / width;
   *d_ug = ds * angle - s * vg * inv;
   *d_vg = s * ug * inv;
@@ -63,10 +69,11 @@ double DriftAngleOverGround(double ug, double vg, double* d_ug, double* d_vg) {
 
 }  // namespace
 
-double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current) {
+double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current,
+                          double fade_speed_mps) {
   const Vector2d g = BodyVelocityOverGround(nu[0], nu[1], psi, current);
   double gu = 0, gv = 0;
-  return DriftAngleOverGround(g[0], g[1], &gu, &gv);
+  return DriftAngleOverGround(g[0], g[1], fade_speed_mps, &gu, &gv);
 }
 
 AugmentedModel PaperAugmentedModel(const ShipParams& p, const Vector6d& x, double ta) {
@@ -158,7 +165,7 @@ void Predictor::Build(const Vector6d& x0, const std::vector<Vector2d>& u_nominal
       const Vector2d g = BodyVelocityOverGround(xn[kU], xn[kV], xn[kPsi], current);
       const double ug = g[0], vg = g[1];
       double gu = 0, gv = 0;  // d beta / d(u_g, v_g)
-      const double beta = DriftAngleOverGround(ug, vg, &gu, &gv);
+      const double beta = DriftAngleOverGround(ug, vg, config_.course_fade_speed_mps, &gu, &gv);
       // d(u_g, v_g) / d psi = (v_g - v, -(u_g - u)).
       const double gpsi = gu * (vg - xn[kV]) - gv * (ug - xn[kU]);
       h_.row(3 * i + 2) += gpsi * s_.row(kPsi) + gu * s_.row(kU) + gv * s_.row(kV);

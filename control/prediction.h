@@ -38,6 +38,12 @@ namespace shipctl::control {
 
 enum class LinearizationMode { kLtv, kPaper, kPaperJacobian };
 
+// The fade of the course term towards rest (CourseMinusHeading): in full
+// from this speed over ground (the paper's ship's), m/s, and from 0 at this
+// fraction of it (written so that 0.6 m/s gives exactly 0.2 m/s).
+inline constexpr double kDefaultCourseFadeSpeedMps = 0.6;
+inline constexpr double kCourseFadeStartFraction = 0.2 / 0.6;
+
 struct PredictionConfig {
   ShipParams ship;
   double sample_time_s = kDefaultSampleTimeS;  // Ta, in [kMinSampleTimeS, kMaxSampleTimeS]
@@ -49,6 +55,10 @@ struct PredictionConfig {
   // (beta = CourseMinusHeading, in Build's current), linearised along the
   // nominal trajectory, instead of the heading psi. Ignored by the frozen modes.
   bool course_output = false;
+  // With course_output: the speed over ground from which the course is
+  // weighed in full (the fade of CourseMinusHeading), m/s, finite and > 0.
+  // A speed of the hull's own scale (config: mpc.course_fade_speed_mps).
+  double course_fade_speed_mps = kDefaultCourseFadeSpeedMps;
 
   absl::Status Validate() const;
 };
@@ -58,15 +68,17 @@ struct PredictionConfig {
 // current (north, east; m/s): the drift angle of a turn plus the crab angle
 // of a current. With (u_g, v_g) the body-frame velocity over ground,
 //   beta = s(u_g) atan2(v_g, u_g),
-// s a smooth step from 0 at kCourseFadeStart to 1 at kCourseFadeFull (and 0
+// s a smooth step from 0 at a third of fade_speed to 1 at fade_speed (and 0
 // astern): under way it is exactly the direction of motion less the heading;
 // towards rest, where the direction of motion means little and a small sway
-// speed would swing it, the objective weighs the heading instead (at 0.12-0.3
-// m/s the plain course made the supply vessel's position error 2-4x worse).
-// Exactly 0 when v = 0 and there is no current.
-inline constexpr double kCourseFadeStart = 0.2;  // m/s
-inline constexpr double kCourseFadeFull = 0.6;   // m/s
-double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current);
+// speed would swing it, the objective weighs the heading instead (below the
+// fade, the plain course made the supply vessel's position error 2-4x
+// worse). The fade is a speed of the hull's own scale, so that a
+// geometrically similar hull at its similar speed fades alike
+// (kDefaultCourseFadeSpeedMps is the paper's ship's). Exactly 0 when v = 0
+// and there is no current.
+double CourseMinusHeading(const Vector3d& nu, double psi, const Vector2d& current,
+                          double fade_speed_mps);
 
 // The paper's augmented model, eq. 8, for z = [x; u_{k-1}] and increments:
 // z_{k+1} = A_bar z_k + B_bar du_k, y_k = C_bar z_k.

@@ -268,7 +268,9 @@ VectorXd Rollout(const PredictionConfig& cfg, const Vector6d& x0, const VectorXd
   for (int i = 0; i < n; ++i) {
     x = Rk4Step(cfg.ship, x, InputAt(v, i, nc), d, current, cfg.sample_time_s, cfg.rk4_substeps);
     y.segment<3>(3 * i) = x.head<3>();
-    if (course) y[3 * i + 2] += CourseMinusHeading(x.tail<3>(), x[kPsi], current);
+    if (course) {
+      y[3 * i + 2] += CourseMinusHeading(x.tail<3>(), x[kPsi], current, cfg.course_fade_speed_mps);
+    }
   }
   return y;
 }
@@ -330,9 +332,10 @@ TEST(PredictionTest, LtvModeErrorIsSecondOrderInTheInputPerturbation) {
 }
 
 TEST(PredictionTest, CourseMinusHeadingIsTheDirectionOfTheVelocityOverGround) {
+  const double fade = kDefaultCourseFadeSpeedMps;
   const Vector3d nu(3.2, -0.4, 0.01);
-  EXPECT_DOUBLE_EQ(CourseMinusHeading(nu, 0.7, Vector2d::Zero()), std::atan2(-0.4, 3.2));
-  EXPECT_EQ(CourseMinusHeading(Vector3d(2, 0, 0.1), 1.0, Vector2d::Zero()), 0.0);
+  EXPECT_DOUBLE_EQ(CourseMinusHeading(nu, 0.7, Vector2d::Zero(), fade), std::atan2(-0.4, 3.2));
+  EXPECT_EQ(CourseMinusHeading(Vector3d(2, 0, 0.1), 1.0, Vector2d::Zero(), fade), 0.0);
   for (const double psi : {-2.5, 0.0, 0.4, 3.0}) {
     const Vector2d current(0.6, -0.9);
     // Earth-fixed velocity J(psi) nu + current: its direction less the heading.
@@ -340,19 +343,35 @@ TEST(PredictionTest, CourseMinusHeadingIsTheDirectionOfTheVelocityOverGround) {
                           std::sin(psi) * nu[0] + std::cos(psi) * nu[1] + current[1]);
     const double direction =
         std::remainder(std::atan2(ground[1], ground[0]) - psi, 2 * std::numbers::pi);
-    EXPECT_NEAR(CourseMinusHeading(nu, psi, current), direction, 1e-14) << psi;
+    EXPECT_NEAR(CourseMinusHeading(nu, psi, current, fade), direction, 1e-14) << psi;
   }
-  // Towards rest it fades to 0 (half of the angle half-way through the fade),
-  // and astern it is 0: the heading is weighed there, not a direction of
-  // motion that a small sway speed would swing towards 90 deg.
-  const double mid = 0.5 * (kCourseFadeStart + kCourseFadeFull);
-  EXPECT_NEAR(CourseMinusHeading(Vector3d(mid, 0.05, 0), 0, Vector2d::Zero()),
-              0.5 * std::atan2(0.05, mid), 1e-15);
-  EXPECT_EQ(CourseMinusHeading(Vector3d(kCourseFadeStart, 0.2, 0), 0.3, Vector2d::Zero()), 0.0);
-  EXPECT_EQ(CourseMinusHeading(Vector3d(0, 0.2, 0), 0.3, Vector2d::Zero()), 0.0);
-  EXPECT_EQ(CourseMinusHeading(Vector3d(-1, 0.05, 0), 0, Vector2d::Zero()), 0.0);
-  EXPECT_DOUBLE_EQ(CourseMinusHeading(Vector3d(kCourseFadeFull, 0.05, 0), 0, Vector2d::Zero()),
-                   std::atan2(0.05, kCourseFadeFull));
+}
+
+// Towards rest it fades to 0 (half of the angle half-way through the fade),
+// and astern it is 0: the heading is weighed there, not a direction of
+// motion that a small sway speed would swing towards 90 deg. The fade is the
+// given speed's: a hull 100x as long, at its Froude-similar speeds (10x),
+// fades alike.
+TEST(PredictionTest, CourseMinusHeadingFadesBelowTheFadeSpeed) {
+  // The paper's ship's fade: exactly 0.2 .. 0.6 m/s.
+  EXPECT_EQ(kCourseFadeStartFraction * kDefaultCourseFadeSpeedMps, 0.2);
+  for (const double fade : {kDefaultCourseFadeSpeedMps, 10 * kDefaultCourseFadeSpeedMps}) {
+    const double start = kCourseFadeStartFraction * fade, v = 0.1 * start;
+    const double mid = 0.5 * (start + fade);
+    const Vector2d still = Vector2d::Zero();
+    EXPECT_NEAR(CourseMinusHeading(Vector3d(mid, v, 0), 0, still, fade), 0.5 * std::atan2(v, mid),
+                1e-15)
+        << fade;
+    EXPECT_EQ(CourseMinusHeading(Vector3d(start, 4 * v, 0), 0.3, still, fade), 0.0) << fade;
+    EXPECT_EQ(CourseMinusHeading(Vector3d(0, 4 * v, 0), 0.3, still, fade), 0.0) << fade;
+    EXPECT_EQ(CourseMinusHeading(Vector3d(-1, v, 0), 0, still, fade), 0.0) << fade;
+    EXPECT_DOUBLE_EQ(CourseMinusHeading(Vector3d(fade, v, 0), 0, still, fade), std::atan2(v, fade))
+        << fade;
+  }
+  // Similar hulls: the angle at u, v with fade F is the angle at 10u, 10v with 10F.
+  const Vector3d slow(0.35, 0.02, 0);
+  EXPECT_NEAR(CourseMinusHeading(slow, 0, Vector2d::Zero(), 0.6),
+              CourseMinusHeading(10 * slow, 0, Vector2d::Zero(), 6.0), 1e-14);
 }
 
 // With course_output the third output is the course over ground: exact at
@@ -393,8 +412,8 @@ TEST(PredictionTest, TheCourseOutputIsTheLinearisedCourseOverGround) {
       for (const Vector6d& x : pred.nominal_states()) {
         const double ug =
             x[kU] + std::cos(x[kPsi]) * c.current[0] + std::sin(x[kPsi]) * c.current[1];
-        ASSERT_GT(ug, kCourseFadeStart);
-        ASSERT_LT(ug, kCourseFadeFull);
+        ASSERT_GT(ug, kCourseFadeStartFraction * cfg.course_fade_speed_mps);
+        ASSERT_LT(ug, cfg.course_fade_speed_mps);
       }
     }
     const VectorXd vnom = Stack(unom, nc);
