@@ -98,15 +98,6 @@ constexpr double kInputWeightAtPaperShip = 0.001;
 // The course fade's speed at the paper's ship (control/prediction.h).
 constexpr double kDefaultCourseFadeAtPaperShip = control::kDefaultCourseFadeSpeedMps;
 
-// The steady surge speed at the largest |surge bound|: d11 U + du_quad U^2 =
-// F (the linear solution without quadratic damping, so that the paper's ship
-// gets exactly F / d11).
-double SteadySpeedAtFullSurge(const v1::ControllerConfig& c) {
-  const double d = c.ship().d11_kgps(), q = c.ship().du_quad_kgpm(), f = SurgeBound(c);
-  if (q <= 0) return f / d;
-  return 2 * f / (d + std::sqrt(d * d + 4 * q * f));  // the root, without cancellation
-}
-
 // A position error weighs per the square of the vessel's size (its radius
 // of gyration sqrt(m33 / m11); 1 / m^2 at the paper's ship, 23 m): an error
 // of one radius weighs the same on any vessel.
@@ -351,16 +342,19 @@ const Parameter kParameters[] = {
             "path tangent, instead of the heading; LTV mode only."},
     {.path = "mpc.course_fade_speed_mps",
      .unit = "m/s",
-     // A speed of the hull's own scale: its steady speed at full surge force
-     // (a Froude-similar hull at its similar speed fades alike); exactly 0.6
-     // at the paper's ship.
+     // A speed of the hull's own scale, its Froude speed: the square root of
+     // its size, the radius of gyration sqrt(m33 / m11) (a geometrically
+     // similar hull at its similar speed fades alike). Exactly 0.6 at the
+     // paper's ship. Not the top speed from the bounds: a low-speed model
+     // (the supply vessel's, 13 m/s at full thrust) would fade too late.
      .derive =
          [](const v1::ControllerConfig& c) {
-           return Scaled(kDefaultCourseFadeAtPaperShip, SteadySpeedAtFullSurge(c),
-                         kPaperSurgeBound / kPaperD11);
+           const double size_ratio =
+               (c.ship().m33_kgm2() / c.ship().m11_kg()) / (kPaperM33 / kPaperM11);
+           return kDefaultCourseFadeAtPaperShip * std::sqrt(std::sqrt(size_ratio));
          },
-     .rule = "0.6 x U / (2e5 N / 215e2 kg/s), U the steady speed at max |surge bound| "
-             "(ship.d11_kgps U + ship.du_quad_kgpm U^2 = max |surge bound|)",
+     .rule = "0.6 x sqrt(sqrt(ship.m33_kgm2 / ship.m11_kg) / 23.0 m), 23.0 m = sqrt(636e5 / "
+             "120e3)",
      .min_open = true,
      .default_factor = 1e6,
      .doc = "With mpc.drift_angle_reference: the speed over ground from which the course is "
