@@ -7,6 +7,7 @@
 // current, on exact poses, where both are below a millimetre: within 1.5x
 // or 1 mm).
 #include <algorithm>
+#include <cstdio>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -72,17 +73,21 @@ double PositionRms(const std::string& disturbance, const std::string& weights) {
 // The hand-tuned weights are the best of a grid at the default sample time
 // and horizon: q.x = q.y in {1, 100, 1e3, 3e3, 1e4, 1e5}, r.surge in {1e2,
 // 1e4, 1e5, 1e6, 1e7}, r.yaw in {1e3, 1e5, 1e6, 1e7, 1e8} (q.psi = 100, the
-// EKF's defaults). Measured: in the current, defaults 0.00080 m, tuned
-// 0.00018 m (before the course entered the objective: 0.0155 m and 0.0116
+// EKF's defaults). Measured: in the current, defaults 0.00073 m,
+// tuned 0.00047 m, 1.53x (with the course fade and the estimator's slope
+// smoothing at the paper ship's fixed 0.2-0.6 m/s and 2 s: 0.00080 against
+// 0.00018 m; before the course entered the objective: 0.0155 m and 0.0116
 // m; the paper ship's fixed weights: 0.043 m); in waves 0.00972 m and
-// 0.00963 m. In the current (exact poses) both are below a millimetre on a
+// 0.00960 m. In the current (exact poses) both are below a millimetre on a
 // 2 m boat, where a ratio no longer says anything about tracking: the
 // defaults must be within 1.5x of tuned or within 0.05 % of the length
 // (1 mm) of it.
 TEST(VesselDefaultsTest, ASmallBoatTracksWithinOneAndAHalfOrAMillimetreOfHandTunedInACurrent) {
   const double defaults = PositionRms(kCurrent, "");
   const double tuned =
-      PositionRms(kCurrent, "q { x: 100 y: 100 psi: 100 } r { surge: 1e4 yaw: 1e5 }");
+      PositionRms(kCurrent, "q { x: 1e5 y: 1e5 psi: 100 } r { surge: 1e5 yaw: 1e5 }");
+  std::printf("in the current: defaults %.6f m, tuned %.6f m (%.2fx)\n", defaults, tuned,
+              defaults / tuned);
   EXPECT_GT(tuned, 0);
   EXPECT_LE(defaults, std::max(1.5 * tuned, tuned + 0.0005 * 2.0))
       << "defaults " << defaults << " m, tuned " << tuned << " m";
@@ -93,7 +98,9 @@ TEST(VesselDefaultsTest, ASmallBoatTracksWithinOneAndAHalfOrAMillimetreOfHandTun
 TEST(VesselDefaultsTest, ASmallBoatTracksWithinOneAndAHalfOfHandTunedInWaves) {
   const double defaults = PositionRms(kWaves, "");
   const double tuned =
-      PositionRms(kWaves, "q { x: 1e5 y: 1e5 psi: 100 } r { surge: 100 yaw: 1e6 }");
+      PositionRms(kWaves, "q { x: 3e3 y: 3e3 psi: 100 } r { surge: 100 yaw: 1e3 }");
+  std::printf("in waves: defaults %.6f m, tuned %.6f m (%.2fx)\n", defaults, tuned,
+              defaults / tuned);
   EXPECT_GT(tuned, 0);
   EXPECT_LE(defaults, 1.5 * tuned) << "defaults " << defaults << " m, tuned " << tuned << " m";
 }

@@ -281,8 +281,8 @@ TEST(VesselProfilesTest, EachVesselTracksItsNoisyScenarioWithinOneAndAHalfOfTune
 // Exact pose: the defaults against the best point of the same grid. With
 // exact poses every step towards the grid's aggressive corner helps, so the
 // best is wherever the grid stops; measured 1.00x (paper, 0.0068 against
-// 0.0068 m), 1.84x (otter, 0.00081 against 0.00044 m: 0.04 % and 0.02 % of
-// its length) and 2.24x (supply, 0.0064 against 0.0028 m). Asserted: 1.5x on the
+// 0.0068 m), 1.85x (otter, 0.00081 against 0.00044 m: 0.04 % and 0.02 % of
+// its length) and 2.24x (supply, 0.0064 against 0.0029 m). Asserted: 1.5x on the
 // paper's ship, 2.5x on the others (a guard, not the 1.5x aimed at).
 TEST(VesselProfilesTest, EachVesselTracksItsExactPoseScenarioNearTheTunedGridsBest) {
   const NoisyCase cases[] = {
