@@ -108,11 +108,20 @@ void PoseGate::Accept(double t, const Vector3d& pose) {
   } else if (dt > 0) {
     Vector3d raw;
     raw << BodyVelocity(p_fix_, p, dt), (p[2] - p_fix_[2]) / dt;
-    // Settling: the running mean since the first fix (weighted by time);
-    // tracking: a first-order low-pass.
-    const double alpha =
-        phase_ == kSettling ? dt / (t - t_settle_) : 1.0 - std::exp(-dt / velocity_tau_);
-    velocity_ += alpha * (raw - velocity_);
+    // Two fixes (almost) at the same time give a velocity no ship has, or
+    // one that overflows (1 m over 1e-310 s): it is held to the envelope of
+    // plausible motion, and one that is not finite changes nothing, so that
+    // the tracker's state stays finite (and its snapshot restorable).
+    if (raw.allFinite()) {
+      const double speed = std::hypot(raw[0], raw[1]);
+      if (speed > config_.max_speed_mps) raw.head<2>() *= config_.max_speed_mps / speed;
+      raw[2] = std::clamp(raw[2], -config_.max_yaw_rate_radps, config_.max_yaw_rate_radps);
+      // Settling: the running mean since the first fix (weighted by time);
+      // tracking: a first-order low-pass.
+      const double alpha =
+          phase_ == kSettling ? dt / (t - t_settle_) : 1.0 - std::exp(-dt / velocity_tau_);
+      velocity_ += alpha * (raw - velocity_);
+    }
     if (phase_ == kSettling && t - t_settle_ >= velocity_tau_) phase_ = kTracking;
   }
   t_fix_ = t;

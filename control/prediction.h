@@ -71,9 +71,9 @@ struct PredictionConfig {
 // s a smooth step from 0 at a third of fade_speed to 1 at fade_speed (and 0
 // astern): under way it is exactly the direction of motion less the heading;
 // towards rest, where the direction of motion means little and a small sway
-// speed would swing it, the objective weighs the heading instead (below the
-// fade, the plain course made the supply vessel's position error 2-4x
-// worse). The fade is a speed of the hull's own scale, so that a
+// speed would swing it, the objective weighs the heading instead (the plain
+// course made slow copies of the supply vessel's circle, at 0.12 and 0.3
+// m/s, 3-5x worse). The fade is a speed of the hull's own scale, so that a
 // geometrically similar hull at its similar speed fades alike
 // (kDefaultCourseFadeSpeedMps is the paper's ship's). Exactly 0 when v = 0
 // and there is no current.
