@@ -28,8 +28,8 @@ absl::Status PredictionConfig::Validate() const {
     return absl::InvalidArgumentError("rk4 substeps must be in 1..100");
   }
   if (!std::isfinite(course_fade_speed_mps) || course_fade_speed_mps <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "course fade speed must be finite and > 0 m/s, got ", course_fade_speed_mps));
+    return absl::InvalidArgumentError(
+        absl::StrCat("course fade speed must be finite and > 0 m/s, got ", course_fade_speed_mps));
   }
   return absl::OkStatus();
 }
@@ -46,8 +46,7 @@ Vector2d BodyVelocityOverGround(double u, double v, double psi, const Vector2d& 
 
 // beta of the velocity over ground (u_g, v_g) in the body frame
 // (CourseMinusHeading), and its derivatives.
-double DriftAngleOverGround(double ug, double vg, double fade_speed, double* d_ug,
-                            double* d_vg) {
+double DriftAngleOverGround(double ug, double vg, double fade_speed, double* d_ug, double* d_vg) {
   *d_ug = *d_vg = 0;
   const double fade_start = kCourseFadeStartFraction * fade_speed;
   if (ug <= fade_start) return 0;

@@ -140,9 +140,9 @@ absl::Status ScaleController(const Factors& f, shipctl::v1::ControllerConfig* c)
   }
   if (c->has_estimator()) {
     c->mutable_estimator()->set_lowpass_time_constant_s(c->estimator().lowpass_time_constant_s() *
-                                                       f.time());
+                                                        f.time());
     c->mutable_estimator()->set_slope_time_constant_s(c->estimator().slope_time_constant_s() *
-                                                     f.time());
+                                                      f.time());
   }
   if (c->has_los_pid()) {
     shipctl::v1::LosPidConfig* l = c->mutable_los_pid();
@@ -152,12 +152,12 @@ absl::Status ScaleController(const Factors& f, shipctl::v1::ControllerConfig* c)
           "it to its default");
     }
     l->set_lookahead_m(l->lookahead_m() * f.length());
-    l->set_heading_kp(l->heading_kp() * f.moment());               // N m / rad
-    l->set_heading_ki(l->heading_ki() * f.moment() * f.rate());    // N m / (rad s)
-    l->set_heading_kd(l->heading_kd() * f.moment() * f.time());    // N m s / rad
-    l->set_surge_kp(l->surge_kp() * f.force() / f.speed());        // N / (m/s)
-    l->set_surge_ki(l->surge_ki() * f.force() / f.length());       // N / m
-    l->set_along_track_gain(l->along_track_gain() * f.rate());     // (m/s) / m
+    l->set_heading_kp(l->heading_kp() * f.moment());             // N m / rad
+    l->set_heading_ki(l->heading_ki() * f.moment() * f.rate());  // N m / (rad s)
+    l->set_heading_kd(l->heading_kd() * f.moment() * f.time());  // N m s / rad
+    l->set_surge_kp(l->surge_kp() * f.force() / f.speed());      // N / (m/s)
+    l->set_surge_ki(l->surge_ki() * f.force() / f.length());     // N / m
+    l->set_along_track_gain(l->along_track_gain() * f.rate());   // (m/s) / m
     if (l->has_max_speed_correction_mps()) {
       l->set_max_speed_correction_mps(l->max_speed_correction_mps() * f.speed());
     }

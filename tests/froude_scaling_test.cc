@@ -16,13 +16,8 @@
 namespace shipctl::sim {
 namespace {
 
-const std::string kSource = SHIPCTL_SOURCE_DIR;
-
 v1::Scenario Scenario(const std::string& name) {
-  absl::StatusOr<v1::Scenario> s =
-      LoadScenarioFile(kSource + "/sim/scenarios/" + name + ".textproto");
-  EXPECT_TRUE(s.ok()) << s.status();
-  return s.ok() ? *s : v1::Scenario();
+  return test_support::RepoScenarioOrFail(name + ".textproto");
 }
 
 struct Errors {
@@ -45,10 +40,11 @@ void ExpectSimilar(const v1::Scenario& original, double lambda, double tolerance
   absl::StatusOr<v1::Scenario> scaled = FroudeScaled(original, lambda);
   ASSERT_TRUE(scaled.ok()) << scaled.status();
   const Errors got = Run(*scaled);
-  std::printf("%s x %g: position RMS %.6g m (original %.6g m, ratio %.6f), heading RMS %.6g deg "
-              "(original %.6g)\n",
-              original.name().c_str(), lambda, got.position_m, base.position_m,
-              got.position_m / (lambda * base.position_m), got.heading_deg, base.heading_deg);
+  std::printf(
+      "%s x %g: position RMS %.6g m (original %.6g m, ratio %.6f), heading RMS %.6g deg "
+      "(original %.6g)\n",
+      original.name().c_str(), lambda, got.position_m, base.position_m,
+      got.position_m / (lambda * base.position_m), got.heading_deg, base.heading_deg);
   ASSERT_GT(base.position_m, 0);
   EXPECT_NEAR(got.position_m / lambda, base.position_m, tolerance * base.position_m)
       << original.name() << " scaled by " << lambda;
@@ -96,7 +92,8 @@ TEST(FroudeScalingTest, ScalesTheRunsLengthsTimesAndForces) {
   EXPECT_DOUBLE_EQ(q->initial_pose().y_m(), 4 * s.initial_pose().y_m());
   EXPECT_DOUBLE_EQ(q->duration_s(), 2 * s.duration_s());
   EXPECT_DOUBLE_EQ(q->metrics_start_s(), 2 * s.metrics_start_s());
-  EXPECT_DOUBLE_EQ(q->path().segments(1).arc().radius_m(), 4 * s.path().segments(1).arc().radius_m());
+  EXPECT_DOUBLE_EQ(q->path().segments(1).arc().radius_m(),
+                   4 * s.path().segments(1).arc().radius_m());
   EXPECT_DOUBLE_EQ(q->path().segments(1).arc().speed_mps(),
                    2 * s.path().segments(1).arc().speed_mps());
   EXPECT_DOUBLE_EQ(q->path().segments(1).arc().turn_angle_rad(),

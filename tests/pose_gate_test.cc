@@ -316,18 +316,17 @@ TEST(PoseGateTest, FixesAlmostAtTheSameTimeLeaveTheVelocityFiniteAndPlausible) {
         for (int k = 1; k <= 12; ++k) {
           t = k * kTa;
           GateOutcome out;
-          ASSERT_TRUE(gate.Observe({t, true, Vector3d(4 * t, 0, 0)}, Vector2d::Zero(), observer,
-                                   &out)
-                          .ok());
+          ASSERT_TRUE(
+              gate.Observe({t, true, Vector3d(4 * t, 0, 0)}, Vector2d::Zero(), observer, &out)
+                  .ok());
         }
       }
       const Vector3d last(4 * t, 0, 0);
       // After 6 s the closest later time is 6 + 8.9e-16 s.
       const double next = settled ? std::nextafter(t, INFINITY) : t + dt;
       GateOutcome out;
-      const absl::Status observed =
-          gate.Observe({next, true, last + Vector3d(1, 0.5, 0.01)}, Vector2d::Zero(), observer,
-                       &out);
+      const absl::Status observed = gate.Observe({next, true, last + Vector3d(1, 0.5, 0.01)},
+                                                 Vector2d::Zero(), observer, &out);
       ASSERT_TRUE(observed.ok()) << dt << " " << settled << ": " << observed;
       const PoseGateState state = gate.GetState();
       ASSERT_TRUE(state.velocity.allFinite()) << dt << " " << settled;
