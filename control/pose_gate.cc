@@ -108,12 +108,13 @@ void PoseGate::Accept(double t, const Vector3d& pose) {
   } else if (dt > 0) {
     Vector3d raw;
     raw << BodyVelocity(p_fix_, p, dt), (p[2] - p_fix_[2]) / dt;
-    // Two fixes (almost) at the same time give a velocity no ship has, or
-    // one that overflows (1 m over 1e-310 s): it is held to the envelope of
-    // plausible motion, and one that is not finite changes nothing, so that
-    // the tracker's state stays finite (and its snapshot restorable).
-    if (raw.allFinite()) {
-      const double speed = std::hypot(raw[0], raw[1]);
+    // A raw velocity beyond the envelope of plausible motion is no ship's: it
+    // is held to the envelope. Two fixes (almost) at the same time give one
+    // far beyond it, or one that overflows (1 m over 1e-310 s), which
+    // changes nothing, so that the tracker's state stays finite (and its
+    // snapshot restorable).
+    const double speed = std::hypot(raw[0], raw[1]);
+    if (raw.allFinite() && std::isfinite(speed)) {
       if (speed > config_.max_speed_mps) raw.head<2>() *= config_.max_speed_mps / speed;
       raw[2] = std::clamp(raw[2], -config_.max_yaw_rate_radps, config_.max_yaw_rate_radps);
       // Settling: the running mean since the first fix (weighted by time);

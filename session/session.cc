@@ -10,9 +10,11 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/string_view.h"
 
+#include "control/delay_compensated_estimator.h"
 #include "control/los_pid_controller.h"
 #include "control/mpc_controller.h"
 #include "control/pose_gate.h"
+#include "control/prediction.h"
 #include "control/step_budget.h"
 #include "config/config_convert.h"
 #include "session/snapshot_state.h"
@@ -296,10 +298,12 @@ absl::Status Session::Update(const v1::UpdateSessionRequest& req) {
   if (req.update_weights()) {
     const v1::MpcConfig& m = req.mpc();
     if (m.horizon() != 0 || m.control_horizon() != 0 || m.linearization() != 0 || m.solver() != 0 ||
-        m.has_qp() || m.has_ga() || m.has_drift_angle_reference()) {
+        m.has_qp() || m.has_ga() || m.has_drift_angle_reference() ||
+        m.course_fade_speed_mps() != 0) {
       return absl::InvalidArgumentError(
           "update: only q, r, terminal_weight, reference_gain and rate_max may change; "
-          "horizon, solver, linearisation and drift_angle_reference need a new session");
+          "horizon, solver, linearisation, drift_angle_reference and course_fade_speed_mps need "
+          "a new session");
     }
     v1::MpcConfig& nm = *next.mutable_mpc();
     if (m.has_q()) *nm.mutable_q() = m.q();
@@ -398,13 +402,24 @@ absl::StatusOr<std::unique_ptr<Session>> Session::Restore(const v1::SessionSnaps
     return absl::InvalidArgumentError("snapshot last_t_s is not finite");
   }
   // A snapshot's configuration is the effective one, so every field is set,
-  // except those added after it was written: mpc.drift_angle_reference. Such a
-  // session keeps the heading reference it ran with (the path tangent) rather
-  // than changing it mid-run on an upgrade. (A snapshot written with the field
-  // true, before its release, restores into the course objective.)
+  // except those added after it was written. Such a session keeps what it ran
+  // with rather than changing it mid-run on an upgrade:
+  // mpc.drift_angle_reference the heading reference (the path tangent; a
+  // snapshot written with the field true, before its release, restores into
+  // the course objective), mpc.course_fade_speed_mps and
+  // estimator.slope_time_constant_s the fixed values before they were sized
+  // by the hull (0.6 m/s, 2 s; on the paper's ship the same as the defaults).
   v1::CreateSessionRequest request = snap.create_request();
-  if (!request.config().mpc().has_drift_angle_reference()) {
-    request.mutable_config()->mutable_mpc()->set_drift_angle_reference(false);
+  v1::ControllerConfig& config = *request.mutable_config();
+  if (!config.mpc().has_drift_angle_reference()) {
+    config.mutable_mpc()->set_drift_angle_reference(false);
+  }
+  if (config.mpc().course_fade_speed_mps() == 0) {
+    config.mutable_mpc()->set_course_fade_speed_mps(control::kDefaultCourseFadeSpeedMps);
+  }
+  if (config.estimator().slope_time_constant_s() == 0) {
+    config.mutable_estimator()->set_slope_time_constant_s(
+        control::DelayCompensatedEstimatorConfig{}.slope_time_constant_s);
   }
   absl::StatusOr<std::unique_ptr<Session>> session = Create(request);
   if (!session.ok()) return session.status();

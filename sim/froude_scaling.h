@@ -8,7 +8,10 @@
 // and every time times sqrt(lambda), provided the controller's figures scale
 // too.
 //
-// Explicit figures of the scenario are scaled. Defaults are not touched: a
+// Explicit figures of the scenario are scaled, and so are the vessel's own
+// figures left to the table (the paper's ship, its bounds, the default
+// sample time: they are the vessel, written out first). Other defaults are
+// not touched: a
 // default sized by the vessel (the MPC's weights, the EKF's process noises,
 // the pose gate's plausible speed and yaw rate) follows the scaled vessel by
 // itself, which is what a run of the scaled scenario against the original

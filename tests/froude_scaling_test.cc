@@ -6,6 +6,7 @@
 #include "sim/froude_scaling.h"
 
 #include <cmath>
+#include <cstdio>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -118,6 +119,20 @@ TEST(FroudeScalingTest, ScalesTheRunsLengthsTimesAndForces) {
   absl::StatusOr<v1::Scenario> u = FroudeScaled(unset, 4);
   ASSERT_TRUE(u.ok()) << u.status();
   EXPECT_DOUBLE_EQ(u->metrics_start_s(), 2 * kDefaultMetricsStartS);
+}
+
+// A scenario that leaves its ship to the table (zigzag.textproto: the
+// paper's) is scaled as that ship, written out.
+TEST(FroudeScalingTest, ScalesTheTablesVesselWhenTheScenarioLeavesItOut) {
+  const v1::Scenario s = Scenario("zigzag");
+  ASSERT_FALSE(s.controller().has_ship());
+  absl::StatusOr<v1::Scenario> q = FroudeScaled(s, 4);
+  ASSERT_TRUE(q.ok()) << q.status();
+  EXPECT_DOUBLE_EQ(q->controller().ship().m11_kg(), 64 * 120e3);
+  EXPECT_DOUBLE_EQ(q->controller().ship().m33_kgm2(), 1024 * 636e5);
+  EXPECT_DOUBLE_EQ(q->controller().bounds().max().yaw_nm(), 256 * 3e5);
+  EXPECT_DOUBLE_EQ(q->controller().sample_time_s(), 2 * 0.5);
+  EXPECT_DOUBLE_EQ(q->manoeuvre().phases(1).yaw_nm(), 256 * s.manoeuvre().phases(1).yaw_nm());
 }
 
 TEST(FroudeScalingTest, RefusesWhatHasNoScaledForm) {

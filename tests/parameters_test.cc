@@ -392,6 +392,9 @@ TEST(ParametersTest, TheControlLibraryStructsDefaultToTheTable) {
        control::DisturbanceEstimatorConfig{}.lowpass_time_constant_s},
       {"estimator.lowpass_time_constant_s",
        control::DelayCompensatedEstimatorConfig{}.lowpass_time_constant_s},
+      {"mpc.course_fade_speed_mps", prediction.course_fade_speed_mps},
+      {"estimator.slope_time_constant_s",
+       control::DelayCompensatedEstimatorConfig{}.slope_time_constant_s},
       {"ekf.position_sigma_m", ekf.position_sigma_m},
       {"ekf.heading_sigma_deg", ekf.heading_sigma_deg},
       {"ekf.velocity_process_sigma", ekf.velocity_process_sigma},
@@ -427,6 +430,10 @@ TEST(ParametersTest, TheControlLibraryStructsDefaultToTheTable) {
   for (const auto& [path, library] : pairs) {
     EXPECT_NEAR(TableDefault(path), library, 1e-12 * std::abs(library)) << path;
   }
+  // The rules sized by the hull give the paper's ship exactly the fixed
+  // values they replaced, so that its runs are the same bit for bit.
+  EXPECT_EQ(TableDefault("mpc.course_fade_speed_mps"), 0.6);
+  EXPECT_EQ(TableDefault("estimator.slope_time_constant_s"), 2.0);
   // The degrees convert to the library's radians exactly.
   EXPECT_EQ(TableDefault("pose_gate.heading_gate_deg") * kDegToRad, gate.heading_gate_rad);
   EXPECT_EQ(TableDefault("pose_gate.heading_gate_growth_degps") * kDegToRad,

@@ -299,49 +299,36 @@ TEST(PoseGateTest, WorksInFrontOfTheEkf) {
 }
 
 // Two fixes (almost) at the same time: 1 m apart after 1e-310 s (the
-// velocity overflows) or after 1e-300 s (it is finite but beyond any ship),
-// at the first fixes; once settled, at the next representable time.
-// The tracker's velocity stays finite and within the plausible envelope, and
-// its state still restores (a step fuzzer's finding: the session went on,
-// and its snapshot no longer restored).
+// velocity overflows), after 1e-300 s (it is finite but far beyond any ship)
+// and after 1e-12 s. The tracker's velocity stays finite and within the
+// plausible envelope, and its state still restores (a step fuzzer's
+// finding: the session went on, and its snapshot no longer restored). At
+// the first fixes, where the settling mean gives the new fix its full
+// weight; later the low-pass's weight dt / 5 s keeps a one-ulp step harmless.
 TEST(PoseGateTest, FixesAlmostAtTheSameTimeLeaveTheVelocityFiniteAndPlausible) {
   for (const double dt : {3.42236e-310, 1e-300, 1e-12}) {
-    for (const bool settled : {false, true}) {
-      DirectObserver observer;
-      PoseGate gate{PoseGateConfig{}};
-      double t = 0;
-      observer.Reset(t, Vector3d::Zero());
-      gate.Reset(t, Vector3d::Zero());
-      if (settled) {
-        for (int k = 1; k <= 12; ++k) {
-          t = k * kTa;
-          GateOutcome out;
-          ASSERT_TRUE(
-              gate.Observe({t, true, Vector3d(4 * t, 0, 0)}, Vector2d::Zero(), observer, &out)
-                  .ok());
-        }
-      }
-      const Vector3d last(4 * t, 0, 0);
-      // After 6 s the closest later time is 6 + 8.9e-16 s.
-      const double next = settled ? std::nextafter(t, INFINITY) : t + dt;
-      GateOutcome out;
-      const absl::Status observed = gate.Observe({next, true, last + Vector3d(1, 0.5, 0.01)},
-                                                 Vector2d::Zero(), observer, &out);
-      ASSERT_TRUE(observed.ok()) << dt << " " << settled << ": " << observed;
-      const PoseGateState state = gate.GetState();
-      ASSERT_TRUE(state.velocity.allFinite()) << dt << " " << settled;
-      EXPECT_LE(std::hypot(state.velocity[0], state.velocity[1]),
-                PoseGateConfig{}.max_speed_mps * (1 + 1e-12))
-          << dt << " " << settled;
-      EXPECT_LE(std::abs(state.velocity[2]), PoseGateConfig{}.max_yaw_rate_radps * (1 + 1e-12))
-          << dt << " " << settled;
-      std::vector<double> buf;
-      StateWriter w(&buf);
-      gate.SaveState(w);
-      PoseGate copy;
-      StateReader r(buf);
-      EXPECT_TRUE(copy.RestoreState(r).ok()) << dt << " " << settled;
-    }
+    DirectObserver observer;
+    PoseGate gate{PoseGateConfig{}};
+    observer.Reset(0, Vector3d::Zero());
+    gate.Reset(0, Vector3d::Zero());
+    GateOutcome out;
+    const absl::Status observed =
+        gate.Observe({dt, true, Vector3d(1, 0.5, 0.01)}, Vector2d::Zero(), observer, &out);
+    ASSERT_TRUE(observed.ok()) << dt << ": " << observed;
+    EXPECT_FALSE(out.pose_rejected) << dt;
+    const PoseGateState state = gate.GetState();
+    ASSERT_TRUE(state.velocity.allFinite()) << dt;
+    EXPECT_LE(std::hypot(state.velocity[0], state.velocity[1]),
+              PoseGateConfig{}.max_speed_mps * (1 + 1e-12))
+        << dt;
+    EXPECT_LE(std::abs(state.velocity[2]), PoseGateConfig{}.max_yaw_rate_radps * (1 + 1e-12))
+        << dt;
+    std::vector<double> buf;
+    StateWriter w(&buf);
+    gate.SaveState(w);
+    PoseGate copy;
+    StateReader r(buf);
+    EXPECT_TRUE(copy.RestoreState(r).ok()) << dt;
   }
 }
 

@@ -326,6 +326,9 @@ TEST(SessionTest, BadUpdatesAreRejectedAndChangeNothing) {
   u.mutable_mpc()->set_linearization(v1::LINEARIZATION_MODE_PAPER);
   bad.push_back({"mode change", u});
   u = WeightsUpdate(1, 1, 1);
+  u.mutable_mpc()->set_course_fade_speed_mps(1.0);
+  bad.push_back({"course fade change", u});
+  u = WeightsUpdate(1, 1, 1);
   u.mutable_mpc()->mutable_rate_max()->set_surge_n(kNaN);
   bad.push_back({"NaN rate", u});
   u = {};

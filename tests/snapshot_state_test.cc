@@ -380,6 +380,50 @@ TEST(SnapshotStateTest, ASnapshotWithoutTheDriftAngleFieldKeepsThePathTangent) {
   EXPECT_FALSE((*old)->effective_config().mpc().drift_angle_reference());
 }
 
+// The same for the two defaults that came to be sized by the hull: a
+// snapshot without them (written before) keeps the fixed values it ran with,
+// 0.6 m/s and 2 s, not the ones its hull would now derive; a new one carries
+// its own. On a 2 m boat the derived ones are 0.096 m/s and 0.50 s.
+TEST(SnapshotStateTest, ASnapshotWithoutTheHullSizedFadeAndSlopeKeepsTheFixedOnes) {
+  v1::CreateSessionRequest create;
+  v1::ArcSegment* arc = create.mutable_path()->add_segments()->mutable_arc();
+  arc->set_radius_m(10);
+  arc->set_turn_angle_rad(3);
+  arc->set_speed_mps(1);
+  v1::ShipParameters* ship = create.mutable_config()->mutable_ship();
+  ship->set_m11_kg(88);
+  ship->set_m22_kg(120);
+  ship->set_m33_kgm2(30);
+  ship->set_d11_kgps(50);
+  ship->set_d22_kgps(100);
+  ship->set_d33_kgm2ps(15);
+  v1::InputBounds* bounds = create.mutable_config()->mutable_bounds();
+  bounds->mutable_min()->set_surge_n(-100);
+  bounds->mutable_min()->set_yaw_nm(-20);
+  bounds->mutable_max()->set_surge_n(100);
+  bounds->mutable_max()->set_yaw_nm(20);
+  absl::StatusOr<std::unique_ptr<Session>> s = Session::Create(create);
+  ASSERT_TRUE(s.ok()) << s.status();
+  v1::SessionSnapshot snap = (*s)->Snapshot();
+  const double fade = snap.create_request().config().mpc().course_fade_speed_mps();
+  const double slope = snap.create_request().config().estimator().slope_time_constant_s();
+  EXPECT_NEAR(fade, 0.0956, 1e-4);
+  EXPECT_NEAR(slope, 0.504, 1e-3);
+  absl::StatusOr<std::unique_ptr<Session>> same = Session::Restore(snap);
+  ASSERT_TRUE(same.ok()) << same.status();
+  EXPECT_EQ((*same)->effective_config().mpc().course_fade_speed_mps(), fade);
+  EXPECT_EQ((*same)->effective_config().estimator().slope_time_constant_s(), slope);
+  snap.mutable_create_request()->mutable_config()->mutable_mpc()->clear_course_fade_speed_mps();
+  snap.mutable_create_request()
+      ->mutable_config()
+      ->mutable_estimator()
+      ->clear_slope_time_constant_s();
+  absl::StatusOr<std::unique_ptr<Session>> old = Session::Restore(snap);
+  ASSERT_TRUE(old.ok()) << old.status();
+  EXPECT_EQ((*old)->effective_config().mpc().course_fade_speed_mps(), 0.6);
+  EXPECT_EQ((*old)->effective_config().estimator().slope_time_constant_s(), 2.0);
+}
+
 TEST(SnapshotStateTest, Format2SnapshotsRestoreAndGiveTheOriginalsNextReply) {
   for (const std::string kind : {"ltv_direct", "ltv_ekf", "paper", "los_pid"}) {
     const std::string base = std::string(SHIPCTL_SOURCE_DIR) + "/tests/data/snapshot_v2_" + kind;

@@ -205,7 +205,11 @@ class Proc:
     def thread_states(self):
         """The state letter of each of the process's threads (stat(5) field 3), by thread id."""
         states = {}
-        for tid in os.listdir("/proc/%d/task" % self.pid):
+        try:
+            tids = os.listdir("/proc/%d/task" % self.pid)
+        except OSError:
+            raise Failure("%s (pid %d) is gone" % (self.name, self.pid))
+        for tid in tids:
             try:
                 with open("/proc/%d/task/%s/stat" % (self.pid, tid)) as f:
                     states[int(tid)] = f.read().rsplit(")", 1)[1].split()[0]

@@ -153,7 +153,8 @@ bool AllThreadsStopped(pid_t pid) {
   std::filesystem::directory_iterator tasks(absl::StrCat("/proc/", pid, "/task"), error);
   if (error) return false;
   bool any = false;
-  for (const auto& task : tasks) {
+  for (; !error && tasks != std::filesystem::directory_iterator(); tasks.increment(error)) {
+    const std::filesystem::directory_entry& task = *tasks;
     std::ifstream stat(task.path() / "stat");
     std::string text((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
     const size_t paren = text.rfind(')');
