@@ -95,9 +95,6 @@ constexpr Parameter EkfSigma(absl::string_view path, absl::string_view unit,
 // the paper's ship does worse again: 0.0182 m at 1e-4 against 0.0068 m).
 constexpr double kInputWeightAtPaperShip = 0.001;
 
-// The course fade's speed at the paper's ship (control/prediction.h).
-constexpr double kDefaultCourseFadeAtPaperShip = control::kDefaultCourseFadeSpeedMps;
-
 // A position error weighs per the square of the vessel's size (its radius
 // of gyration sqrt(m33 / m11); 1 / m^2 at the paper's ship, 23 m): an error
 // of one radius weighs the same on any vessel.
@@ -351,7 +348,7 @@ const Parameter kParameters[] = {
          [](const v1::ControllerConfig& c) {
            const double size_ratio =
                (c.ship().m33_kgm2() / c.ship().m11_kg()) / (kPaperM33 / kPaperM11);
-           return kDefaultCourseFadeAtPaperShip * std::sqrt(std::sqrt(size_ratio));
+           return control::kDefaultCourseFadeSpeedMps * std::sqrt(std::sqrt(size_ratio));
          },
      .rule = "0.6 x sqrt(sqrt(ship.m33_kgm2 / ship.m11_kg) / 23.0 m), 23.0 m = sqrt(636e5 / "
              "120e3)",

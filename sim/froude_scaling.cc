@@ -3,8 +3,8 @@
 #include <cmath>
 
 #include "absl/status/status.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "absl/strings/string_view.h"
 
 #include "config/parameters.h"
 #include "sim/scenario.h"
@@ -92,39 +92,24 @@ void ScalePath(const Factors& f, shipctl::v1::PathSpec* p) {
   }
 }
 
-double TableDefault(absl::string_view path) {
-  const Parameter* p = FindParameter(path);
-  return p != nullptr ? p->default_value : 0;
-}
-
 // The vessel's own figures that a configuration may leave to the table: the
-// paper's ship (all six of the diagonal model 0), its bounds (all four 0)
-// and the default sample time. They are the vessel, not sized by it, so they
-// are written out before scaling; a default sized by the vessel is not.
-void FillVesselDefaults(shipctl::v1::ControllerConfig* c) {
-  shipctl::v1::ShipParameters* s = c->mutable_ship();
-  if (s->m11_kg() == 0 && s->m22_kg() == 0 && s->m33_kgm2() == 0 && s->d11_kgps() == 0 &&
-      s->d22_kgps() == 0 && s->d33_kgm2ps() == 0) {
-    s->set_m11_kg(TableDefault("ship.m11_kg"));
-    s->set_m22_kg(TableDefault("ship.m22_kg"));
-    s->set_m33_kgm2(TableDefault("ship.m33_kgm2"));
-    s->set_d11_kgps(TableDefault("ship.d11_kgps"));
-    s->set_d22_kgps(TableDefault("ship.d22_kgps"));
-    s->set_d33_kgm2ps(TableDefault("ship.d33_kgm2ps"));
+// paper's ship, its bounds and the default sample time. They are the vessel,
+// not sized by it, so they are written out before scaling, by the table's
+// own rule (FillDefault: all six of the diagonal model or none, all of the
+// bounds or none); a default sized by the vessel is not.
+absl::Status FillVesselDefaults(shipctl::v1::ControllerConfig* c) {
+  const shipctl::v1::ControllerConfig given = *c;
+  for (const Parameter& p : ControllerParameters()) {
+    if (absl::StartsWith(p.path, "ship.") || absl::StartsWith(p.path, "bounds.") ||
+        p.path == "sample_time_s") {
+      if (absl::Status s = FillDefault(p, given, c); !s.ok()) return s;
+    }
   }
-  shipctl::v1::InputBounds* b = c->mutable_bounds();
-  if (b->min().surge_n() == 0 && b->min().yaw_nm() == 0 && b->max().surge_n() == 0 &&
-      b->max().yaw_nm() == 0) {
-    b->mutable_min()->set_surge_n(TableDefault("bounds.min.surge_n"));
-    b->mutable_min()->set_yaw_nm(TableDefault("bounds.min.yaw_nm"));
-    b->mutable_max()->set_surge_n(TableDefault("bounds.max.surge_n"));
-    b->mutable_max()->set_yaw_nm(TableDefault("bounds.max.yaw_nm"));
-  }
-  if (c->sample_time_s() == 0) c->set_sample_time_s(TableDefault("sample_time_s"));
+  return absl::OkStatus();
 }
 
 absl::Status ScaleController(const Factors& f, shipctl::v1::ControllerConfig* c) {
-  FillVesselDefaults(c);
+  if (absl::Status s = FillVesselDefaults(c); !s.ok()) return s;
   ScaleShip(f, c->mutable_ship());
   c->set_sample_time_s(c->sample_time_s() * f.time());
   ScaleBounds(f, c->mutable_bounds());

@@ -35,7 +35,8 @@ absl::StatusOr<shipctl::v1::ShipParameters> FroudeScaled(const shipctl::v1::Ship
 
 // The scenario on a vessel `length_ratio` times as long: plant, path, start,
 // disturbances, sensors, manoeuvre, durations and the controller's explicit
-// figures. InvalidArgument unless length_ratio is finite and > 0, and for
+// figures. InvalidArgument unless length_ratio is finite and > 0, for a
+// vessel the table's rules refuse (a partial ship, partial bounds), and for
 // what has no Froude-similar form: the paper's disturbance (a fixed function
 // of time in the paper's units), `ekf.initial_disturbance_sigma` (one figure
 // for a force and a moment) and `los_pid.cross_track_integral_gain`, when

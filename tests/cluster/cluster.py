@@ -217,13 +217,18 @@ class Proc:
                 pass  # the thread ended meanwhile
         return states
 
+    def stopped(self, states=None):
+        """Whether every thread of the process is stopped ('T'; X, Z: exited threads)."""
+        states = self.thread_states() if states is None else states
+        return bool(states) and all(s in "TtXZ" for s in states.values())
+
     def wait_stopped(self, timeout_s=5.0):
-        """After SIGSTOP: waits until every thread of the process is stopped ('T'), so that
+        """After SIGSTOP: waits until every thread of the process is stopped, so that
         nothing sent to it from now on is read before SIGCONT. Raises Failure otherwise."""
         deadline = time.monotonic() + timeout_s
         while True:
             states = self.thread_states()
-            if states and all(s in "TtXZ" for s in states.values()):  # X, Z: exited threads
+            if self.stopped(states):
                 return
             if time.monotonic() > deadline:
                 raise Failure("%s (pid %d) did not stop within %gs: thread states %s"

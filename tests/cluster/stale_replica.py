@@ -113,7 +113,7 @@ def scenario(tools, args):
                     and taken["last_seq"] == K,
                     "r2 did not take the session over: %s before, %s after" % (before, taken))
             states = r1.proc.thread_states()
-            C.check(states and all(s in "TtXZ" for s in states.values()),
+            C.check(r1.proc.stopped(states),
                     "r1 ran while it should have been stopped: thread states %s"
                     % sorted(states.items()))
         finally:
